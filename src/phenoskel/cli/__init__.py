@@ -1,0 +1,47 @@
+"""The ``phenoskel`` command line.
+
+Each command group lives in its own module of this package and imports its heavy dependencies
+(numpy, Open3D, torch) inside the command body, so ``phenoskel --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from phenoskel import __version__
+from phenoskel.cli import demo, seg, skeleton, synth, vine
+
+app = typer.Typer(
+    name="phenoskel",
+    help="3D plant phenotyping for agricultural robotics (seed counting, cane segmentation, "
+    "grapevine skeletonization).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"phenoskel {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
+    ),
+) -> None:
+    """phenoskel command line."""
+
+
+app.command("demo")(demo.demo)
+app.command("skeletonize")(skeleton.skeletonize)
+app.add_typer(synth.app, name="synth")
+app.add_typer(seg.app, name="seg")
+app.add_typer(vine.app, name="vine")
+
+
+def main() -> None:
+    app()
