@@ -1,0 +1,283 @@
+"""Read and write point clouds: PLY (binary or ASCII), PCD (ASCII or binary), XYZ, NPZ, LAS.
+
+The format follows the file suffix. Colours travel as ``red green blue`` (PLY), packed ``rgb``
+(PCD), three extra columns (XYZ) or a ``colors`` array (NPZ); every other per-point scalar
+travels as an attribute of the same name (``class``, ``instance``, ``view`` ...).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from phenoskel.pointcloud.cloud import PointCloud
+
+SUFFIXES = (".ply", ".pcd", ".xyz", ".txt", ".npz", ".las", ".laz")
+_COLOR_NAMES = (("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
+
+
+def read_cloud(path: str | os.PathLike, *, nonfinite: str = "error") -> PointCloud:
+    """Read a point cloud; the suffix picks the format.
+
+    Parameters
+    ----------
+    path : path-like
+        ``.ply``, ``.pcd``, ``.xyz``/``.txt``, ``.npz``, or ``.las``/``.laz`` (needs ``laspy``).
+    nonfinite : {"error", "drop"}
+        What to do with points whose coordinates are NaN or infinite (organised PCD files mark
+        missing pixels so): raise a ``ValueError`` naming the file, or drop those rows.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "c.xyz"
+    >>> write_cloud(p, PointCloud(np.eye(3)))
+    >>> read_cloud(p).points.shape
+    (3, 3)
+    """
+    path = Path(path)
+    if nonfinite not in ("error", "drop"):
+        raise ValueError(f"read_cloud: nonfinite must be 'error' or 'drop', got {nonfinite!r}")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such point-cloud file")
+    reader = _READERS.get(path.suffix.lower())
+    if reader is None:
+        raise ValueError(f"{path}: unknown point-cloud format {path.suffix!r}; use one of {', '.join(SUFFIXES)}")
+    try:
+        points, colors, attributes = reader(path)
+    except Exception as exc:  # parsers (plyfile, numpy, laspy) raise many types for a bad file
+        raise ValueError(f"{path}: cannot read point cloud: {exc}") from exc
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any() and nonfinite == "error":
+        raise ValueError(
+            f"{path}: {int(bad.sum())} of {len(points)} points are NaN or infinite "
+            "(pass nonfinite='drop' / --drop-nonfinite to skip them)"
+        )
+    return PointCloud.from_arrays(points, colors, attributes, drop_nonfinite=True)
+
+
+def write_cloud(path: str | os.PathLike, cloud: PointCloud, *, ascii: bool = False) -> None:
+    """Write a point cloud atomically; the suffix picks the format (see :func:`read_cloud`).
+
+    ``ascii=True`` writes text PLY or PCD instead of binary.
+    """
+    path = Path(path)
+    writer = _WRITERS.get(path.suffix.lower())
+    if writer is None:
+        raise ValueError(f"{path}: cannot write format {path.suffix!r}; use .ply, .pcd, .xyz or .npz")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        writer(Path(tmp), cloud, ascii)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+# --- PLY ---------------------------------------------------------------------------------
+
+def _read_ply(path: Path):
+    from plyfile import PlyData
+
+    ply = PlyData.read(str(path))
+    if "vertex" not in ply:
+        raise ValueError("no 'vertex' element")
+    v = ply["vertex"].data
+    names = v.dtype.names
+    for axis in "xyz":
+        if axis not in names:
+            raise ValueError(f"vertex element has no '{axis}' property (has {', '.join(names)})")
+    points = np.stack([v["x"], v["y"], v["z"]], axis=1).astype(np.float64)
+    colors, used = None, {"x", "y", "z"}
+    for triple in _COLOR_NAMES:
+        if all(c in names for c in triple):
+            colors = np.stack([v[c] for c in triple], axis=1)
+            used |= set(triple)
+            break
+    attributes = {n: np.asarray(v[n]) for n in names if n not in used and v[n].ndim == 1}
+    return points, colors, attributes
+
+
+def _write_ply(path: Path, cloud: PointCloud, ascii: bool) -> None:
+    from plyfile import PlyData, PlyElement
+
+    fields = [("x", "f8"), ("y", "f8"), ("z", "f8")]
+    columns = [cloud.points[:, 0], cloud.points[:, 1], cloud.points[:, 2]]
+    if cloud.colors is not None:
+        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+        columns += [cloud.colors[:, 0], cloud.colors[:, 1], cloud.colors[:, 2]]
+    for name, values in cloud.attributes.items():
+        fields.append((name, _ply_dtype(values)))
+        columns.append(values)
+    data = np.empty(len(cloud), dtype=fields)
+    for (name, _), col in zip(fields, columns):
+        data[name] = col
+    PlyData([PlyElement.describe(data, "vertex")], text=ascii).write(str(path))
+
+
+def _ply_dtype(values: np.ndarray) -> str:
+    # PLY has no 64-bit integers or booleans.
+    kind, size = values.dtype.kind, values.dtype.itemsize
+    if kind == "b":
+        return "u1"
+    if kind in "iu":
+        return f"{kind}{min(size, 4)}"
+    return "f8" if size >= 8 else "f4"
+
+
+# --- PCD ---------------------------------------------------------------------------------
+
+_PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4",
+              ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4", ("I", 8): "i8", ("U", 8): "u8"}
+
+
+def _read_pcd(path: Path):
+    raw = path.read_bytes()
+    header, offset = {}, 0
+    while True:
+        end = raw.find(b"\n", offset)
+        if end < 0:
+            raise ValueError("PCD header has no DATA line")
+        line = raw[offset:end].decode("ascii", errors="replace").strip()
+        offset = end + 1
+        if not line or line.startswith("#"):
+            continue
+        key, *values = line.split()
+        header[key.upper()] = values
+        if key.upper() == "DATA":
+            break
+    names = header["FIELDS"]
+    sizes = [int(s) for s in header["SIZE"]]
+    types = header["TYPE"]
+    counts = [int(c) for c in header.get("COUNT", ["1"] * len(names))]
+    npoints = int(header["POINTS"][0])
+    dtype = np.dtype([(n, _PCD_TYPES[(t, s)]) if c == 1 else (n, _PCD_TYPES[(t, s)], (c,))
+                      for n, s, t, c in zip(names, sizes, types, counts)])
+    kind = header["DATA"][0].lower()
+    if kind == "ascii":
+        table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)
+        if table.shape != (npoints, sum(counts)):
+            raise ValueError(f"PCD body has shape {table.shape}, header says {npoints} points x {sum(counts)} values")
+        data = np.empty(npoints, dtype=dtype)
+        col = 0
+        for n, c in zip(names, counts):
+            data[n] = table[:, col] if c == 1 else table[:, col:col + c]
+            col += c
+    elif kind == "binary":
+        need = npoints * dtype.itemsize
+        if len(raw) - offset < need:
+            raise ValueError(f"PCD body is truncated: {len(raw) - offset} bytes, need {need}")
+        data = np.frombuffer(raw, dtype=dtype, count=npoints, offset=offset)
+    else:
+        raise ValueError(f"PCD DATA {kind!r} is not supported (use ascii or binary)")
+    for axis in "xyz":
+        if axis not in names:
+            raise ValueError(f"PCD has no '{axis}' field (has {', '.join(names)})")
+    points = np.stack([data["x"], data["y"], data["z"]], axis=1).astype(np.float64)
+    colors = None
+    for rgb_name in ("rgb", "rgba"):
+        if rgb_name in names:
+            # PCL packs colour as the bytes of a float32 (or a uint32): reinterpret, don't cast.
+            packed = np.ascontiguousarray(data[rgb_name]).view(np.uint32)
+            colors = np.stack([(packed >> 16) & 255, (packed >> 8) & 255, packed & 255], axis=1).astype(np.uint8)
+    skip = {"x", "y", "z", "rgb", "rgba"}
+    attributes = {n: np.array(data[n]) for n, c in zip(names, counts) if n not in skip and c == 1}
+    return points, colors, attributes
+
+
+def _write_pcd(path: Path, cloud: PointCloud, ascii: bool) -> None:
+    fields = [("x", "f4"), ("y", "f4"), ("z", "f4")]
+    columns = [cloud.points[:, 0], cloud.points[:, 1], cloud.points[:, 2]]
+    if cloud.colors is not None:
+        c = cloud.colors.astype(np.uint32)
+        fields.append(("rgb", "u4"))
+        columns.append((c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2])
+    for name, values in cloud.attributes.items():
+        dt = np.dtype(_ply_dtype(values))
+        fields.append((name, dt.str[1:]))
+        columns.append(values)
+    data = np.empty(len(cloud), dtype=fields)
+    for (name, _), col in zip(fields, columns):
+        data[name] = col
+    type_letter = {"f": "F", "u": "U", "i": "I"}
+    header = "\n".join([
+        "# .PCD v0.7 - written by phenoskel",
+        "VERSION 0.7",
+        "FIELDS " + " ".join(n for n, _ in fields),
+        "SIZE " + " ".join(str(np.dtype(t).itemsize) for _, t in fields),
+        "TYPE " + " ".join(type_letter[np.dtype(t).kind] for _, t in fields),
+        "COUNT " + " ".join("1" for _ in fields),
+        f"WIDTH {len(cloud)}", "HEIGHT 1", "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {len(cloud)}",
+        f"DATA {'ascii' if ascii else 'binary'}",
+    ]) + "\n"
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii"))
+        if ascii:
+            np.savetxt(f, np.column_stack([data[n].astype(np.float64) for n, _ in fields]), fmt="%.9g")
+        else:
+            f.write(data.tobytes())
+
+
+# --- XYZ, NPZ, LAS -----------------------------------------------------------------------
+
+def _read_xyz(path: Path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # an empty file is a valid empty cloud
+        table = np.loadtxt(path, comments="#", ndmin=2)
+    if table.size == 0:
+        return np.empty((0, 3)), None, {}
+    if table.shape[1] not in (3, 6):
+        raise ValueError(f"expected 3 (x y z) or 6 (x y z r g b) columns, got {table.shape[1]}")
+    colors = table[:, 3:6] if table.shape[1] == 6 else None
+    if colors is not None and colors.max(initial=0) > 1.0:
+        colors = colors.astype(np.uint8)
+    return table[:, :3], colors, {}
+
+
+def _write_xyz(path: Path, cloud: PointCloud, ascii: bool) -> None:
+    table = cloud.points if cloud.colors is None else np.column_stack([cloud.points, cloud.colors])
+    fmt = ["%.6f"] * 3 + (["%d"] * 3 if cloud.colors is not None else [])
+    np.savetxt(path, table, fmt=fmt, header="x y z" + (" r g b" if cloud.colors is not None else ""))
+
+
+def _read_npz(path: Path):
+    with np.load(path, allow_pickle=False) as z:
+        if "points" not in z:
+            raise ValueError(f"NPZ has no 'points' array (has {', '.join(z.files)})")
+        colors = z["colors"] if "colors" in z else None
+        attributes = {k[5:]: z[k] for k in z.files if k.startswith("attr_")}
+        return z["points"], colors, attributes
+
+
+def _write_npz(path: Path, cloud: PointCloud, ascii: bool) -> None:
+    arrays = {"points": cloud.points, **{f"attr_{k}": v for k, v in cloud.attributes.items()}}
+    if cloud.colors is not None:
+        arrays["colors"] = cloud.colors
+    with open(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
+
+
+def _read_las(path: Path):
+    try:
+        import laspy
+    except ImportError as exc:
+        raise ValueError("reading LAS/LAZ needs the optional extra: pip install 'phenoskel[las]'") from exc
+    las = laspy.read(str(path))
+    points = np.stack([las.x, las.y, las.z], axis=1).astype(np.float64)
+    colors = None
+    if {"red", "green", "blue"} <= set(las.point_format.dimension_names):
+        rgb = np.stack([las.red, las.green, las.blue], axis=1)
+        colors = (rgb >> 8).astype(np.uint8) if rgb.max(initial=0) > 255 else rgb.astype(np.uint8)
+    attributes = {"class": np.asarray(las.classification)} if "classification" in las.point_format.dimension_names else {}
+    return points, colors, attributes
+
+
+_READERS = {".ply": _read_ply, ".pcd": _read_pcd, ".xyz": _read_xyz, ".txt": _read_xyz,
+            ".npz": _read_npz, ".las": _read_las, ".laz": _read_las}
+_WRITERS = {".ply": _write_ply, ".pcd": _write_pcd, ".xyz": _write_xyz, ".txt": _write_xyz, ".npz": _write_npz}
