@@ -1,0 +1,181 @@
+"""The scan data model every loader returns: a Scan is a list of stereo Frames.
+
+A Frame holds one rectified stereo pair, the rig that took it, the pose prior of its left
+camera (world-from-camera, metres; "from robot kinematics", Sec. 5.3.1) and, when known, the
+true pose, labels and depth. Synthetic vine scans also carry a VineGroundTruth: every cane's
+centreline with radii, the cordon, and the pruning weight (Sec. 5.5).
+
+Class ids of the label maps (Sec. 4.1): 0 background, 1 cane, 2 cordon, 3 post, 4 leaf, 5 sign.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from phenoskel.geometry import StereoRig, check_pose
+
+CLASS_NAMES = ("background", "cane", "cordon", "post", "leaf", "sign")
+
+
+@dataclass
+class Frame:
+    """One rectified stereo pair and what is known about it.
+
+    Parameters
+    ----------
+    name : str
+        Frame name, unique within its scan (e.g. ``"side_03"``).
+    left, right : (H, W, 3) uint8 arrays
+        Rectified RGB images.
+    rig : StereoRig
+        Shared rectified intrinsics and baseline (metres).
+    T_world_left : (4, 4) array
+        Pose prior of the left camera (world-from-camera, metres).
+    T_world_left_true : (4, 4) array, optional
+        True pose of the left camera, when known (synthetic scans).
+    class_map : (H, W) uint8, optional
+        Class ids of the left image (0 bg, 1 cane, 2 cordon, 3 post, 4 leaf, 5 sign).
+    instance_map : (H, W) uint16, optional
+        Instance ids of the left image, 0 = none.
+    depth : (H, W) float32, optional
+        True depth z of the left image, metres; NaN where no surface was hit.
+    disparity : (H, W) float32, optional
+        Precomputed left disparity, pixels; NaN or <= 0 where unknown.
+    """
+
+    name: str
+    left: np.ndarray
+    right: np.ndarray
+    rig: StereoRig
+    T_world_left: np.ndarray
+    T_world_left_true: np.ndarray | None = None
+    class_map: np.ndarray | None = None
+    instance_map: np.ndarray | None = None
+    depth: np.ndarray | None = None
+    disparity: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        shape = (self.rig.camera.height, self.rig.camera.width)
+        for label in ("left", "right"):
+            image = getattr(self, label)
+            if image.ndim != 3 or image.shape[:2] != shape or image.shape[2] != 3:
+                raise ValueError(
+                    f"Frame {self.name!r}: {label} image must be {shape + (3,)} to match the rig, got {image.shape}"
+                )
+        for label in ("class_map", "instance_map", "depth", "disparity"):
+            array = getattr(self, label)
+            if array is not None and array.shape != shape:
+                raise ValueError(f"Frame {self.name!r}: {label} must be {shape}, got {array.shape}")
+        self.T_world_left = check_pose(self.T_world_left, name=f"Frame {self.name!r} pose prior")
+        if self.T_world_left_true is not None:
+            self.T_world_left_true = check_pose(self.T_world_left_true, name=f"Frame {self.name!r} true pose")
+
+    @property
+    def T_world_right(self) -> np.ndarray:
+        """Pose prior of the right camera."""
+        return self.rig.right_pose(self.T_world_left)
+
+
+@dataclass
+class Branch:
+    """One woody branch of a vine as a tube: a centreline polyline with radii.
+
+    Parameters
+    ----------
+    centreline : (P, 3) float array
+        Points along the branch centre, base first, metres (world frame).
+    radii : (P,) float array
+        Tube radius at each point, metres.
+    parent : int
+        Index of the parent cane in ``VineGroundTruth.canes``; -1 for a cane growing from a
+        cordon spur (and for cordon pieces).
+    source_vine : int
+        Which vine grew it: 0 the scanned vine, -1 / +1 the neighbour before / after it along
+        the row (their canes grow into the scene, Sec. 5.5.2).
+    """
+
+    centreline: np.ndarray
+    radii: np.ndarray
+    parent: int = -1
+    source_vine: int = 0
+
+    def __post_init__(self) -> None:
+        self.centreline = np.asarray(self.centreline, dtype=np.float64)
+        self.radii = np.asarray(self.radii, dtype=np.float64)
+        if self.centreline.ndim != 2 or self.centreline.shape[1] != 3 or len(self.centreline) < 2:
+            raise ValueError(f"Branch: centreline must be (P, 3) with P >= 2, got {self.centreline.shape}")
+        if self.radii.shape != (len(self.centreline),):
+            raise ValueError(f"Branch: radii must be ({len(self.centreline)},), got {self.radii.shape}")
+
+    @property
+    def length(self) -> float:
+        """Arc length of the centreline, metres."""
+        return float(np.linalg.norm(np.diff(self.centreline, axis=0), axis=1).sum())
+
+    @property
+    def volume(self) -> float:
+        """Volume of the tube as a chain of conical frustums, cubic metres."""
+        h = np.linalg.norm(np.diff(self.centreline, axis=0), axis=1)
+        r1, r2 = self.radii[:-1], self.radii[1:]
+        return float(np.sum(np.pi * h * (r1 * r1 + r1 * r2 + r2 * r2) / 3.0))
+
+
+@dataclass
+class VineGroundTruth:
+    """Exact geometry and phenotype of one synthetic vine scene.
+
+    Parameters
+    ----------
+    canes : list of Branch
+        Every one-year cane in the scene, the neighbours' included (see ``source_vine``).
+    cordon : list of Branch
+        Old wood: this vine's trunk and two cordon arms, and the neighbours' arms in view.
+    pruning_weight : float
+        "Measured" pruning weight of the scanned vine, kg (true weight plus scale noise).
+    pruning_weight_true : float
+        Mass of the scanned vine's one-year canes (``source_vine == 0``), kg.
+    metadata : dict
+        Seed, vigour, wood density and other generation facts.
+    """
+
+    canes: list[Branch] = field(default_factory=list)
+    cordon: list[Branch] = field(default_factory=list)
+    pruning_weight: float = 0.0
+    pruning_weight_true: float = 0.0
+    metadata: dict = field(default_factory=dict)
+
+    def centrelines(self, *, source_vine: int | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Cane centrelines (P, 3) and radii (P,) as two lists, optionally of one source vine."""
+        canes = [c for c in self.canes if source_vine is None or c.source_vine == source_vine]
+        return [c.centreline for c in canes], [c.radii for c in canes]
+
+
+@dataclass
+class Scan:
+    """All frames of one plant, plus its ground truth when known.
+
+    Parameters
+    ----------
+    name : str
+    frames : list of Frame
+    ground_truth : VineGroundTruth, optional
+    metadata : dict
+        Free-form facts about the scan (lighting, seed, source folder).
+    """
+
+    name: str
+    frames: list[Frame]
+    ground_truth: VineGroundTruth | None = None
+    metadata: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def frame(self, name: str) -> Frame:
+        """The frame called ``name``."""
+        for frame in self.frames:
+            if frame.name == name:
+                return frame
+        raise KeyError(f"scan {self.name!r} has no frame {name!r}; frames are {[f.name for f in self.frames]}")

@@ -1,0 +1,1 @@
+"""Procedural scenes with exact ground truth: grapevine rows (vines) and the slider rig (rig)."""
