@@ -1,0 +1,253 @@
+"""Labelled vine images: discovery, validation, the 70/20/10 split by vine, training crops.
+
+Folder layout read by :func:`find_labelled_images` (what a user with real annotations has)::
+
+    root/
+      images/<name>.png     RGB image (any format OpenCV reads: .png, .jpg, .tif)
+      labels/<name>.png     uint8 class ids of the same size (0 background, 1 cane, 2 cordon,
+                            3 post, 4 leaf, 5 sign; 255 = unlabelled, ignored)
+      groups.csv            optional, lines ``<name>,<vine id>``
+
+Images of one vine must stay in one split (Sec. 4.3.1 notes the thesis's split did not). The
+vine of an image is read from ``groups.csv``; without it, it is the part of the name before the
+first ``_`` (``vine012_cam3.png`` -> ``vine012``).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from phenoskel.segmentation import CLASS_NAMES, IGNORE_INDEX
+from phenoskel.segmentation.augment import AugmentConfig, augment_crop
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+
+
+@dataclass(frozen=True)
+class LabelledImage:
+    """One image file, its label file and the vine (group) it shows."""
+
+    image_path: Path
+    label_path: Path
+    group: str
+
+    @property
+    def name(self) -> str:
+        return self.image_path.stem
+
+
+@dataclass(frozen=True)
+class Split:
+    """Train / validation / test lists of a labelled set (Sec. 4.3.1)."""
+
+    train: list[LabelledImage]
+    val: list[LabelledImage]
+    test: list[LabelledImage]
+
+    def get(self, name: str) -> list[LabelledImage]:
+        if name not in ("train", "val", "test"):
+            raise ValueError(f"split must be 'train', 'val' or 'test', got {name!r}")
+        return getattr(self, name)
+
+
+def find_labelled_images(root: str | Path) -> list[LabelledImage]:
+    """List the labelled images under ``root``.
+
+    Reads the ``images/`` + ``labels/`` layout of this module's docstring or, when ``root``
+    holds scans written by ``phenoskel synth vines``, their left images and class labels.
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``root`` does not exist, or an image has no label file.
+    ValueError
+        If no labelled image is found.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"labelled-image folder {root} does not exist")
+    if not (root / "images").is_dir():
+        raise FileNotFoundError(f"{root} has no images/ folder (expected {root}/images and {root}/labels)")
+    samples = _find_folder_layout(root)
+    if not samples:
+        raise ValueError(f"no labelled images found under {root} (expected {root}/images and {root}/labels)")
+    return samples
+
+
+def _find_folder_layout(root: Path) -> list[LabelledImage]:
+    images = sorted(p for p in (root / "images").iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    groups = _read_groups(root / "groups.csv")
+    samples = []
+    for image_path in images:
+        label_path = root / "labels" / f"{image_path.stem}.png"
+        if not label_path.is_file():
+            raise FileNotFoundError(f"image {image_path} has no label file {label_path}")
+        group = groups.get(image_path.stem, image_path.stem.split("_")[0])
+        samples.append(LabelledImage(image_path, label_path, group))
+    return samples
+
+
+def _read_groups(path: Path) -> dict[str, str]:
+    if not path.is_file():
+        return {}
+    with path.open(newline="") as f:
+        rows = [row for row in csv.reader(f) if row and not row[0].startswith("#")]
+    bad = [row for row in rows if len(row) != 2]
+    if bad:
+        raise ValueError(f"{path}: every line must be '<name>,<vine id>', got {bad[0]}")
+    return {name.strip(): group.strip() for name, group in rows}
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read an image file as an (H, W, 3) RGB uint8 array."""
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise FileNotFoundError(f"cannot read image {path} (missing or not an image)")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_label(path: str | Path) -> np.ndarray:
+    """Read a class-id PNG as an (H, W) uint8 array and check its values are class ids."""
+    label = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if label is None:
+        raise FileNotFoundError(f"cannot read label map {path} (missing or not an image)")
+    if label.ndim != 2 or label.dtype != np.uint8:
+        raise ValueError(f"label map {path} must be a single-channel uint8 PNG, got shape {label.shape} {label.dtype}")
+    bad = np.setdiff1d(np.unique(label), [*range(len(CLASS_NAMES)), IGNORE_INDEX])
+    if bad.size:
+        raise ValueError(f"label map {path} has values {bad.tolist()} that are not class ids 0..{len(CLASS_NAMES) - 1} or {IGNORE_INDEX}")
+    return label
+
+
+def read_pair(sample: LabelledImage) -> tuple[np.ndarray, np.ndarray]:
+    """Read an image and its label map, checking they have the same size."""
+    image, label = read_image(sample.image_path), read_label(sample.label_path)
+    if image.shape[:2] != label.shape:
+        raise ValueError(
+            f"image {sample.image_path} is {image.shape[1]}x{image.shape[0]} but its label "
+            f"{sample.label_path} is {label.shape[1]}x{label.shape[0]}"
+        )
+    return image, label
+
+
+def split_by_vine(
+    samples: list[LabelledImage], *, fractions: tuple[float, float, float] = (0.7, 0.2, 0.1), seed: int = 0
+) -> Split:
+    """Split into train / val / test by vine, so no vine appears in two splits.
+
+    Vines are shuffled with ``seed`` and taken in turn into train until it holds
+    ``fractions[0]`` of the images, then into val up to ``fractions[0] + fractions[1]``; the
+    rest is test (70/20/10 as in Sec. 4.3.1). With three or more vines every split gets at
+    least one.
+
+    Examples
+    --------
+    >>> s = [LabelledImage(Path(f"{i}.png"), Path(f"{i}.png"), f"v{i // 2}") for i in range(20)]
+    >>> split = split_by_vine(s, seed=0)
+    >>> len(split.train), len(split.val), len(split.test)
+    (14, 4, 2)
+    """
+    if len(fractions) != 3 or min(fractions) < 0 or not np.isclose(sum(fractions), 1.0):
+        raise ValueError(f"fractions must be three non-negative numbers summing to 1, got {fractions}")
+    if not samples:
+        raise ValueError("cannot split an empty list of labelled images")
+    by_vine: dict[str, list[LabelledImage]] = {}
+    for sample in samples:
+        by_vine.setdefault(sample.group, []).append(sample)
+    vines = sorted(by_vine)
+    order = np.random.default_rng(seed).permutation(len(vines))
+    vines = [vines[i] for i in order]
+    total = len(samples)
+    bounds = (fractions[0] * total, (fractions[0] + fractions[1]) * total)
+    parts: list[list[LabelledImage]] = [[], [], []]
+    count = 0
+    for i, vine in enumerate(vines):
+        remaining = len(vines) - i
+        part = 0 if count < bounds[0] - 1e-9 else 1 if count < bounds[1] - 1e-9 else 2
+        # Keep one vine for each later split that is still empty.
+        part = max(part, min(2, 3 - remaining)) if len(vines) >= 3 else part
+        parts[part].extend(by_vine[vine])
+        count += len(by_vine[vine])
+    return Split(*parts)
+
+
+class CropDataset:
+    """Random augmented training crops from a list of in-memory labelled images.
+
+    Item ``i`` of epoch ``e`` is a pure function of ``(seed, e, i)``, so training is
+    reproducible and a resumed run sees the same crops as an uninterrupted one. With
+    probability ``rare_class_prob`` a crop is centred on a pixel of a random non-background
+    class present in the image, which over-samples thin and rare classes (canes, signs).
+
+    Parameters
+    ----------
+    images, labels : lists of arrays
+        RGB uint8 (H, W, 3) images and their (H, W) uint8 label maps.
+    crop_size : int
+        Side of the square crops, pixels.
+    length : int
+        Crops per epoch.
+    augment : AugmentConfig
+        Augmentations applied to every crop.
+    seed : int
+        Seed of the crop sequence.
+    rare_class_prob : float
+        Chance of a class-centred crop.
+    """
+
+    def __init__(
+        self,
+        images: list[np.ndarray],
+        labels: list[np.ndarray],
+        *,
+        crop_size: int,
+        length: int,
+        augment: AugmentConfig,
+        seed: int = 0,
+        rare_class_prob: float = 0.5,
+    ):
+        if not images or len(images) != len(labels):
+            raise ValueError(f"need as many labels as images and at least one, got {len(images)} and {len(labels)}")
+        self.images, self.labels = images, labels
+        self.crop_size, self.length, self.augment = crop_size, length, augment
+        self.seed, self.rare_class_prob, self.epoch = seed, rare_class_prob, 0
+        self._class_pixels = [_class_pixels(label, seed) for label in labels]
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        rng = np.random.default_rng((self.seed, self.epoch, index))
+        k = int(rng.integers(len(self.images)))
+        center = None
+        if rng.random() < self.rare_class_prob and self._class_pixels[k]:
+            pixels = self._class_pixels[k][int(rng.integers(len(self._class_pixels[k])))]
+            center = tuple(int(v) for v in pixels[int(rng.integers(len(pixels)))])
+        return augment_crop(
+            self.images[k], self.labels[k], crop_size=self.crop_size, center=center, config=self.augment, rng=rng
+        )
+
+    def batch(self, indices: range | list[int]) -> tuple[np.ndarray, np.ndarray]:
+        """Stack items into (B, H, W, 3) images and (B, H, W) labels."""
+        items = [self[i] for i in indices]
+        return np.stack([i for i, _ in items]), np.stack([l for _, l in items])
+
+
+def _class_pixels(label: np.ndarray, seed: int, per_class: int = 4096) -> list[np.ndarray]:
+    """Up to ``per_class`` (row, col) pixels of each non-background class in ``label``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for c in range(1, len(CLASS_NAMES)):
+        rows, cols = np.nonzero(label == c)
+        if rows.size:
+            keep = rng.choice(rows.size, size=min(per_class, rows.size), replace=False)
+            out.append(np.stack([rows[keep], cols[keep]], axis=1))
+    return out

@@ -1,0 +1,323 @@
+"""From-scratch training of the segmentation networks (Sec. 4.3), checkpoints and resume.
+
+``train`` splits the labelled set 70/20/10 by vine, trains on random augmented crops with a
+class-weighted cross-entropy plus Dice loss (thin canes and rare signs would otherwise be
+swamped by background), validates macro-F1 on the full validation images after every epoch
+and keeps the best model. Everything random derives from ``TrainConfig.seed``, so a run is
+reproducible, and a run that was interrupted continues from its last finished epoch.
+
+Files written to the output folder:
+
+- ``model.pt`` + ``model.json``: best-validation weights (a plain ``state_dict``) and the
+  model/config/metrics needed to rebuild it (:func:`load_checkpoint`).
+- ``resume.pt``: weights, optimizer state and history after the last finished epoch.
+- ``history.json``: loss and validation macro-F1 per epoch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from phenoskel.segmentation import CLASS_NAMES, IGNORE_INDEX
+from phenoskel.segmentation.augment import AugmentConfig
+from phenoskel.segmentation.data import CropDataset, LabelledImage, read_pair, split_by_vine
+from phenoskel.segmentation.infer import predict_image, to_tensor
+from phenoskel.segmentation.metrics import segmentation_scores, write_json
+from phenoskel.segmentation.models import build_model
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings; the defaults train a narrow UNet on 2 CPU cores in under 30 minutes.
+
+    The thesis trained for 125 epochs on a GTX 1080 Ti with MMSeg's full-width models
+    (Sec. 4.3.1); :func:`gpu_config` is that larger setting.
+    """
+
+    model: str = "unet"  # Sec. 4.3.1: the best of the four architectures
+    width: int = 8  # channels of the first level; narrow so it trains on a CPU (~2 MB)
+    num_classes: int = len(CLASS_NAMES)  # Sec. 4.1: background, cane, cordon, post, leaf, sign
+    epochs: int = 40  # thesis: 125 (Sec. 4.3.1), here fewer, shorter epochs for the CPU budget
+    crops_per_epoch: int = 256
+    batch_size: int = 8
+    crop_size: int = 128  # pixels
+    learning_rate: float = 2e-3  # AdamW, decayed by the poly(0.9) rule of MMSeg
+    weight_decay: float = 1e-4
+    dice_weight: float = 1.0  # loss = weighted CE + dice_weight * Dice; 0 disables Dice
+    class_weighting: str = "sqrt_inverse"  # "sqrt_inverse" frequency or "none"
+    rare_class_prob: float = 0.5  # chance a crop is centred on a non-background pixel
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  # Sec. 4.3.2: geometric only
+    split_fractions: tuple[float, float, float] = (0.7, 0.2, 0.1)  # train/val/test, Sec. 4.3.1
+    split_seed: int = 0
+    seed: int = 0
+    val_tile: int = 256  # tile side for validation inference, pixels
+    val_overlap: int = 64
+    device: str = "auto"  # "auto" = CUDA when present, else CPU
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "TrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown training options {sorted(unknown)}")
+        data = dict(data)
+        if "augment" in data and isinstance(data["augment"], dict):
+            augment = dict(data["augment"])
+            augment["resize_range"] = tuple(augment.get("resize_range", AugmentConfig.resize_range))
+            data["augment"] = AugmentConfig(**augment)
+        if "split_fractions" in data:
+            data["split_fractions"] = tuple(data["split_fractions"])
+        return cls(**data)
+
+    def model_kwargs(self) -> dict:
+        return {"width": self.width}
+
+
+def gpu_config() -> TrainConfig:
+    """The larger setting meant for one GPU: the thesis's 125 epochs, a wider UNet, big crops."""
+    return TrainConfig(width=32, epochs=125, crops_per_epoch=1024, batch_size=16, crop_size=384, learning_rate=1e-3, val_tile=512, val_overlap=128)
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a training run produced."""
+
+    checkpoint: Path  # best-validation model.pt
+    best_val_macro_f1: float
+    best_epoch: int
+    history: list[dict]
+    seconds: float
+
+
+def train(
+    samples: list[LabelledImage],
+    out_dir: str | Path,
+    *,
+    config: TrainConfig = TrainConfig(),
+    resume: bool = True,
+    progress: bool = True,
+) -> TrainResult:
+    """Train a segmentation network on labelled images.
+
+    Parameters
+    ----------
+    samples : list of LabelledImage
+        The whole labelled set; it is split by vine with ``config.split_fractions``.
+    out_dir : path
+        Folder for ``model.pt``/``model.json``, ``resume.pt`` and ``history.json``.
+    config : TrainConfig
+        Model, schedule, loss and augmentation settings.
+    resume : bool
+        Continue from ``out_dir/resume.pt`` when it exists (it must have the same config).
+    progress : bool
+        Show a progress bar with the loss and the validation macro-F1.
+
+    Returns
+    -------
+    TrainResult
+    """
+    start_time = time.time()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    split = split_by_vine(samples, fractions=config.split_fractions, seed=config.split_seed)
+    if not split.train or not split.val:
+        raise ValueError(f"need labelled images of at least 2 vines for train and val, got {len(samples)} images")
+    device = resolve_device(config.device)
+    train_pairs = [read_pair(s) for s in split.train]
+    val_pairs = [read_pair(s) for s in split.val]
+    dataset = CropDataset(
+        [i for i, _ in train_pairs],
+        [l for _, l in train_pairs],
+        crop_size=config.crop_size,
+        length=config.crops_per_epoch,
+        augment=config.augment,
+        seed=config.seed,
+        rare_class_prob=config.rare_class_prob,
+    )
+    class_weights = _class_weights([l for _, l in train_pairs], config).to(device)
+
+    torch.manual_seed(config.seed)
+    model = build_model(config.model, config.num_classes, **config.model_kwargs()).to(device)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    first_epoch, history, best = 0, [], {"macro_f1": -1.0, "epoch": -1}
+    state_path = out_dir / "resume.pt"
+    if resume and state_path.is_file():
+        first_epoch, history, best = _load_resume_state(state_path, model, optimizer, config, device)
+
+    steps_per_epoch = math.ceil(config.crops_per_epoch / config.batch_size)
+    total_steps = steps_per_epoch * config.epochs
+    bar = _progress(total_steps, first_epoch * steps_per_epoch, enabled=progress)
+    for epoch in range(first_epoch, config.epochs):
+        torch.manual_seed(config.seed * 100_003 + epoch)
+        dataset.set_epoch(epoch)
+        model.train()
+        losses = []
+        for step in range(steps_per_epoch):
+            global_step = epoch * steps_per_epoch + step
+            for group in optimizer.param_groups:
+                group["lr"] = config.learning_rate * (1 - global_step / total_steps) ** 0.9
+            indices = range(step * config.batch_size, min((step + 1) * config.batch_size, len(dataset)))
+            images, labels = dataset.batch(indices)
+            logits = model(to_tensor(images).to(device))
+            loss = segmentation_loss(
+                logits, torch.from_numpy(labels).long().to(device), class_weights=class_weights, dice_weight=config.dice_weight
+            )
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+            bar.update(1)
+            bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{best['macro_f1']:.3f}")
+        val = _validate(model, val_pairs, config)
+        history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": val.macro_f1, "val_f1": val.f1})
+        if val.macro_f1 > best["macro_f1"]:
+            best = {"macro_f1": val.macro_f1, "epoch": epoch + 1}
+            save_checkpoint(
+                model,
+                out_dir / "model.pt",
+                config=config,
+                metrics={"val_macro_f1": val.macro_f1, "val_f1": val.f1, "epoch": epoch + 1},
+            )
+        bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{val.macro_f1:.3f}")
+        _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best)
+        write_json({"config": config.to_dict(), "history": history, "best": best}, out_dir / "history.json")
+    bar.close()
+    return TrainResult(out_dir / "model.pt", best["macro_f1"], best["epoch"], history, time.time() - start_time)
+
+
+def segmentation_loss(
+    logits: torch.Tensor, labels: torch.Tensor, *, class_weights: torch.Tensor | None = None, dice_weight: float = 1.0
+) -> torch.Tensor:
+    """Class-weighted cross-entropy plus ``dice_weight`` times the soft Dice loss.
+
+    Pixels labelled ``IGNORE_INDEX`` count in neither term. Dice is averaged over the classes
+    present in the batch's labels, so a rare class weighs as much as background.
+    """
+    loss = F.cross_entropy(logits, labels, weight=class_weights, ignore_index=IGNORE_INDEX)
+    if dice_weight == 0:
+        return loss
+    valid = (labels != IGNORE_INDEX).unsqueeze(1)
+    probabilities = torch.softmax(logits, dim=1) * valid
+    one_hot = F.one_hot(labels.clamp(max=logits.shape[1] - 1), logits.shape[1]).permute(0, 3, 1, 2) * valid
+    intersection = (probabilities * one_hot).sum(dim=(0, 2, 3))
+    sizes = probabilities.sum(dim=(0, 2, 3)) + one_hot.sum(dim=(0, 2, 3))
+    present = one_hot.sum(dim=(0, 2, 3)) > 0
+    if not present.any():
+        return loss
+    dice = (2 * intersection + 1.0) / (sizes + 1.0)
+    return loss + dice_weight * (1 - dice[present]).mean()
+
+
+def _class_weights(labels: list[np.ndarray], config: TrainConfig) -> torch.Tensor | None:
+    """Weights ~ 1/sqrt(pixel frequency), scaled so the average pixel weighs 1."""
+    if config.class_weighting == "none":
+        return None
+    if config.class_weighting != "sqrt_inverse":
+        raise ValueError(f"class_weighting must be 'sqrt_inverse' or 'none', got {config.class_weighting!r}")
+    counts = sum(np.bincount(l[l != IGNORE_INDEX].ravel(), minlength=config.num_classes)[: config.num_classes] for l in labels)
+    frequency = counts / max(counts.sum(), 1)
+    weights = np.where(frequency > 0, 1 / np.sqrt(np.maximum(frequency, 1e-12)), 0.0)
+    weights /= max((weights * frequency).sum(), 1e-12)
+    return torch.tensor(weights, dtype=torch.float32)
+
+
+def _validate(model, val_pairs, config: TrainConfig):
+    predictions = [predict_image(model, image, tile=config.val_tile, overlap=config.val_overlap).labels for image, _ in val_pairs]
+    return segmentation_scores([label for _, label in val_pairs], predictions)
+
+
+def resolve_device(name: str) -> torch.device:
+    """'auto' -> CUDA when available, else CPU; otherwise the named torch device."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} asked for but CUDA is not available")
+    return torch.device(name)
+
+
+def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainConfig, metrics: dict | None = None) -> Path:
+    """Write ``path`` (a plain ``state_dict``) and ``path`` with suffix ``.json`` atomically.
+
+    The JSON holds everything :func:`load_checkpoint` needs to rebuild the network, so the
+    weights file can be loaded with ``torch.load(weights_only=True)``.
+    """
+    path = Path(path)
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+    meta = {
+        "model": config.model,
+        "num_classes": config.num_classes,
+        "model_kwargs": config.model_kwargs(),
+        "class_names": list(CLASS_NAMES[: config.num_classes]),
+        "train_config": config.to_dict(),
+        "metrics": metrics or {},
+    }
+    write_json(meta, path.with_suffix(".json"))
+    return path
+
+
+def load_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
+    """Rebuild a network from ``path`` (.pt state_dict) and its ``.json``; returns (model, meta).
+
+    The model is in eval mode on ``device``.
+    """
+    path = Path(path)
+    meta_path = path.with_suffix(".json")
+    for p in (path, meta_path):
+        if not p.is_file():
+            raise FileNotFoundError(f"checkpoint file {p} does not exist")
+    meta = json.loads(meta_path.read_text())
+    for key in ("model", "num_classes", "model_kwargs"):
+        if key not in meta:
+            raise ValueError(f"checkpoint metadata {meta_path} lacks {key!r}")
+    model = build_model(meta["model"], meta["num_classes"], **meta["model_kwargs"])
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ValueError(f"weights {path} do not match the model described in {meta_path}: {exc}") from None
+    return model.to(resolve_device(device)).eval(), meta
+
+
+def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch: int, history: list, best: dict) -> None:
+    state = {
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "epoch": epoch,
+        "config": json.dumps(config.to_dict()),
+        "history": json.dumps(history),
+        "best": json.dumps(best),
+    }
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def _load_resume_state(path: Path, model, optimizer, config: TrainConfig, device) -> tuple[int, list, dict]:
+    state = torch.load(path, map_location=device, weights_only=True)
+    if json.loads(state["config"]) != json.loads(json.dumps(config.to_dict())):
+        raise ValueError(f"{path} was written with a different training config; use another output folder or resume=False")
+    model.load_state_dict(state["model"])
+    optimizer.load_state_dict(state["optimizer"])
+    return int(state["epoch"]), json.loads(state["history"]), json.loads(state["best"])
+
+
+def _progress(total: int, done: int, *, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=done, desc="training", unit="step", disable=not enabled, dynamic_ncols=True)

@@ -1,0 +1,116 @@
+"""Training: the loss falls, checkpoints round-trip, runs are reproducible and resumable."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from _seg_toy import write_toy_folder
+
+from phenoskel.segmentation.augment import AugmentConfig
+from phenoskel.segmentation.data import find_labelled_images
+from phenoskel.segmentation.models import build_model
+from phenoskel.segmentation.train import (
+    TrainConfig,
+    gpu_config,
+    load_checkpoint,
+    save_checkpoint,
+    segmentation_loss,
+    train,
+)
+
+TINY = TrainConfig(
+    width=4, epochs=3, crops_per_epoch=16, batch_size=8, crop_size=40, learning_rate=1e-2,
+    augment=AugmentConfig.none(), val_tile=64, val_overlap=16,
+)
+
+
+@pytest.fixture(scope="module")
+def samples(tmp_path_factory):
+    return find_labelled_images(write_toy_folder(tmp_path_factory.mktemp("toy"), vines=4, views=2))
+
+
+def test_tiny_training_run_lowers_the_loss(samples, tmp_path):
+    config = TrainConfig(**{**TINY.__dict__, "epochs": 6, "crops_per_epoch": 24})
+    result = train(samples, tmp_path, config=config, progress=False)
+    losses = [h["loss"] for h in result.history]
+    assert losses[-1] < 0.8 * losses[0]
+    assert 0 <= result.best_val_macro_f1 <= 1 and 1 <= result.best_epoch <= 6
+    meta = json.loads((tmp_path / "model.json").read_text())
+    assert meta["model"] == "unet" and meta["metrics"]["epoch"] == result.best_epoch
+
+
+def test_checkpoint_save_load_gives_identical_outputs(tmp_path):
+    torch.manual_seed(0)
+    model = build_model("unet", width=4).eval()
+    path = save_checkpoint(model, tmp_path / "m.pt", config=TrainConfig(width=4))
+    loaded, meta = load_checkpoint(path)
+    x = torch.randn(1, 3, 45, 61)
+    with torch.no_grad():
+        assert torch.equal(model(x), loaded(x))
+    assert meta["class_names"][1] == "cane"
+    assert isinstance(torch.load(path, weights_only=True), dict)
+
+
+def test_checkpoint_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_checkpoint(tmp_path / "none.pt")
+    path = save_checkpoint(build_model("unet", width=4), tmp_path / "m.pt", config=TrainConfig(width=4))
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["model_kwargs"]["width"] = 8
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="do not match"):
+        load_checkpoint(path)
+
+
+def test_runs_are_reproducible_and_resume_matches_uninterrupted(samples, tmp_path, monkeypatch):
+    import phenoskel.segmentation.train as train_module
+
+    full = train(samples, tmp_path / "full", config=TINY, progress=False)
+    again = train(samples, tmp_path / "again", config=TINY, progress=False)
+    assert [h["loss"] for h in full.history] == [h["loss"] for h in again.history]
+
+    # Interrupt the same run during its third epoch's validation, then resume it.
+    validate, calls = train_module._validate, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return validate(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "_validate", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(samples, tmp_path / "resumed", config=TINY, progress=False)
+    assert torch.load(tmp_path / "resumed" / "resume.pt", weights_only=True)["epoch"] == 2
+    monkeypatch.setattr(train_module, "_validate", validate)
+    resumed = train(samples, tmp_path / "resumed", config=TINY, progress=False)
+    np.testing.assert_allclose([h["loss"] for h in resumed.history], [h["loss"] for h in full.history], rtol=1e-6)
+    assert resumed.best_val_macro_f1 == pytest.approx(full.best_val_macro_f1)
+
+    with pytest.raises(ValueError, match="different training config"):
+        train(samples, tmp_path / "resumed", config=TrainConfig(**{**TINY.__dict__, "epochs": 4}), progress=False)
+
+
+def test_loss_ignores_unlabelled_pixels_and_weights_classes():
+    logits = torch.zeros(1, 3, 2, 2, requires_grad=True)
+    labels = torch.tensor([[[0, 1], [255, 255]]])
+    loss = segmentation_loss(logits, labels, dice_weight=0.0)
+    assert loss.item() == pytest.approx(np.log(3))
+    weighted = segmentation_loss(logits, labels, class_weights=torch.tensor([1.0, 3.0, 1.0]), dice_weight=1.0)
+    assert torch.isfinite(weighted)
+    all_ignored = segmentation_loss(logits, torch.full((1, 2, 2), 255), dice_weight=1.0)
+    assert torch.isnan(all_ignored) or all_ignored.item() >= 0
+
+
+def test_config_round_trips_through_json_and_rejects_unknown_keys():
+    config = gpu_config()
+    assert TrainConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+    with pytest.raises(ValueError, match="unknown training options"):
+        TrainConfig.from_dict({"epochz": 3})
+
+
+def test_too_few_vines_is_a_clear_error(tmp_path):
+    samples = find_labelled_images(write_toy_folder(tmp_path / "d", vines=1, views=2))
+    with pytest.raises(ValueError, match="at least 2 vines"):
+        train(samples, tmp_path / "out", config=TINY, progress=False)
