@@ -1,7 +1,168 @@
-"""``phenoskel seg ...`` commands."""
+"""``phenoskel seg ...`` commands: train, evaluate and run the cane segmentation (Ch. 4)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Optional
+
 import typer
 
-app = typer.Typer(help="seg commands.", no_args_is_help=True)
+from phenoskel.cli._common import user_errors
+
+app = typer.Typer(
+    help="Cane segmentation (thesis Ch. 4): train a network on labelled images, evaluate its "
+    "per-class F1, segment folders of images.",
+    no_args_is_help=True,
+)
+
+_DATA_HELP = (
+    "Labelled-image folder: DATA/images/<name>.png (RGB) + DATA/labels/<name>.png (uint8 class "
+    "ids 0 background, 1 cane, 2 cordon, 3 post, 4 leaf, 5 sign; 255 ignored), optional "
+    "DATA/groups.csv '<name>,<vine>' (else the vine is the name before the first '_'). A folder "
+    "of scans written by 'phenoskel synth vines' works too."
+)
+_CHECKPOINT_HELP = "Model weights (.pt) with a .json beside it; default: the UNet shipped with phenoskel."
+
+
+@app.command("train")
+def train_command(
+    data: Path = typer.Argument(..., help=_DATA_HELP),
+    out: Path = typer.Option(Path("runs/seg"), "--out", "-o", help="Output folder: model.pt/.json (best validation macro-F1), resume.pt, history.json."),
+    preset: str = typer.Option("cpu", help="Starting settings: 'cpu' (narrow UNet, < 30 min on 2 cores) or 'gpu' (wide UNet, 125 epochs, Sec. 4.3.1)."),
+    config: Optional[Path] = typer.Option(None, help="JSON training config (a model.json's 'train_config' or a plain dict); replaces --preset."),
+    model: Optional[str] = typer.Option(None, help="Architecture: unet, fcn, bisenet or segformer (Sec. 4.3.1)."),
+    width: Optional[int] = typer.Option(None, help="Channels of the network's first level."),
+    epochs: Optional[int] = typer.Option(None, help="Training epochs."),
+    crops_per_epoch: Optional[int] = typer.Option(None, help="Random training crops per epoch."),
+    batch_size: Optional[int] = typer.Option(None, help="Crops per optimisation step."),
+    crop_size: Optional[int] = typer.Option(None, help="Side of the square training crops, pixels."),
+    lr: Optional[float] = typer.Option(None, help="Initial AdamW learning rate (poly decay)."),
+    seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
+    split_seed: Optional[int] = typer.Option(None, help="Seed of the 70/20/10 train/val/test split by vine."),
+    dice_weight: Optional[float] = typer.Option(None, help="Weight of the Dice term next to weighted cross-entropy; 0 = CE only."),
+    class_weighting: Optional[str] = typer.Option(None, help="Cross-entropy class weights: 'sqrt_inverse' (1/sqrt(frequency)) or 'none'."),
+    rotation: Optional[bool] = typer.Option(None, "--rotation/--no-rotation", help="Random rotation augmentation (Sec. 4.3.2)."),
+    resize: Optional[bool] = typer.Option(None, "--resize/--no-resize", help="Random resize augmentation, scale 0.5-2 (Sec. 4.3.2)."),
+    cutout: Optional[bool] = typer.Option(None, "--cutout/--no-cutout", help="Random cutout augmentation (Sec. 4.3.2)."),
+    photometric: Optional[bool] = typer.Option(None, "--photometric/--no-photometric", help="Brightness/contrast/saturation/hue jitter (off by default: it hurt in Sec. 4.3.2)."),
+    device: Optional[str] = typer.Option(None, help="'auto' (CUDA when present, else CPU), 'cpu' or 'cuda'."),
+    resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue an interrupted run found in --out."),
+) -> None:
+    """Train a segmentation network from scratch; prints the validation and test scores."""
+    with user_errors():
+        import dataclasses
+        import json
+
+        from phenoskel.segmentation.data import find_labelled_images
+        from phenoskel.segmentation.train import TrainConfig, gpu_config, train
+
+        if config is not None:
+            data_dict = json.loads(config.read_text())
+            base = TrainConfig.from_dict(data_dict.get("train_config", data_dict))
+        elif preset in ("cpu", "gpu"):
+            base = TrainConfig() if preset == "cpu" else gpu_config()
+        else:
+            raise ValueError(f"--preset must be 'cpu' or 'gpu', got {preset!r}")
+        overrides = {
+            "model": model, "width": width, "epochs": epochs, "crops_per_epoch": crops_per_epoch,
+            "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr, "seed": seed,
+            "split_seed": split_seed, "dice_weight": dice_weight, "class_weighting": class_weighting,
+            "device": device,
+        }  # fmt: skip
+        augment = {"rotation": rotation, "resize": resize, "cutout": cutout, "photometric": photometric}
+        cfg = dataclasses.replace(
+            base,
+            **{k: v for k, v in overrides.items() if v is not None},
+            augment=dataclasses.replace(base.augment, **{k: v for k, v in augment.items() if v is not None}),
+        )
+        samples = find_labelled_images(data)
+        result = train(samples, out, config=cfg, resume=resume)
+        typer.echo(f"best validation macro-F1 {result.best_val_macro_f1:.3f} at epoch {result.best_epoch} ({result.seconds / 60:.1f} min)")
+        typer.echo(f"checkpoint: {result.checkpoint} (+ .json)")
+        _evaluate_and_report(result.checkpoint, samples, split="test", split_seed=cfg.split_seed, out=out, tile=cfg.val_tile, overlap=cfg.val_overlap, dilation=True)
+
+
+@app.command("eval")
+def eval_command(
+    data: Path = typer.Argument(..., help=_DATA_HELP),
+    checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
+    split: str = typer.Option("test", help="Which images to score: 'test', 'val', 'train' (the 70/20/10 split by vine) or 'all'."),
+    split_seed: Optional[int] = typer.Option(None, help="Seed of the split; default: the one the checkpoint was trained with."),
+    out: Path = typer.Option(Path("runs/seg_eval"), "--out", "-o", help="Folder for scores_<split>.json, the confusion-matrix PNG and the dilation sweep."),
+    tile: int = typer.Option(256, help="Inference tile side, pixels."),
+    overlap: int = typer.Option(64, help="Overlap of neighbouring tiles, pixels."),
+    dilation: bool = typer.Option(True, "--dilation/--no-dilation", help="Also sweep dilation for precision, k = 1..6 px (Sec. 4.4, Fig. 4.8)."),
+) -> None:
+    """Per-class precision, recall and F1, macro-F1 (Table 4.1 layout) and the confusion matrix."""
+    with user_errors():
+        from phenoskel.segmentation.data import find_labelled_images
+
+        _evaluate_and_report(_checkpoint(checkpoint), find_labelled_images(data), split=split, split_seed=split_seed, out=out, tile=tile, overlap=overlap, dilation=dilation)
+
+
+@app.command("predict")
+def predict_command(
+    images: Path = typer.Argument(..., help="Folder of images to segment (or a folder with an images/ subfolder)."),
+    out: Path = typer.Option(Path("runs/seg_predict"), "--out", "-o", help="Output folder: <name>.png class ids, <name>_color.png, optional <name>_prob.npy and <name>_cane.png."),
+    checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
+    tile: int = typer.Option(256, help="Inference tile side, pixels; the image is covered by overlapping tiles."),
+    overlap: int = typer.Option(64, help="Overlap of neighbouring tiles, pixels."),
+    probabilities: bool = typer.Option(False, "--probabilities", help="Also write the class probabilities, float16 (6, H, W) .npy."),
+    dilate: Optional[int] = typer.Option(None, help="Also write <name>_cane.png, the cane mask after dilation for precision by this many px (Sec. 4.4; 3 in the thesis)."),
+    device: str = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
+) -> None:
+    """Segment every image of a folder at full resolution by overlapping tiles."""
+    with user_errors():
+        import cv2
+        import numpy as np
+
+        from phenoskel.segmentation import CANE
+        from phenoskel.segmentation.dilation import dilate_for_precision
+        from phenoskel.segmentation.infer import find_images, predict_folder
+        from phenoskel.segmentation.train import load_checkpoint
+
+        model, _ = load_checkpoint(_checkpoint(checkpoint), device=device)
+        written = predict_folder(model, find_images(images), out, tile=tile, overlap=overlap, save_probabilities=probabilities)
+        if dilate is not None:
+            for path in written:
+                labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+                cane = dilate_for_precision(labels == CANE, k=dilate)
+                cv2.imwrite(str(path.with_name(f"{path.stem}_cane.png")), cane.astype(np.uint8) * 255)
+        typer.echo(f"wrote {len(written)} label maps to {out}")
+
+
+def _checkpoint(path: Path | None) -> Path:
+    from phenoskel.segmentation import DEFAULT_CHECKPOINT
+
+    return DEFAULT_CHECKPOINT if path is None else path
+
+
+def _evaluate_and_report(checkpoint, samples, *, split, split_seed, out, tile, overlap, dilation) -> None:
+    from phenoskel.segmentation.data import split_by_vine
+    from phenoskel.segmentation.dilation import dilation_sweep, plot_dilation_sweep, rows_to_dicts
+    from phenoskel.segmentation.infer import predict_labelled
+    from phenoskel.segmentation.metrics import segmentation_scores, write_json, write_scores
+    from phenoskel.segmentation.train import load_checkpoint
+
+    model, meta = load_checkpoint(checkpoint)
+    if split == "all":
+        chosen = samples
+    else:
+        train_config = meta.get("train_config", {})
+        seed = split_seed if split_seed is not None else train_config.get("split_seed", 0)
+        fractions = tuple(train_config.get("split_fractions", (0.7, 0.2, 0.1)))
+        chosen = split_by_vine(samples, fractions=fractions, seed=seed).get(split)
+    if not chosen:
+        raise ValueError(f"the {split} split is empty; use more vines or --split all")
+    truths, predictions = predict_labelled(model, chosen, tile=tile, overlap=overlap)
+    scores = segmentation_scores(truths, predictions)
+    json_path, png_path = write_scores(scores, out, stem=f"scores_{split}")
+    typer.echo(f"{split} set, {len(chosen)} images:\n{scores.table()}")
+    typer.echo(f"wrote {json_path} and {png_path}")
+    if dilation:
+        rows = dilation_sweep(truths, predictions)
+        write_json({"split": split, "rows": rows_to_dicts(rows)}, Path(out) / f"dilation_{split}.json")
+        plot_dilation_sweep(rows, Path(out) / f"dilation_{split}.png")
+        typer.echo("dilation for precision (cane precision, kept fraction):")
+        for row in rows:
+            typer.echo(f"  {('%d px' % row.k) if row.k is not None else 'original':>8}  {row.precision_mean:.3f} +- {row.precision_std:.3f}  {row.kept_fraction:.3f}")

@@ -13,6 +13,11 @@ One flat module per step, in the order of the chapter:
 Class ids of every label map: 0 background, 1 cane, 2 cordon, 3 post, 4 leaf, 5 sign.
 """
 
+from pathlib import Path
+
 CLASS_NAMES: tuple[str, ...] = ("background", "cane", "cordon", "post", "leaf", "sign")
 CANE: int = 1
 IGNORE_INDEX: int = 255  # label value that is excluded from losses and metrics
+
+# The small UNet shipped with the package (trained on generated vines, docs/segmentation.md).
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "data" / "unet_vine.pt"
