@@ -81,10 +81,14 @@ class Mesh:
 @dataclass
 class Scene:
     """A list of meshes. ``ground_height`` (metres, world z) adds an infinite ground plane
-    of class 0 when not None, which the flash lights only where it is near the camera."""
+    of class 0 when not None, which the flash lights only where it is near the camera;
+    ``ground_appearance`` is its look (a solid texture: ``"checker"`` falls back to 3D)."""
 
     meshes: list[Mesh] = field(default_factory=list)
     ground_height: float | None = None
+    ground_appearance: Appearance = field(
+        default_factory=lambda: Appearance(albedo=(0.30, 0.27, 0.20), texture="bark", texture_scale=0.05, texture_strength=0.5)
+    )
 
     @property
     def triangle_count(self) -> int:

@@ -1,0 +1,149 @@
+"""Light and sensor models of the flash stereo camera (thesis Sec. 3.2, 4.2, Fig. 4.3).
+
+The camera of [42] fires a flash at every exposure. Irradiance from the flash falls off as
+1/d^2, so plant parts at working distance (about 0.5-1.5 m) are well exposed while the far
+background goes dark; this is why the images taken at noon and after sunset look alike
+(Fig. 4.3). Daylight adds a sun and a sky term and a bright far-field backdrop.
+
+All radiometric quantities are *linear* image values: 1.0 saturates the sensor.
+
+Examples
+--------
+>>> night = Lighting.night()
+>>> night.flash_irradiance(np.array([1.0, 2.0]), np.array([1.0, 1.0])).round(3).tolist()
+[0.6, 0.15]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+BACKGROUNDS = ("night", "day")
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """Flash at the camera plus optional daylight.
+
+    Parameters
+    ----------
+    flash_power : float
+        Linear image value of a white Lambertian surface facing the flash at 1 m. With 0.6 a
+        bark-coloured cane (albedo about 0.35) at 1 m lands near grey level 125 after gamma,
+        and a surface at 5 m below level 30.
+    flash_offset : (3,) floats
+        Flash position in the frame of the camera that fires it, metres.
+    sun_direction : (3,) floats
+        Unit vector from the scene towards the sun, world frame (z up).
+    sun_intensity : float
+        Linear irradiance from the sun on a surface facing it; 0 at night.
+    sky_ambient : float
+        Linear irradiance from the sky on every surface, whatever its orientation.
+    background : {"night", "day"}
+        What rays that hit nothing see: black at night, a far-field backdrop of sky above the
+        horizon and grass below it by day.
+    sky_brightness, grass_brightness : float
+        Linear values of the day backdrop.
+    """
+
+    flash_power: float = 0.6
+    flash_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sun_direction: tuple[float, float, float] = (0.3, -0.2, 0.93)
+    sun_intensity: float = 0.0
+    sky_ambient: float = 0.0
+    background: str = "night"
+    sky_brightness: float = 0.8
+    grass_brightness: float = 0.12
+
+    def __post_init__(self) -> None:
+        if self.background not in BACKGROUNDS:
+            raise ValueError(f"Lighting: background must be one of {BACKGROUNDS}, got {self.background!r}")
+        for name in ("flash_power", "sun_intensity", "sky_ambient", "sky_brightness", "grass_brightness"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"Lighting: {name} must be a non-negative number, got {value}")
+        sun = np.asarray(self.sun_direction, dtype=float)
+        if sun.shape != (3,) or not np.isfinite(sun).all() or np.linalg.norm(sun) == 0:
+            raise ValueError(f"Lighting: sun_direction must be a non-zero 3-vector, got {self.sun_direction}")
+
+    @classmethod
+    def night(cls, **overrides) -> Lighting:
+        """After sunset (Fig. 4.3b): the flash alone, black beyond the scene."""
+        return cls(**overrides)
+
+    @classmethod
+    def day(cls, **overrides) -> Lighting:
+        """Close to noon (Fig. 4.3a): flash plus sun and sky, bright backdrop."""
+        values = dict(sun_intensity=0.35, sky_ambient=0.08, background="day")
+        return cls(**(values | overrides))
+
+    @property
+    def sun_unit(self) -> np.ndarray:
+        sun = np.asarray(self.sun_direction, dtype=np.float32)
+        return sun / np.linalg.norm(sun)
+
+    def flash_irradiance(self, distance: np.ndarray, cos_incidence: np.ndarray) -> np.ndarray:
+        """Irradiance from the flash: ``flash_power * cos / d^2`` (d in metres, cos clipped at 0)."""
+        distance = np.asarray(distance, dtype=np.float32)
+        cos_incidence = np.clip(np.asarray(cos_incidence, dtype=np.float32), 0.0, None)
+        return np.float32(self.flash_power) * cos_incidence / np.maximum(distance * distance, np.float32(1e-6))
+
+    def daylight_irradiance(self, normals_world: np.ndarray) -> np.ndarray:
+        """Sun (Lambertian, no shadows) plus sky irradiance for (N, 3) unit normals."""
+        if self.sun_intensity == 0 and self.sky_ambient == 0:
+            return np.zeros(len(normals_world), dtype=np.float32)
+        cos_sun = np.clip(normals_world @ self.sun_unit, 0.0, None)
+        return np.float32(self.sun_intensity) * cos_sun + np.float32(self.sky_ambient)
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Sensor model: shot and read noise on linear values, then gamma and 8-bit quantisation.
+
+    Parameters
+    ----------
+    full_well : float or None
+        Photo-electrons at saturation; shot noise has variance ``value * full_well`` electrons.
+        ``None`` turns shot noise off.
+    read_sigma : float
+        Standard deviation of the Gaussian read noise, fraction of full scale.
+    gamma : float
+        Display gamma; the 8-bit value is ``round(255 * value ** (1 / gamma))``.
+    seed : int
+        Seeds the noise when the caller passes no ``rng``.
+    """
+
+    full_well: float | None = 2000.0
+    read_sigma: float = 0.004
+    gamma: float = 2.2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.full_well is not None and not self.full_well > 0:
+            raise ValueError(f"SensorNoise: full_well must be positive or None, got {self.full_well}")
+        if not self.read_sigma >= 0:
+            raise ValueError(f"SensorNoise: read_sigma must be non-negative, got {self.read_sigma}")
+        if not self.gamma > 0:
+            raise ValueError(f"SensorNoise: gamma must be positive, got {self.gamma}")
+
+    @classmethod
+    def noiseless(cls, gamma: float = 2.2) -> SensorNoise:
+        """Gamma and quantisation only: for exact tests."""
+        return cls(full_well=None, read_sigma=0.0, gamma=gamma)
+
+    def expose(self, linear: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Turn linear values (any shape, float) into uint8 image values."""
+        value = np.asarray(linear, dtype=np.float32)
+        if self.full_well is not None or self.read_sigma > 0:
+            rng = np.random.default_rng(self.seed) if rng is None else rng
+            value = value + self._noise_sigma(value) * rng.standard_normal(value.shape, dtype=np.float32)
+        value = np.clip(value, 0.0, 1.0) ** np.float32(1.0 / self.gamma)
+        return np.rint(value * 255.0).astype(np.uint8)
+
+    def _noise_sigma(self, value: np.ndarray) -> np.ndarray:
+        variance = np.full(value.shape, np.float32(self.read_sigma) ** 2, dtype=np.float32)
+        if self.full_well is not None:
+            variance += np.clip(value, 0.0, None) / np.float32(self.full_well)
+        return np.sqrt(variance)

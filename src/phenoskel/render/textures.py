@@ -1,0 +1,166 @@
+"""Procedural surface textures, evaluated only at the pixels' hit points.
+
+Every texture except ``"checker"`` is a *solid* texture: a function of the world position of the
+hit point (metres), so the left and right cameras of a stereo rig see the same pattern on the
+same surface point, which is what stereo matching needs. ``"checker"`` reads the mesh's
+per-vertex ``uv`` instead (the black-and-white fiducial sign).
+
+The noise is 3D value noise built from one 2D lattice of random values: slice ``k`` of the 3D
+lattice is the 2D lattice shifted by a pseudo-random offset, and OpenCV's ``remap`` does the
+bilinear look-ups (two per octave), which is much faster than gathering 8 corners in numpy.
+
+Examples
+--------
+>>> from phenoskel.render.scene import Appearance
+>>> pts = np.array([[0.0, 0.0, 1.0], [0.01, 0.0, 1.0]])
+>>> surface_albedo(Appearance(albedo=(0.4, 0.3, 0.2), texture="bark"), pts).shape
+(2, 3)
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from phenoskel.render.scene import Appearance
+
+_LATTICE_SIZE = 256  # lattice cells; noise repeats every 256 feature sizes
+
+
+def surface_albedo(appearance: Appearance, points: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+    """Linear RGB reflectance of a textured surface at hit points.
+
+    Parameters
+    ----------
+    appearance : Appearance
+        Albedo, texture name, feature size (``texture_scale``, metres) and strength.
+    points : (N, 3) array
+        Hit points in the world frame, metres.
+    uv : (N, 2) array, optional
+        Interpolated texture coordinates; used by ``"checker"`` only, where one square is
+        ``texture_scale`` uv units wide. Without ``uv`` the checker is laid out in 3D on a
+        ``texture_scale`` metre grid.
+
+    Returns
+    -------
+    (N, 3) float32 array in [0, 1].
+    """
+    albedo = np.asarray(appearance.albedo, dtype=np.float32).reshape(1, 3)
+    return np.clip(albedo * texture_pattern(appearance, points, uv), 0.0, 1.0)
+
+
+def texture_pattern(appearance: Appearance, points: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+    """The texture's multiplier of the albedo, (N, 3) float32, about 1 on average.
+
+    It depends on the texture, its scale and strength but not on the albedo, so a renderer can
+    evaluate it once for all meshes that share a texture and multiply each by its own albedo.
+    """
+    points = np.asarray(points, dtype=np.float32)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"texture_pattern: expected (N, 3) points, got shape {points.shape}")
+    if appearance.texture == "checker":
+        cells = (points if uv is None else np.asarray(uv, dtype=np.float64)) / appearance.texture_scale
+        parity = np.floor(cells).astype(np.int64).sum(axis=1) % 2
+        shade = (1.0 - appearance.texture_strength * parity)[:, None]
+    else:
+        shade = _PATTERNS[appearance.texture](points / appearance.texture_scale, appearance.texture_strength)
+    return np.broadcast_to(shade, (len(points), 3)).astype(np.float32)
+
+
+def value_noise(points: np.ndarray, *, octaves: int = 3, seed: int = 0) -> np.ndarray:
+    """Fractal 3D value noise at (N, 3) points given in feature-size units; values about [-1, 1].
+
+    Octave ``k`` has features ``2**-k`` units wide and weight ``2**-k``. The points are rotated
+    first (differently per seed) so the lattice axes never line up with the scene's axes.
+    """
+    rotated = np.asarray(points, dtype=np.float32) @ _rotation(seed).T
+    total = np.zeros(len(rotated), dtype=np.float32)
+    weight_sum = 0.0
+    for k in range(octaves):
+        weight = 0.5**k
+        total += np.float32(weight) * _noise3(rotated * np.float32(2.0**k) + np.float32(17.3 * k))
+        weight_sum += weight
+    return total / np.float32(weight_sum)
+
+
+def _plain(p: np.ndarray, strength: float) -> np.ndarray:
+    return np.ones((len(p), 1), dtype=np.float32)
+
+
+def _bark(p: np.ndarray, strength: float) -> np.ndarray:
+    # Brown mottling plus fine dark flecks.
+    mottle = value_noise(p, octaves=3, seed=1)
+    flecks = np.clip(value_noise(p * 3.0, octaves=1, seed=2) - 0.4, 0.0, None) * 2.0
+    luminance = 1.0 + strength * (mottle - 0.6 * flecks)
+    hue = 1.0 + 0.3 * strength * mottle  # darker bark is greyer, lighter bark redder
+    return np.stack([luminance * hue, luminance, luminance / hue], axis=1)
+
+
+def _seed_coat(p: np.ndarray, strength: float) -> np.ndarray:
+    # Smooth mottling over the seed with a fine speckle, as on sorghum seed coats.
+    mottle = value_noise(p, octaves=2, seed=4)
+    speckle = value_noise(p * 4.0, octaves=1, seed=5)
+    return (1.0 + strength * (0.7 * mottle + 0.3 * speckle))[:, None]
+
+
+def _metal(p: np.ndarray, strength: float) -> np.ndarray:
+    # Galvanised steel: faint large blotches and a fine grain.
+    blotch = value_noise(p * 0.25, octaves=2, seed=6)
+    grain = value_noise(p * 2.0, octaves=1, seed=7)
+    return (1.0 + strength * (0.6 * blotch + 0.4 * grain))[:, None]
+
+
+def _leaf(p: np.ndarray, strength: float) -> np.ndarray:
+    # Dried leaf: large darker blotches; green fades towards brown where it is darker.
+    blotch = value_noise(p, octaves=3, seed=8)
+    luminance = 1.0 + strength * blotch
+    return np.stack([luminance * (1.0 + 0.2 * strength * blotch), luminance, luminance], axis=1)
+
+
+_PATTERNS = {"plain": _plain, "bark": _bark, "seed_coat": _seed_coat, "metal": _metal, "leaf": _leaf}
+
+
+def _noise3(p: np.ndarray) -> np.ndarray:
+    """Single-octave value noise at (N, 3) float32 points in lattice units."""
+    z0 = np.floor(p[:, 2])
+    fz = p[:, 2] - z0
+    fz = fz * fz * (3.0 - 2.0 * fz)  # smoothstep hides the slice seams
+    slice_index = z0.astype(np.int64)
+    lower = _lookup(_lattice(), p[:, :2] + _slice_offset(slice_index))
+    upper = _lookup(_lattice(), p[:, :2] + _slice_offset(slice_index + 1))
+    return lower + fz * (upper - lower)
+
+
+def _slice_offset(z: np.ndarray) -> np.ndarray:
+    # Whole-cell offsets of slice z of the 3D lattice within the 2D lattice; remap's
+    # BORDER_WRAP wraps the x, y coordinates.
+    return np.stack([(z * 57) & (_LATTICE_SIZE - 1), (z * 113) & (_LATTICE_SIZE - 1)], axis=1).astype(np.float32)
+
+
+def _lookup(lattice: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    # cv2.remap wants 2D maps with sides below 32767, so fold the points into rows of 1024.
+    count = len(xy)
+    if count == 0:
+        return np.zeros(0, dtype=np.float32)
+    cols = 1024
+    rows = -(-count // cols)
+    maps = np.empty((rows * cols, 2), dtype=np.float32)
+    maps[:count] = xy
+    maps[count:] = 0.0
+    maps = maps.reshape(rows, cols, 2)
+    out = cv2.remap(lattice, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    return out.reshape(-1)[:count]
+
+
+@lru_cache(maxsize=1)
+def _lattice() -> np.ndarray:
+    rng = np.random.default_rng(20120)
+    return rng.uniform(-1.0, 1.0, (_LATTICE_SIZE, _LATTICE_SIZE)).astype(np.float32)
+
+
+@lru_cache(maxsize=64)
+def _rotation(index: int) -> np.ndarray:
+    q, r = np.linalg.qr(np.random.default_rng(index).normal(size=(3, 3)))
+    return (q * np.sign(np.diag(r))).astype(np.float32)
