@@ -61,14 +61,14 @@ class VineConfig:
     post_offset: tuple[float, float] = (0.12, 0.03)  # (x, y) of the post from the trunk
     # Canes (vigour drives count and length).
     spur_spacing: float = 0.15  # spurs along each cordon arm
-    cane_count: tuple[int, int] = (16, 60)  # one-year canes of the scanned vine
+    cane_count: tuple[int, int] = (24, 72)  # one-year canes of the scanned vine
     cane_length: tuple[float, float] = (0.55, 1.5)  # median cane length
     cane_length_spread: float = 0.35  # sigma of the log-normal length spread
     cane_base_radius: tuple[float, float] = (0.0028, 0.0042)  # "a few mm"
     cane_tip_radius_fraction: float = 0.4  # linear taper from base to tip
     cane_step: float = 0.02  # centreline sample spacing (also the mesh ring spacing)
-    cane_droop: float = 2.4  # gravity bend rate, rad per metre of cane
-    cane_wiggle: float = 0.7  # random bending, rad per sqrt(metre)
+    cane_droop: float = 2.0  # gravity bend rate, rad per metre of cane
+    cane_wiggle: float = 1.0  # random bending, rad per sqrt(metre)
     cane_min_height: float = 0.35  # a hanging cane stops above the ground
     lateral_probability: tuple[float, float] = (0.15, 0.45)  # chance a cane has a lateral
     lateral_length_fraction: tuple[float, float] = (0.15, 0.45)  # of the parent's length
