@@ -1,7 +1,61 @@
-"""``phenoskel vine ...`` commands."""
+"""``phenoskel vine ...`` commands: pipeline on one scan, batch over a dataset, pruning weight."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
-app = typer.Typer(help="vine commands.", no_args_is_help=True)
+from phenoskel.cli._common import user_errors
+
+app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=True)
+
+
+@app.command("pruning-weight")
+def pruning_weight(
+    table: Path = typer.Argument(..., help="Phenotype table (CSV or Parquet) with a pruning_weight column (kg)."),
+    out: Path = typer.Option(None, "--out", help="Folder for the report, figures and JSON."),
+    save_model: Path = typer.Option(None, "--save-model", help="Write the model fitted on all rows (JSON)."),
+    model: Path = typer.Option(None, "--model", help="Apply a saved model to the table instead of fitting."),
+    folds: int = typer.Option(100, "--folds", help="Random 70/30 splits (Sec. 5.5.2: 100)."),
+    seed: int = typer.Option(0, "--seed"),
+) -> None:
+    """Fit and assess the pruning-weight model of Sec. 5.5 (Table 5.1, Fig. 5.13, Fig. 5.14)."""
+    with user_errors():
+        from phenoskel.vine import pruning
+
+        data = pruning.read_table(table)
+        if model is not None:
+            _apply_model(pruning.PruningModel.load(model), data, out)
+            return
+        config = pruning.PruningConfig(folds=folds, seed=seed)
+        report = pruning.pruning_report(data, config=config)
+        typer.echo(f"{report.rows_used} vines ({len(report.rows_dropped)} left out for missing values), "
+                   f"{config.folds} random 70/30 splits\n")
+        typer.echo(pruning.format_table_5_1(report.methods))
+        typer.echo("\nLasso coefficients (kg per std; 0 = not selected):")
+        for name, coef in report.lasso.items():
+            typer.echo(f"  {name:<20}{coef:+.4f}")
+        typer.echo("\nDrop one variable (Fig. 5.14):\n" + pruning.format_drop_one(report.methods["Ours"], report.drop_one))
+        weights = ", ".join(f"{n}: {c:.3f}" for n, c in zip(report.model.features, report.model.coef))
+        typer.echo(f"\nModel weights (z-scored): {{{weights}}}")
+        if out is not None:
+            pruning.write_report(report, data, out, config=config)
+            typer.echo(f"report: {out}/table_5_1.txt, residuals.png, drop_one.png, report.json")
+        if save_model is not None:
+            report.model.save(save_model)
+            typer.echo(f"model: {save_model}")
+
+
+def _apply_model(model, data, out: Path | None) -> None:
+    predicted = model.predict(data)
+    names = data["scan"].astype(str) if "scan" in data.columns else data.index.astype(str)
+    table = data.assign(predicted_pruning_weight=predicted)[[*([c for c in ["scan"] if c in data.columns]), "predicted_pruning_weight"]]
+    for name, value in zip(names, predicted):
+        typer.echo(f"{name}\t{value:.3f} kg")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = out / ".predictions.csv.tmp"
+        table.to_csv(tmp, index=False)
+        tmp.replace(out / "predictions.csv")
+        typer.echo(f"predictions: {out / 'predictions.csv'}")
