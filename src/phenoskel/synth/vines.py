@@ -30,6 +30,7 @@ from scipy.spatial import cKDTree
 
 from phenoskel.datasets.scan import Branch, VineGroundTruth
 from phenoskel.render.scene import Appearance, Mesh, Scene
+from phenoskel.render.shapes import rectangle_mesh, tube_mesh
 
 FOOT = 0.3048
 
@@ -214,41 +215,6 @@ def vine_centrelines(
     return [b.centreline for b in keep], [b.radii for b in keep]
 
 
-def tube_mesh(centreline: np.ndarray, radii: np.ndarray, *, sides: int) -> tuple[np.ndarray, np.ndarray]:
-    """Closed tube around a polyline: rings of ``sides`` vertices, capped at both ends.
-
-    Rings use rotation-minimising frames so the tube does not twist. Returns (V, 3) vertices
-    and (T, 3) triangles with T = 2 * sides * (P - 1) + 2 * sides.
-    """
-    p = np.asarray(centreline, dtype=float)
-    r = np.asarray(radii, dtype=float)
-    tangents = np.gradient(p, axis=0)
-    tangents /= np.linalg.norm(tangents, axis=1, keepdims=True) + 1e-12
-    normal = np.cross(tangents[0], UP if abs(tangents[0, 2]) < 0.9 else np.array([1.0, 0.0, 0.0]))
-    normals = np.empty_like(p)
-    for i, t in enumerate(tangents):
-        normal = normal - (normal @ t) * t
-        normal /= np.linalg.norm(normal)
-        normals[i] = normal
-    binormals = np.cross(tangents, normals)
-    angle = 2 * np.pi * np.arange(sides) / sides
-    ring = np.cos(angle)[None, :, None] * normals[:, None] + np.sin(angle)[None, :, None] * binormals[:, None]
-    vertices = (p[:, None] + r[:, None, None] * ring).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(len(p) - 1), np.arange(sides), indexing="ij")
-    a, b = i * sides + j, i * sides + (j + 1) % sides
-    c, d = a + sides, b + sides
-    sides_tri = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
-    start, end = len(vertices), len(vertices) + 1
-    k = np.arange(sides)
-    caps = np.concatenate(
-        [
-            np.stack([np.full(sides, start), (k + 1) % sides, k], -1),
-            np.stack([np.full(sides, end), (len(p) - 1) * sides + k, (len(p) - 1) * sides + (k + 1) % sides], -1),
-        ]
-    )
-    return np.vstack([vertices, p[0], p[-1]]), np.concatenate([sides_tri, caps])
-
-
 # --- growth ------------------------------------------------------------------------------
 
 
@@ -369,7 +335,7 @@ def _grow_lateral(
     angle = rng.uniform(np.radians(30), np.radians(60))
     direction = _unit(np.cos(angle) * along + np.sin(angle) * side + 0.3 * UP)
     length = parent.length * rng.uniform(*config.lateral_length_fraction)
-    radius = parent.radii[k] * rng.uniform(0.5, 0.7)
+    radius = max(parent.radii[k] * rng.uniform(0.5, 0.7), 0.0015)  # laterals are pencil-lead thin at least
     start = p[k] + parent.radii[k] * 0.8 * side
     lateral = _grow_cane(config, rng, start, direction, length, radius, parent=parent_index, source=parent.source_vine)
     if lateral is None:
@@ -510,8 +476,9 @@ def _leaf_centres(config: VineConfig, rng: np.random.Generator, canes: list[Bran
 
 def _sign_corners(config: VineConfig, post: np.ndarray) -> np.ndarray:
     w, h = config.sign_size
-    # Mounted on the robot's side of the post (y < 0), facing the robot.
-    centre = np.array([post[0, 0], post[0, 1] - config.post_radius - 0.005, config.sign_height])
+    # Hung on the robot's side (y < 0) of the post and trunk, facing the robot.
+    y = min(post[0, 1] - config.post_radius, -config.trunk_radius) - 0.02
+    centre = np.array([post[0, 0], y, config.sign_height])
     dx, dz = np.array([w / 2, 0, 0]), np.array([0, 0, h / 2])
     return np.array([centre - dx - dz, centre + dx - dz, centre + dx + dz, centre - dx + dz])
 
@@ -536,7 +503,6 @@ def _build_scene(
 ) -> Scene:
     meshes = []
     for i, cane in enumerate(truth.canes):
-        v, t = tube_mesh(cane.centreline, cane.radii, sides=config.cane_sides)
         tint = rng.uniform(0.85, 1.15)
         look = Appearance(
             albedo=tuple(np.clip(np.array([0.42, 0.27, 0.16]) * tint, 0, 1)),
@@ -544,22 +510,30 @@ def _build_scene(
             texture_scale=0.004,
             texture_strength=0.25,
         )
-        meshes.append(Mesh(v, t, CANE, CANE_ID0 + i, look))
+        meshes.append(_tube(cane, config.cane_sides, CANE, CANE_ID0 + i, look))
     old_wood = Appearance(albedo=(0.30, 0.25, 0.21), texture="bark", texture_scale=0.01, texture_strength=0.4)
     for i, piece in enumerate(truth.cordon):
-        v, t = tube_mesh(piece.centreline, piece.radii, sides=config.cordon_sides)
-        meshes.append(Mesh(v, t, CORDON, CORDON_ID0 + i, old_wood))
-    v, t = tube_mesh(post, np.full(2, config.post_radius), sides=config.cordon_sides)
-    meshes.append(Mesh(v, t, POST, POST_ID, Appearance(albedo=(0.35, 0.36, 0.38), texture="metal")))
+        meshes.append(_tube(piece, config.cordon_sides, CORDON, CORDON_ID0 + i, old_wood))
+    metal = Appearance(albedo=(0.35, 0.36, 0.38), texture="metal")
+    meshes.append(tube_mesh(post, config.post_radius, class_id=POST, instance_id=POST_ID, appearance=metal, sides=config.cordon_sides))
     for i, centre in enumerate(leaves):
         v, t = _leaf_mesh(centre, config.leaf_size, rng)
         look = Appearance(albedo=(0.40, 0.30, 0.14), texture="leaf", texture_scale=0.01, texture_strength=0.3)
         meshes.append(Mesh(v, t, LEAF, LEAF_ID0 + i, look))
     if sign is not None:
-        uv = np.array([[0.0, 1.0], [1.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
-        look = Appearance(albedo=(0.9, 0.9, 0.9), texture="checker", texture_strength=1.0)
-        meshes.append(Mesh(sign, np.array([[0, 1, 2], [0, 2, 3]]), SIGN, SIGN_ID, look, uv=uv))
+        # A 4 x 4 black-and-white board: one checker square is 0.25 uv units.
+        look = Appearance(albedo=(0.9, 0.9, 0.9), texture="checker", texture_scale=0.25, texture_strength=1.0)
+        centre = sign.mean(axis=0)
+        meshes.append(
+            rectangle_mesh(centre, sign[1] - sign[0], sign[3] - sign[0], class_id=SIGN, instance_id=SIGN_ID, appearance=look)
+        )
     return Scene(meshes, ground_height=0.0 if config.ground else None)
+
+
+def _tube(branch: Branch, sides: int, class_id: int, instance_id: int, look: Appearance) -> Mesh:
+    return tube_mesh(
+        branch.centreline, branch.radii, class_id=class_id, instance_id=instance_id, appearance=look, sides=sides
+    )
 
 
 def _leaf_mesh(centre: np.ndarray, size: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,187 @@
+"""File helpers shared by the scan loaders: PNG images and label maps, OpenCV-style
+calibration (JSON or YAML), 4x4 pose JSON. Every reader names the file in its errors;
+every writer is atomic (temporary name in the same folder, then ``os.replace``).
+
+Calibration files describe one rectified stereo pair, OpenCV style::
+
+    {"camera_matrix": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]],   # pixels ("K" also accepted)
+     "dist_coeffs": [k1, k2, p1, p2, k3],                      # zeros after rectification ("D")
+     "image_width": W, "image_height": H,                      # or "image_size": [W, H]
+     "baseline_m": b,                                          # metres ("baseline" also accepted)
+     "R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],                   # left -> right rotation
+     "T": [-b, 0, 0]}                                          # left -> right translation, metres
+
+If ``baseline_m`` is absent the baseline is ``|T|``. YAML files are read with
+``cv2.FileStorage`` and use the same keys.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from phenoskel.geometry import PinholeCamera, StereoRig, check_pose
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read a PNG/JPEG as an (H, W, 3) uint8 RGB array."""
+    image = _decode(path)
+    if image.ndim == 2:
+        image = np.repeat(image[:, :, None], 3, axis=2)
+    if image.dtype != np.uint8:
+        raise ValueError(f"{path}: expected an 8-bit image, got {image.dtype}")
+    return np.ascontiguousarray(image[:, :, 2::-1])  # BGR(A) -> RGB
+
+
+def read_label(path: str | Path, *, dtype=np.uint8) -> np.ndarray:
+    """Read a single-channel label PNG (uint8 class ids or uint16 instance ids / depth in mm)."""
+    image = _decode(path)
+    if image.ndim != 2:
+        raise ValueError(f"{path}: expected a single-channel label image, got shape {image.shape}")
+    if image.dtype != np.dtype(dtype) and not (dtype == np.uint16 and image.dtype == np.uint8):
+        raise ValueError(f"{path}: expected a {np.dtype(dtype)} image, got {image.dtype}")
+    return image.astype(dtype)
+
+
+def write_png(path: str | Path, image: np.ndarray) -> None:
+    """Write uint8 RGB (H, W, 3) or uint8/uint16 single-channel (H, W) as PNG, atomically."""
+    import cv2
+
+    image = np.asarray(image)
+    if image.ndim == 3:
+        image = image[:, :, ::-1]  # RGB -> BGR
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(image))
+    if not ok:
+        raise ValueError(f"{path}: could not encode a {image.dtype} image of shape {image.shape} as PNG")
+    _write_bytes(path, data.tobytes())
+
+
+def write_json(path: str | Path, value) -> None:
+    """Write JSON atomically."""
+    _write_bytes(path, (json.dumps(value, indent=1) + "\n").encode())
+
+
+def read_json(path: str | Path):
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: file not found")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+
+
+def read_pose(path: str | Path, key: str | None = None) -> np.ndarray:
+    """A 4x4 world-from-camera pose from JSON: ``{"T_world_cam": [[...], ...]}`` or a bare
+    4x4 list; with ``key``, the entry ``key`` of a JSON object of poses."""
+    value = read_json(path)
+    if key is not None:
+        if not isinstance(value, dict) or key not in value:
+            raise ValueError(f"{path}: no pose for {key!r}")
+        value = value[key]
+    if isinstance(value, dict):
+        value = value.get("T_world_cam")
+    try:
+        return check_pose(np.array(value, dtype=float), name=f"{path}" + (f" [{key}]" if key else ""))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: bad pose: {exc}") from None
+
+
+def write_pose(path: str | Path, T_world_cam: np.ndarray) -> None:
+    T = check_pose(T_world_cam)
+    write_json(path, {"T_world_cam": T.tolist(), "convention": "world-from-camera (left camera), metres"})
+
+
+def calibration_dict(rig: StereoRig) -> dict:
+    """The OpenCV-style calibration of a rectified rig (see the module docstring)."""
+    cam = rig.camera
+    return {
+        "camera_matrix": cam.K.tolist(),
+        "dist_coeffs": cam.distortion.tolist(),
+        "image_width": cam.width,
+        "image_height": cam.height,
+        "baseline_m": float(rig.baseline),
+        "R": np.eye(3).tolist(),
+        "T": [-float(rig.baseline), 0.0, 0.0],
+    }
+
+
+def read_calibration(path: str | Path, key: str | None = None) -> StereoRig:
+    """A StereoRig from an OpenCV-style calibration JSON or YAML file (see module docstring).
+
+    ``key`` selects one pair of a file that holds several (e.g. ``"cams01"``).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: calibration file not found")
+    values = _read_yaml(path) if path.suffix.lower() in (".yaml", ".yml") else read_json(path)
+    if key is not None:
+        if not isinstance(values, dict) or key not in values:
+            raise ValueError(f"{path}: no calibration for {key!r}")
+        values = values[key]
+    try:
+        K = np.array(_first(values, "camera_matrix", "K"), dtype=float).reshape(3, 3)
+        dist = np.array(values.get("dist_coeffs", values.get("D", np.zeros(5))), dtype=float).ravel()
+        if "image_size" in values:
+            width, height = (int(v) for v in values["image_size"])
+        else:
+            width, height = int(values["image_width"]), int(values["image_height"])
+        baseline = values.get("baseline_m", values.get("baseline"))
+        if baseline is None:
+            baseline = float(np.linalg.norm(np.array(_first(values, "T"), dtype=float)))
+        return StereoRig(PinholeCamera(K, width, height, dist), float(baseline))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: bad calibration: {exc}") from None
+
+
+def _first(values: dict, *keys: str):
+    for key in keys:
+        if key in values:
+            return values[key]
+    raise KeyError(f"missing {' or '.join(keys)}")
+
+
+def _read_yaml(path: Path) -> dict:
+    import cv2
+
+    storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    if not storage.isOpened():
+        raise ValueError(f"{path}: not a readable OpenCV YAML file")
+    try:
+        return {key: _yaml_node(storage.getNode(key)) for key in storage.root().keys()}
+    finally:
+        storage.release()
+
+
+def _yaml_node(node):
+    if node.isMap():
+        return {key: _yaml_node(node.getNode(key)) for key in node.keys()}
+    if node.isSeq():
+        return [_yaml_node(node.at(i)) for i in range(node.size())]
+    if node.isString():
+        return node.string()
+    matrix = node.mat()
+    return matrix.tolist() if matrix is not None else node.real()
+
+
+def _decode(path: str | Path) -> np.ndarray:
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: image file not found")
+    data = np.frombuffer(path.read_bytes(), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise ValueError(f"{path}: not a readable image (truncated or corrupt)")
+    return image
+
+
+def _write_bytes(path: str | Path, data: bytes) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
