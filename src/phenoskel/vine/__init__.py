@@ -1,0 +1,1 @@
+"""Grapevine analysis (thesis Ch. 5): skeletonization, reprojection IoU, pruning weight."""

@@ -1,0 +1,104 @@
+"""Typed configuration of the skeletonizer (thesis Sec. 5.3.2).
+
+Every value the thesis gives is the default here, with its section in a comment. Values the
+thesis leaves open (voxel size, delta_l, segment length) are ours and say so. Two improvements
+over the thesis are on by default and can be switched off with :meth:`SkeletonConfig.thesis`:
+
+- ``line_objective="cylinder"``: fit the cane axis (distance to the axis minus the radius)
+  instead of point-to-line MSE, which a one-sided stereo view pulls toward the seen surface;
+- ``bridge_gaps=True``: join cluster ends that line up across a gap longer than r_s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Literal
+
+LineObjective = Literal["point_to_line", "cylinder"]
+
+
+@dataclass(frozen=True)
+class SkeletonConfig:
+    """Parameters of :func:`phenoskel.vine.skeleton.skeletonize`. Lengths in metres.
+
+    Examples
+    --------
+    >>> SkeletonConfig().radius_search
+    0.025
+    >>> SkeletonConfig.thesis().line_objective
+    'point_to_line'
+    """
+
+    # Locally connected graph and MST path
+    voxel_size: float = 0.01  # downsampling before the graph; the thesis gives no value (ours)
+    contraction_iterations: int = 3  # mean-shift steps pulling nodes onto the axis (ours)
+    contraction_radius: float = 0.025  # neighbourhood of those steps (ours, = r_s)
+    radius_search: float = 0.025  # r_s, Sec. 5.3.2 "Connect components"
+    min_cluster_nodes: int = 3  # clusters with fewer downsampled nodes are noise (ours)
+
+    # Close MST cycles
+    loop_min_graph_distance: float = 0.10  # delta_l, Sec. 5.3.2; no value given (ours, 4 r_s)
+
+    # Remove barbs
+    barb_length: float = 0.03  # delta_b, Sec. 5.3.2 "Remove barbs"
+
+    # Get lines along topology
+    segment_length: float = 0.04  # target line length along a topological edge (ours)
+    line_objective: LineObjective = "cylinder"  # thesis: "point_to_line" (Sec. 5.3.2)
+    line_tension: float = 1e-4  # spring term keeping segment chains taut; 0 = bare thesis (ours)
+    max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
+    max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
+    max_iterations: int = 200  # L-BFGS-B iterations per batch (ours)
+    max_fit_points: int = 120_000  # random subset of points used by the fit (ours)
+
+    # Radius estimation
+    radius_prior: float = 0.005  # r_prior = 5 mm, Sec. 5.3.2 "Radius Estimation"
+    prior_weight: float = 1.0  # gamma_p / k, Sec. 5.3.2 (gamma_p = k)
+    smoothing_weight: float = 0.1  # gamma_s / k, Sec. 5.3.2 (gamma_s = 0.1 k)
+    min_radius: float = 0.001  # radii are clipped to [min_radius, max_radius] (ours)
+    max_radius: float = 0.05
+
+    # Gap bridging (not in the thesis; Sec. 5.3.2 notes gaps > r_s split clusters)
+    bridge_gaps: bool = True
+    bridge_max_gap: float = 0.08  # longest gap bridged (ours)
+    bridge_max_angle_deg: float = 30.0  # max angle between end directions and the gap (ours)
+
+    def __post_init__(self) -> None:
+        positive = (
+            "voxel_size", "contraction_radius", "radius_search", "barb_length", "segment_length", "radius_prior",
+            "min_radius", "max_radius", "bridge_max_gap", "max_endpoint_shift",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"SkeletonConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"SkeletonConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.line_objective not in ("point_to_line", "cylinder"):
+            raise ValueError(
+                "SkeletonConfig.line_objective must be 'point_to_line' or 'cylinder', "
+                f"got {self.line_objective!r}"
+            )
+        if self.min_radius >= self.max_radius:
+            raise ValueError("SkeletonConfig.min_radius must be below max_radius")
+        for name in ("min_cluster_nodes", "max_batch_endpoints", "max_iterations", "max_fit_points"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"SkeletonConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+
+    @classmethod
+    def thesis(cls, **overrides: Any) -> "SkeletonConfig":
+        """The method exactly as Sec. 5.3.2 describes it: point-to-line fit, no gap bridging."""
+        return cls(**{"line_objective": "point_to_line", "bridge_gaps": False, **overrides})
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "SkeletonConfig":
+        """Build from a mapping (a JSON/YAML file); unknown keys raise ``ValueError``."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ValueError(f"unknown skeleton config keys: {', '.join(unknown)}")
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)

@@ -1,0 +1,79 @@
+"""Close MST cycles (thesis Sec. 5.3.2, Fig. 5.5).
+
+Where canes drape over each other the locally connected graph has loops; the MST breaks each
+loop, leaving two leaves one locally connected step apart. Re-adding that step heals the cane.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import csr_matrix
+
+from phenoskel.vine.skeleton.graph import RootedForest, edge_list
+
+
+def close_mst_cycles(
+    graph: csr_matrix, tree: csr_matrix, forest: RootedForest, *, min_graph_distance: float
+) -> np.ndarray:
+    """Locally connected edges to re-add between MST leaves, (C, 2) int.
+
+    An edge of ``graph`` qualifies when both ends are leaves of ``tree`` and their distance
+    along the tree (before closure) is at least ``min_graph_distance`` (delta_l, metres), so
+    that neighbouring barbs do not close into tiny loops. Each leaf closes at most one loop,
+    shortest edge first.
+
+    Examples
+    --------
+    A U-shaped chain whose tips are 2 cm apart but 30 cm apart along the chain:
+
+    >>> from phenoskel.vine.skeleton.graph import (
+    ...     locally_connected_graph, mst_path, root_forest)
+    >>> t = np.linspace(0, np.pi, 40)
+    >>> nodes = np.column_stack([0.01 * np.cos(t) * 0 + 0.1 * np.sin(t), 0.1 * np.cos(t), 0 * t])
+    >>> nodes[-1] = nodes[0] + [0.0, -0.02, 0.0]
+    >>> g = locally_connected_graph(nodes, radius_search=0.025)
+    >>> tree = mst_path(g)
+    >>> close_mst_cycles(g, tree, root_forest(tree), min_graph_distance=0.1).shape
+    (1, 2)
+    """
+    degree = np.diff(tree.indptr)
+    candidates = edge_list(graph)
+    leaf_pairs = candidates[(degree[candidates[:, 0]] == 1) & (degree[candidates[:, 1]] == 1)]
+    if len(leaf_pairs) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    apart = _tree_distance(forest, leaf_pairs[:, 0], leaf_pairs[:, 1]) >= min_graph_distance
+    leaf_pairs = leaf_pairs[apart]
+    if len(leaf_pairs) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    lengths = np.asarray(graph[leaf_pairs[:, 0], leaf_pairs[:, 1]]).ravel()
+    return _each_leaf_once(leaf_pairs[np.argsort(lengths, kind="stable")])
+
+
+def _tree_distance(forest: RootedForest, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Path length between node pairs of the same tree, via binary-lifting LCA."""
+    ancestors = [np.where(forest.parent >= 0, forest.parent, np.arange(len(forest.parent)))]
+    while (1 << len(ancestors)) <= forest.hops.max(initial=0):
+        ancestors.append(ancestors[-1][ancestors[-1]])
+    deep, shallow = a.copy(), b.copy()
+    swap = forest.hops[deep] < forest.hops[shallow]
+    deep[swap], shallow[swap] = b[swap], a[swap]
+    lift = forest.hops[deep] - forest.hops[shallow]
+    for level, up in enumerate(ancestors):
+        step = (lift >> level) & 1 == 1
+        deep[step] = up[deep[step]]
+    for up in reversed(ancestors):
+        differ = up[deep] != up[shallow]
+        deep[differ], shallow[differ] = up[deep[differ]], up[shallow[differ]]
+    lca = np.where(deep == shallow, deep, ancestors[0][deep])
+    return forest.depth[a] + forest.depth[b] - 2.0 * forest.depth[lca]
+
+
+def _each_leaf_once(pairs: np.ndarray) -> np.ndarray:
+    """Keep pairs in order, skipping any pair whose leaf already closed a loop."""
+    used: set[int] = set()
+    keep = []
+    for index, (i, j) in enumerate(pairs.tolist()):
+        if i not in used and j not in used:
+            used.update((i, j))
+            keep.append(index)
+    return pairs[keep].reshape(-1, 2)

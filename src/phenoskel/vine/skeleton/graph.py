@@ -1,0 +1,162 @@
+"""Locally connected graph and MST path (thesis Sec. 5.3.2, first part, Figs. 5.3-5.4).
+
+Graphs are ``scipy.sparse`` matrices over the downsampled nodes with Euclidean edge lengths;
+networkx was measured 30-45x slower on graphs of this size.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix, csr_matrix
+from scipy.sparse.csgraph import connected_components, minimum_spanning_tree
+from scipy.spatial import cKDTree
+
+# csgraph treats stored zeros as missing edges; coincident nodes still need their edge.
+_MIN_EDGE = 1e-9
+
+
+def downsample(points: np.ndarray, *, voxel_size: float) -> np.ndarray:
+    """Centroids of the points in each occupied voxel of side ``voxel_size`` (metres).
+
+    Examples
+    --------
+    >>> downsample(np.array([[0.0, 0, 0], [0.001, 0, 0], [0.1, 0, 0]]), voxel_size=0.01).shape
+    (2, 3)
+    """
+    keys = np.floor(points / voxel_size).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    sums = np.zeros((counts.size, 3))
+    for axis in range(3):
+        sums[:, axis] = np.bincount(inverse, weights=points[:, axis], minlength=counts.size)
+    return sums / counts[:, None]
+
+
+def contract_nodes(nodes: np.ndarray, *, radius: float, iterations: int) -> np.ndarray:
+    """Pull every node onto the local cane axis, ``iterations`` times.
+
+    Not in the thesis, which leaves the downsampling open. Points of a thick cane or cordon
+    lie on a tube surface; an MST over the surface wanders around it and its many nearby
+    leaves close into spurious loops. Each step moves a node toward the mean of its
+    neighbours within ``radius``, but only across the local principal direction, so tubes
+    collapse onto their axes while canes keep their length and do not break into clumps.
+    Lines are still fitted to the original points.
+    """
+    for _ in range(iterations):
+        pairs = cKDTree(nodes).query_pairs(radius, output_type="ndarray")
+        i, j = np.r_[pairs[:, 0], pairs[:, 1], np.arange(len(nodes))], np.r_[pairs[:, 1], pairs[:, 0], np.arange(len(nodes))]
+        count = np.bincount(i, minlength=len(nodes)).astype(float)
+        mean = np.column_stack([np.bincount(i, nodes[j, k], len(nodes)) for k in range(3)]) / count[:, None]
+        offset = nodes[j] - mean[i]
+        covariance = np.zeros((len(nodes), 3, 3))
+        for a in range(3):
+            for b in range(a, 3):
+                covariance[:, a, b] = covariance[:, b, a] = np.bincount(i, offset[:, a] * offset[:, b], len(nodes))
+        axis = np.linalg.eigh(covariance)[1][:, :, 2]
+        step = mean - nodes
+        nodes = nodes + step - np.einsum("ij,ij->i", step, axis)[:, None] * axis
+    return nodes
+
+
+def locally_connected_graph(nodes: np.ndarray, *, radius_search: float) -> csr_matrix:
+    """Connect every pair of nodes closer than ``radius_search`` (r_s) with a k-d tree.
+
+    Returns a symmetric (M, M) CSR matrix of Euclidean edge lengths.
+    """
+    pairs = cKDTree(nodes).query_pairs(radius_search, output_type="ndarray")
+    return _symmetric_graph(nodes, pairs)
+
+
+def clusters(graph: csr_matrix) -> np.ndarray:
+    """Connected-cluster label of every node, (M,) int."""
+    return connected_components(graph, directed=False)[1]
+
+
+def mst_path(graph: csr_matrix) -> csr_matrix:
+    """Kruskal minimum spanning forest (one tree per cluster), symmetric CSR."""
+    tree = minimum_spanning_tree(graph).tocoo()
+    return _symmetric_from_coo(tree.row, tree.col, tree.data, graph.shape[0])
+
+
+def edge_list(graph: csr_matrix) -> np.ndarray:
+    """Undirected edges (E, 2) of a symmetric graph, each once with i < j."""
+    coo = graph.tocoo()
+    keep = coo.row < coo.col
+    return np.column_stack([coo.row[keep], coo.col[keep]])
+
+
+def graph_from_edges(nodes: np.ndarray, edges: np.ndarray) -> csr_matrix:
+    """Symmetric CSR graph over ``nodes`` with Euclidean lengths on ``edges`` (E, 2)."""
+    return _symmetric_graph(nodes, np.asarray(edges, dtype=np.int64).reshape(-1, 2))
+
+
+def _symmetric_graph(nodes: np.ndarray, pairs: np.ndarray) -> csr_matrix:
+    lengths = np.linalg.norm(nodes[pairs[:, 0]] - nodes[pairs[:, 1]], axis=1)
+    return _symmetric_from_coo(pairs[:, 0], pairs[:, 1], lengths, len(nodes))
+
+
+def _symmetric_from_coo(rows, cols, lengths, size: int) -> csr_matrix:
+    lengths = np.maximum(lengths, _MIN_EDGE)
+    matrix = coo_matrix(
+        (np.concatenate([lengths, lengths]), (np.concatenate([rows, cols]), np.concatenate([cols, rows]))),
+        shape=(size, size),
+    )
+    return matrix.tocsr()
+
+
+class RootedForest:
+    """A spanning forest rooted at one end of each tree's longest path.
+
+    Attributes
+    ----------
+    parent : (M,) int, -1 at roots
+    weight : (M,) float, length of the edge to the parent (0 at roots)
+    depth : (M,) float, path length from the root
+    hops : (M,) int, number of edges from the root
+    """
+
+    def __init__(self, parent: np.ndarray, weight: np.ndarray, depth: np.ndarray, hops: np.ndarray):
+        self.parent, self.weight, self.depth, self.hops = parent, weight, depth, hops
+
+    def levels(self) -> list[np.ndarray]:
+        """Non-root nodes grouped by hop depth, shallowest first."""
+        order = np.argsort(self.hops, kind="stable")
+        counts = np.bincount(self.hops, minlength=int(self.hops.max(initial=0)) + 1)
+        groups = np.split(order, np.cumsum(counts)[:-1])
+        return groups[1:]
+
+
+def root_forest(tree: csr_matrix) -> RootedForest:
+    """Root every tree of a spanning forest at one end of its longest path.
+
+    Rooting at a path end (a real cane tip, not the tip of a barb) makes the downstream
+    lengths used by barb removal independent of node order. Two single-source searches from
+    a virtual node joined to one node per tree find that end (exact on trees).
+    """
+    labels = clusters(tree)
+    first = np.unique(labels, return_index=True)[1]
+    distance = _from_virtual_root(tree, first)[0]
+    far = _argmax_per_label(distance, labels)
+    depth, parent = _from_virtual_root(tree, far)
+    hops = _from_virtual_root(tree, far, unweighted=True)[0].astype(np.int64)
+    parent = np.where(np.isin(np.arange(tree.shape[0]), far), -1, parent)
+    weight = np.where(parent >= 0, depth - depth[np.maximum(parent, 0)], 0.0)
+    return RootedForest(parent, weight, depth, hops)
+
+
+def _from_virtual_root(tree: csr_matrix, roots: np.ndarray, unweighted: bool = False):
+    from scipy.sparse import bmat
+    from scipy.sparse.csgraph import dijkstra
+
+    size = tree.shape[0]
+    link = coo_matrix((np.full(len(roots), _MIN_EDGE), (np.zeros(len(roots), int), roots)), shape=(1, size))
+    augmented = bmat([[None, link], [link.T, tree]], format="csr")
+    distance, predecessor = dijkstra(augmented, indices=0, unweighted=unweighted, return_predecessors=True)
+    # Drop the virtual node (index 0): roots then have predecessor -1.
+    return distance[1:], predecessor[1:] - 1
+
+
+def _argmax_per_label(values: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    order = np.lexsort((values, labels))
+    last = np.r_[labels[order][1:] != labels[order][:-1], True]
+    return order[last]

@@ -1,0 +1,167 @@
+"""``skeletonize``: the steps of thesis Sec. 5.3.2 in the order of Fig. 5.2.
+
+    points -> downsample -> locally connected graph -> MST per cluster -> close MST cycles
+           -> detect loop points -> remove barbs -> get topology -> get lines along topology
+           -> radius estimation -> [bridge gaps] -> Skeleton
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+
+import numpy as np
+
+from phenoskel.vine.skeleton import barbs, bridge, cycles, graph, lines, radius, topology
+from phenoskel.vine.skeleton.config import SkeletonConfig
+from phenoskel.vine.skeleton.skeleton import Skeleton, skeleton_from_segments
+
+
+def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Skeleton:
+    """Skeletonize a cane point cloud (thesis Sec. 5.3.2).
+
+    Parameters
+    ----------
+    points : (N, 3) float array, metres
+        A segmented cane/cordon cloud; at least 2 finite points.
+    config : SkeletonConfig, optional
+        Defaults to ``SkeletonConfig()`` (thesis values, plus cylinder fit and gap bridging);
+        ``SkeletonConfig.thesis()`` runs the method exactly as published.
+
+    Returns
+    -------
+    Skeleton
+        Nodes with radii, edges with cluster ids; ``stage_seconds`` holds the time per step.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> t = rng.uniform(0, 0.5, 3000); a = rng.uniform(0, 2 * np.pi, 3000)
+    >>> cane = np.column_stack([t, 0.006 * np.cos(a), 0.006 * np.sin(a)])
+    >>> skeletonize(cane).n_clusters
+    1
+    """
+    config = config or SkeletonConfig()
+    points = _validate(points)
+    timer = _StageTimer()
+
+    with timer("downsample"):
+        nodes = graph.downsample(points, voxel_size=config.voxel_size)
+        nodes = graph.contract_nodes(
+            nodes, radius=config.contraction_radius, iterations=config.contraction_iterations
+        )
+        # Contracted nodes crowd onto the axes; merge them back to one per voxel.
+        nodes = graph.downsample(nodes, voxel_size=config.voxel_size)
+    with timer("locally_connected_graph"):
+        local = graph.locally_connected_graph(nodes, radius_search=config.radius_search)
+        node_cluster = graph.clusters(local)
+    with timer("mst"):
+        tree = graph.mst_path(local)
+        forest = graph.root_forest(tree)
+    with timer("close_mst_cycles"):
+        closing = cycles.close_mst_cycles(
+            local, tree, forest, min_graph_distance=config.loop_min_graph_distance
+        )
+    with timer("remove_barbs"):
+        loop_points = barbs.detect_loop_points(closing, len(nodes))
+        kept = barbs.remove_barbs(forest, loop_points, barb_length=config.barb_length)
+        kept &= _large_clusters(node_cluster, config.min_cluster_nodes)
+        smooth = _smooth_graph_edges(forest.parent, kept, closing)
+    with timer("get_topology"):
+        paths = topology.get_topology(smooth, len(nodes))
+    with timer("get_lines_along_topology"):
+        fitted = _fit_lines(points, nodes, paths, node_cluster, config)
+    with timer("radius_estimation"):
+        fitted = _estimate_radii(points, fitted, config)
+    if config.bridge_gaps:
+        with timer("bridge_gaps"):
+            fitted = bridge.bridge_gaps(
+                fitted, max_gap=config.bridge_max_gap, max_angle_deg=config.bridge_max_angle_deg
+            )
+    return skeleton_from_segments(fitted.endpoints, fitted.segments, fitted.radius, timer.seconds)
+
+
+def _validate(points) -> np.ndarray:
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {points.shape}")
+    if not np.isfinite(points).all():
+        bad = int((~np.isfinite(points)).any(axis=1).sum())
+        raise ValueError(f"points contain {bad} rows with NaN or infinite coordinates")
+    if len(points) < 2:
+        raise ValueError(f"points must hold at least 2 points to skeletonize, got {len(points)}")
+    return points
+
+
+def _large_clusters(node_cluster: np.ndarray, min_nodes: int) -> np.ndarray:
+    return np.bincount(node_cluster)[node_cluster] >= min_nodes
+
+
+def _smooth_graph_edges(parent: np.ndarray, kept: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """Tree edges between kept nodes plus the closing edges: the graph of Fig. 5.7(a)."""
+    child = np.flatnonzero((parent >= 0) & kept)
+    child = child[kept[parent[child]]]
+    tree_edges = np.column_stack([child, parent[child]])
+    closing = closing[kept[closing[:, 0]] & kept[closing[:, 1]]]
+    return np.concatenate([tree_edges, closing]).astype(np.int64)
+
+
+def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> lines.Lines:
+    initial = lines.initial_lines(nodes, paths, node_cluster, segment_length=config.segment_length)
+    if len(initial.segments) == 0:
+        raise ValueError(
+            "no skeleton found: every cluster is smaller than min_cluster_nodes "
+            f"({config.min_cluster_nodes}) downsampled nodes; the cloud may be too sparse "
+            f"for voxel_size={config.voxel_size} m and radius_search={config.radius_search} m"
+        )
+    fit_points = _subsample(points, config.max_fit_points)
+    fit = dict(max_batch_endpoints=config.max_batch_endpoints, max_iterations=config.max_iterations,
+               radius_bounds=(config.min_radius, config.max_radius), tension=config.line_tension,
+               max_shift=config.max_endpoint_shift)
+    spacing = config.voxel_size / 2
+    # Node contraction pulls cane tips in by a few cm; a wider first association lets the
+    # fit reach the tip points again.
+    segment_of_point, _ = lines.associate_points(
+        fit_points, initial, max_distance=2 * config.radius_search, spacing=spacing
+    )
+    fitted = lines.get_lines_along_topology(fit_points, segment_of_point, initial, objective="point_to_line", **fit)
+    if config.line_objective == "cylinder":
+        # Re-associate to the fitted lines, then refine axes and radii together.
+        segment_of_point, _ = lines.associate_points(
+            fit_points, fitted, max_distance=config.radius_search, spacing=spacing
+        )
+        fitted = lines.get_lines_along_topology(fit_points, segment_of_point, fitted, objective="cylinder", **fit)
+    return fitted
+
+
+def _estimate_radii(points, fitted: lines.Lines, config: SkeletonConfig) -> lines.Lines:
+    fit_points = _subsample(points, config.max_fit_points)
+    segment_of_point, distance = lines.associate_points(
+        fit_points, fitted, max_distance=config.radius_search, spacing=config.voxel_size / 2
+    )
+    r = radius.estimate_radii(
+        fitted.segments, fitted.cluster, segment_of_point, distance,
+        radius_prior=config.radius_prior, prior_weight=config.prior_weight,
+        smoothing_weight=config.smoothing_weight,
+    )
+    r = np.clip(r, config.min_radius, config.max_radius)
+    return lines.Lines(fitted.endpoints, fitted.segments, r, fitted.cluster)
+
+
+def _subsample(points: np.ndarray, limit: int) -> np.ndarray:
+    if len(points) <= limit:
+        return points
+    # Fixed seed: the same cloud always gives the same skeleton.
+    keep = np.random.default_rng(0).choice(len(points), size=limit, replace=False)
+    return points[np.sort(keep)]
+
+
+class _StageTimer:
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, stage: str):
+        start = time.perf_counter()
+        yield
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - start
