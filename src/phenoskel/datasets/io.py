@@ -157,14 +157,15 @@ def _read_yaml(path: Path) -> dict:
 
 
 def _yaml_node(node):
+    if node.isMap() and {"rows", "cols", "data"} <= set(node.keys()):  # an !!opencv-matrix
+        return node.mat().tolist()
     if node.isMap():
         return {key: _yaml_node(node.getNode(key)) for key in node.keys()}
     if node.isSeq():
         return [_yaml_node(node.at(i)) for i in range(node.size())]
     if node.isString():
         return node.string()
-    matrix = node.mat()
-    return matrix.tolist() if matrix is not None else node.real()
+    return node.real()
 
 
 def _decode(path: str | Path) -> np.ndarray:
