@@ -32,7 +32,7 @@ import open3d as o3d
 from phenoskel.geometry import PinholeCamera, StereoRig, check_pose
 from phenoskel.render.lighting import Lighting, SensorNoise
 from phenoskel.render.scene import Appearance, Scene
-from phenoskel.render.textures import texture_pattern, value_noise
+from phenoskel.render.textures import surface_albedo, texture_pattern, value_noise
 
 _GROUND = -1  # mesh index of the analytic ground plane in per-hit arrays
 _SKY_TINT = np.array([0.80, 0.90, 1.00], dtype=np.float32)
@@ -81,6 +81,7 @@ class _Hits:
     depth: np.ndarray  # (N,) z-depth, metres
     points: np.ndarray  # (N, 3) world frame, metres
     normals: np.ndarray  # (N, 3) world frame, unit, facing the camera
+    footprint: np.ndarray  # (N,) size of the pixel on the surface, metres
     mesh: np.ndarray  # (N,) index into the scene's meshes, _GROUND for the ground plane
     primitive: np.ndarray  # (N,) merged triangle index (undefined for the ground)
     barycentric: np.ndarray  # (N, 2) Open3D primitive_uvs
@@ -155,7 +156,7 @@ class Renderer:
         flash_position = T_flash[:3, :3] @ np.asarray(lighting.flash_offset, dtype=float) + T_flash[:3, 3]
         rays_cam = self._camera_rays(camera)
         directions = rays_cam @ T[:3, :3].T.astype(np.float32)
-        hits = self._intersect(T[:3, 3], directions)
+        hits = self._intersect(T[:3, 3], directions, focal=min(camera.fx, camera.fy))
         radiance = np.zeros((len(directions), 3), dtype=np.float32)
         radiance[hits.pixel] = self._shade(hits, lighting, flash_position)
         if lighting.background == "day":
@@ -196,7 +197,7 @@ class Renderer:
             self._rays_cache[key] = camera.backproject(uv, np.ones(len(uv))).astype(np.float32)
         return self._rays_cache[key]
 
-    def _intersect(self, origin: np.ndarray, directions: np.ndarray) -> _Hits:
+    def _intersect(self, origin: np.ndarray, directions: np.ndarray, *, focal: float) -> _Hits:
         rays = np.empty((len(directions), 6), dtype=np.float32)
         rays[:, :3] = origin
         rays[:, 3:] = directions
@@ -224,9 +225,11 @@ class Renderer:
         barycentric = barycentric[pixel]
         points = origin.astype(np.float32) + t_hit[:, None] * d
         normals = self._hit_normals(primitive, barycentric, ground)
-        facing_away = np.einsum("ij,ij->i", normals, d) > 0
-        normals[facing_away] *= -1.0
-        return _Hits(pixel, t_hit, points, normals, mesh.astype(np.int32), primitive, barycentric)
+        cos_view = np.einsum("ij,ij->i", normals, d) / np.linalg.norm(d, axis=1)
+        normals[cos_view > 0] *= -1.0
+        # A pixel covers depth / f metres across the ray, stretched on surfaces seen edge-on.
+        footprint = t_hit / np.float32(focal) / np.maximum(np.abs(cos_view), np.float32(0.25))
+        return _Hits(pixel, t_hit, points, normals, footprint, mesh.astype(np.int32), primitive, barycentric)
 
     def _hit_normals(self, primitive: np.ndarray, barycentric: np.ndarray, ground: np.ndarray) -> np.ndarray:
         normals = np.zeros((len(primitive), 3), dtype=np.float32)
@@ -253,7 +256,7 @@ class Renderer:
         albedo = np.empty((len(hits.pixel), 3), dtype=np.float32)
         ground = hits.mesh == _GROUND
         if ground.any():
-            albedo[ground] = _solid_albedo(self.ground_appearance, hits.points[ground])
+            albedo[ground] = surface_albedo(self.ground_appearance, hits.points[ground], footprint=hits.footprint[ground])
         on_mesh = np.flatnonzero(~ground)
         pattern = self.mesh_pattern[hits.mesh[on_mesh]]
         for key_index in np.unique(pattern):
@@ -262,7 +265,8 @@ class Renderer:
             uv = None
             if has_uv:
                 uv = _interpolate(self.uv, self.triangles[hits.primitive[sel]], hits.barycentric[sel])
-            albedo[sel] = texture_pattern(appearance, hits.points[sel], uv) * self.mesh_albedo[hits.mesh[sel]]
+            pattern_sel = texture_pattern(appearance, hits.points[sel], uv, footprint=hits.footprint[sel])
+            albedo[sel] = pattern_sel * self.mesh_albedo[hits.mesh[sel]]
         return np.clip(albedo, 0.0, 1.0)
 
     def _result(self, camera: PinholeCamera, T: np.ndarray, hits: _Hits, rgb_flat: np.ndarray) -> RenderResult:
@@ -358,11 +362,6 @@ def _pattern_key(appearance: Appearance, has_uv: bool) -> tuple:
 def _appearance_from_key(key: tuple) -> tuple[Appearance, bool]:
     texture, scale, strength, has_uv = key
     return Appearance(albedo=(1.0, 1.0, 1.0), texture=texture, texture_scale=scale, texture_strength=strength), has_uv
-
-
-def _solid_albedo(appearance: Appearance, points: np.ndarray) -> np.ndarray:
-    albedo = np.asarray(appearance.albedo, dtype=np.float32)
-    return texture_pattern(appearance, points) * albedo
 
 
 def _day_backdrop(directions: np.ndarray, lighting: Lighting) -> np.ndarray:

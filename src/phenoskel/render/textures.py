@@ -29,7 +29,13 @@ from phenoskel.render.scene import Appearance
 _LATTICE_SIZE = 256  # lattice cells; noise repeats every 256 feature sizes
 
 
-def surface_albedo(appearance: Appearance, points: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+def surface_albedo(
+    appearance: Appearance,
+    points: np.ndarray,
+    uv: np.ndarray | None = None,
+    *,
+    footprint: np.ndarray | None = None,
+) -> np.ndarray:
     """Linear RGB reflectance of a textured surface at hit points.
 
     Parameters
@@ -42,79 +48,111 @@ def surface_albedo(appearance: Appearance, points: np.ndarray, uv: np.ndarray | 
         Interpolated texture coordinates; used by ``"checker"`` only, where one square is
         ``texture_scale`` uv units wide. Without ``uv`` the checker is laid out in 3D on a
         ``texture_scale`` metre grid.
+    footprint : (N,) array, optional
+        Size of the pixel on the surface at each point, metres. Noise octaves finer than two
+        pixels fade out (and vanish below one pixel), as a lens and the pixel area average
+        them: point-sampled detail would alias and make stereo disparities stick to whole
+        pixels.
 
     Returns
     -------
     (N, 3) float32 array in [0, 1].
     """
     albedo = np.asarray(appearance.albedo, dtype=np.float32).reshape(1, 3)
-    return np.clip(albedo * texture_pattern(appearance, points, uv), 0.0, 1.0)
+    return np.clip(albedo * texture_pattern(appearance, points, uv, footprint=footprint), 0.0, 1.0)
 
 
-def texture_pattern(appearance: Appearance, points: np.ndarray, uv: np.ndarray | None = None) -> np.ndarray:
+def texture_pattern(
+    appearance: Appearance,
+    points: np.ndarray,
+    uv: np.ndarray | None = None,
+    *,
+    footprint: np.ndarray | None = None,
+) -> np.ndarray:
     """The texture's multiplier of the albedo, (N, 3) float32, about 1 on average.
 
     It depends on the texture, its scale and strength but not on the albedo, so a renderer can
     evaluate it once for all meshes that share a texture and multiply each by its own albedo.
+    Arguments as :func:`surface_albedo`.
     """
     points = np.asarray(points, dtype=np.float32)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"texture_pattern: expected (N, 3) points, got shape {points.shape}")
+    if footprint is not None:
+        footprint = np.asarray(footprint, dtype=np.float32)
+        if footprint.shape != (len(points),):
+            raise ValueError(f"texture_pattern: footprint must be ({len(points)},), got {footprint.shape}")
     if appearance.texture == "checker":
         cells = (points if uv is None else np.asarray(uv, dtype=np.float64)) / appearance.texture_scale
         parity = np.floor(cells).astype(np.int64).sum(axis=1) % 2
         shade = (1.0 - appearance.texture_strength * parity)[:, None]
     else:
-        shade = _PATTERNS[appearance.texture](points / appearance.texture_scale, appearance.texture_strength)
+        scale = np.float32(appearance.texture_scale)
+        feature_footprint = None if footprint is None else footprint / scale
+        shade = _PATTERNS[appearance.texture](points / scale, feature_footprint, appearance.texture_strength)
     return np.broadcast_to(shade, (len(points), 3)).astype(np.float32)
 
 
-def value_noise(points: np.ndarray, *, octaves: int = 3, seed: int = 0) -> np.ndarray:
+def value_noise(
+    points: np.ndarray, *, octaves: int = 3, seed: int = 0, footprint: np.ndarray | None = None
+) -> np.ndarray:
     """Fractal 3D value noise at (N, 3) points given in feature-size units; values about [-1, 1].
 
     Octave ``k`` has features ``2**-k`` units wide and weight ``2**-k``. The points are rotated
     first (differently per seed) so the lattice axes never line up with the scene's axes.
+    ``footprint`` (N,), in the same units, fades out octaves finer than two pixels; the
+    weights are not renormalised, so far surfaces lose contrast as a camera would see them.
     """
     rotated = np.asarray(points, dtype=np.float32) @ _rotation(seed).T
     total = np.zeros(len(rotated), dtype=np.float32)
     weight_sum = 0.0
     for k in range(octaves):
-        weight = 0.5**k
-        total += np.float32(weight) * _noise3(rotated * np.float32(2.0**k) + np.float32(17.3 * k))
+        weight = np.float32(0.5**k)
         weight_sum += weight
+        if footprint is not None:
+            # 1 where a lattice cell spans >= 2 pixels, 0 where it spans <= 1 pixel.
+            weight = weight * np.clip(np.float32(0.5**k) / footprint - 1.0, 0.0, 1.0)
+            if not weight.any():
+                break  # finer octaves are finer still
+        total += weight * _noise3(rotated * np.float32(2.0**k) + np.float32(17.3 * k))
     return total / np.float32(weight_sum)
 
 
-def _plain(p: np.ndarray, strength: float) -> np.ndarray:
+def _noise(p: np.ndarray, footprint: np.ndarray | None, *, frequency: float, octaves: int, seed: int) -> np.ndarray:
+    scaled_footprint = None if footprint is None else footprint * np.float32(frequency)
+    return value_noise(p * np.float32(frequency), octaves=octaves, seed=seed, footprint=scaled_footprint)
+
+
+def _plain(p: np.ndarray, footprint: np.ndarray | None, strength: float) -> np.ndarray:
     return np.ones((len(p), 1), dtype=np.float32)
 
 
-def _bark(p: np.ndarray, strength: float) -> np.ndarray:
+def _bark(p: np.ndarray, footprint: np.ndarray | None, strength: float) -> np.ndarray:
     # Brown mottling plus fine dark flecks.
-    mottle = value_noise(p, octaves=3, seed=1)
-    flecks = np.clip(value_noise(p * 3.0, octaves=1, seed=2) - 0.4, 0.0, None) * 2.0
+    mottle = _noise(p, footprint, frequency=1.0, octaves=3, seed=1)
+    flecks = np.clip(_noise(p, footprint, frequency=3.0, octaves=1, seed=2) - 0.4, 0.0, None) * 2.0
     luminance = 1.0 + strength * (mottle - 0.6 * flecks)
     hue = 1.0 + 0.3 * strength * mottle  # darker bark is greyer, lighter bark redder
     return np.stack([luminance * hue, luminance, luminance / hue], axis=1)
 
 
-def _seed_coat(p: np.ndarray, strength: float) -> np.ndarray:
+def _seed_coat(p: np.ndarray, footprint: np.ndarray | None, strength: float) -> np.ndarray:
     # Smooth mottling over the seed with a fine speckle, as on sorghum seed coats.
-    mottle = value_noise(p, octaves=2, seed=4)
-    speckle = value_noise(p * 4.0, octaves=1, seed=5)
+    mottle = _noise(p, footprint, frequency=1.0, octaves=2, seed=4)
+    speckle = _noise(p, footprint, frequency=4.0, octaves=1, seed=5)
     return (1.0 + strength * (0.7 * mottle + 0.3 * speckle))[:, None]
 
 
-def _metal(p: np.ndarray, strength: float) -> np.ndarray:
+def _metal(p: np.ndarray, footprint: np.ndarray | None, strength: float) -> np.ndarray:
     # Galvanised steel: faint large blotches and a fine grain.
-    blotch = value_noise(p * 0.25, octaves=2, seed=6)
-    grain = value_noise(p * 2.0, octaves=1, seed=7)
+    blotch = _noise(p, footprint, frequency=0.25, octaves=2, seed=6)
+    grain = _noise(p, footprint, frequency=2.0, octaves=1, seed=7)
     return (1.0 + strength * (0.6 * blotch + 0.4 * grain))[:, None]
 
 
-def _leaf(p: np.ndarray, strength: float) -> np.ndarray:
+def _leaf(p: np.ndarray, footprint: np.ndarray | None, strength: float) -> np.ndarray:
     # Dried leaf: large darker blotches; green fades towards brown where it is darker.
-    blotch = value_noise(p, octaves=3, seed=8)
+    blotch = _noise(p, footprint, frequency=1.0, octaves=3, seed=8)
     luminance = 1.0 + strength * blotch
     return np.stack([luminance * (1.0 + 0.2 * strength * blotch), luminance, luminance], axis=1)
 
