@@ -76,6 +76,11 @@ class SGBMConfig:
         moves a pixel by at most 0.5 px; one that strays over 1 px from SGBM keeps SGBM's value.
     subpixel_window : int
         Side of the square window summed in the refinement, pixels.
+    min_brightness : int
+        Pixels whose left-image grey level, averaged over the block, is below this are not
+        matched: what the flash does not light carries no signal, only sensor noise, and SGBM
+        finds false matches in it. With the default flash a bark surface at 3 m is about 50,
+        unlit background 0-20 (dark noise is lifted by the gamma); 0 disables.
     """
 
     min_disparity: int = 0
@@ -91,6 +96,7 @@ class SGBMConfig:
     mode: str = "sgbm_3way"
     subpixel_iterations: int = 0
     subpixel_window: int = 7
+    min_brightness: int = 25
 
     def __post_init__(self) -> None:
         if self.num_disparities <= 0 or self.num_disparities % 16:
@@ -140,7 +146,8 @@ def compute_disparity(
     disparity : (H, W) float32
         Left-image disparity in pixels (1/16 px resolution); 0 where not valid.
     valid : (H, W) bool
-        Pixels with a match that passed the uniqueness, speckle and left-right checks.
+        Pixels with a match that passed the uniqueness, speckle, left-right and brightness
+        checks.
     """
     left_grey = _as_grey(left, "left")
     right_grey = _as_grey(right, "right")
@@ -163,6 +170,10 @@ def compute_disparity(
     fixed_point = matcher.compute(left_grey, right_grey)  # int16, disparity * 16
     valid = (fixed_point > (config.min_disparity - 1) * 16) & (fixed_point > 0)
     disparity = np.where(valid, fixed_point.astype(np.float32) / 16.0, np.float32(0.0))
+    if config.min_brightness > 0:
+        lit = cv2.blur(left_grey, (config.block_size, config.block_size)) >= config.min_brightness
+        valid &= lit
+        disparity[~lit] = 0.0
     if config.subpixel_iterations:
         disparity = _refine_subpixel(left_grey, right_grey, disparity, valid, config)
     return disparity.astype(np.float32), valid

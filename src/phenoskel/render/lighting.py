@@ -10,7 +10,7 @@ All radiometric quantities are *linear* image values: 1.0 saturates the sensor.
 Examples
 --------
 >>> night = Lighting.night()
->>> night.flash_irradiance(np.array([1.0, 2.0]), np.array([1.0, 1.0])).round(3).tolist()
+>>> [round(float(e), 3) for e in night.flash_irradiance(np.array([1.0, 2.0]), np.array([1.0, 1.0]))]
 [0.6, 0.15]
 """
 
@@ -94,7 +94,7 @@ class Lighting:
         """Sun (Lambertian, no shadows) plus sky irradiance for (N, 3) unit normals."""
         if self.sun_intensity == 0 and self.sky_ambient == 0:
             return np.zeros(len(normals_world), dtype=np.float32)
-        cos_sun = np.clip(normals_world @ self.sun_unit, 0.0, None)
+        cos_sun = np.clip(np.einsum("ij,j->i", normals_world, self.sun_unit), 0.0, None)
         return np.float32(self.sun_intensity) * cos_sun + np.float32(self.sky_ambient)
 
 
@@ -116,7 +116,7 @@ class SensorNoise:
     """
 
     full_well: float | None = 2000.0
-    read_sigma: float = 0.004
+    read_sigma: float = 0.002
     gamma: float = 2.2
     seed: int = 0
 

@@ -112,7 +112,8 @@ class Renderer:
         self.vertices = _concat([m.vertices for m in meshes], (0, 3), np.float32)
         self.triangles = _concat([m.triangles + o for m, o in zip(meshes, offsets)], (0, 3), np.int64)
         self.triangle_mesh = np.repeat(np.arange(len(meshes), dtype=np.int32), counts)
-        self.vertex_normals = _vertex_normals(self.vertices, self.triangles)
+        # Each triangle's three vertex normals side by side: one gather per hit, not four.
+        self.corner_normals = _vertex_normals(self.vertices, self.triangles)[self.triangles]
         self.uv = _concat([_uv_or_zeros(m) for m in meshes], (0, 2), np.float32)
         self.mesh_class = np.array([m.class_id for m in meshes], dtype=np.uint8)
         self.mesh_instance = np.array([m.instance_id for m in meshes], dtype=np.int32)
@@ -155,7 +156,8 @@ class Renderer:
         T_flash = T if T_world_flash is None else _single_pose(T_world_flash, "T_world_flash")
         flash_position = T_flash[:3, :3] @ np.asarray(lighting.flash_offset, dtype=float) + T_flash[:3, 3]
         rays_cam = self._camera_rays(camera)
-        directions = rays_cam @ T[:3, :3].T.astype(np.float32)
+        # einsum, not @: BLAS threads stall when the cores are shared (10x slower here).
+        directions = np.einsum("ij,kj->ik", rays_cam, T[:3, :3].astype(np.float32))
         hits = self._intersect(T[:3, 3], directions, focal=min(camera.fx, camera.fy))
         radiance = np.zeros((len(directions), 3), dtype=np.float32)
         radiance[hits.pixel] = self._shade(hits, lighting, flash_position)
@@ -236,7 +238,9 @@ class Renderer:
         normals[ground] = (0.0, 0.0, 1.0)
         on_mesh = ~ground
         if on_mesh.any():
-            normals[on_mesh] = _interpolate(self.vertex_normals, self.triangles[primitive[on_mesh]], barycentric[on_mesh])
+            corners = self.corner_normals[primitive[on_mesh]]
+            u, v = barycentric[on_mesh, :1], barycentric[on_mesh, 1:]
+            normals[on_mesh] = corners[:, 0] * (1.0 - u - v) + corners[:, 1] * u + corners[:, 2] * v
         length = np.linalg.norm(normals, axis=1, keepdims=True)
         degenerate = length[:, 0] < 1e-6
         if degenerate.any():  # vertex normals cancelled out: use the flat face normal
@@ -279,7 +283,7 @@ class Renderer:
         instance_map = np.zeros(h * w, dtype=np.int32)
         instance_map[hits.pixel[on_mesh]] = self.mesh_instance[hits.mesh[on_mesh]]
         normals = np.zeros((h * w, 3), dtype=np.float32)
-        normals[hits.pixel] = hits.normals @ T[:3, :3].astype(np.float32)  # world -> camera: R^T n
+        normals[hits.pixel] = np.einsum("ij,jk->ik", hits.normals, T[:3, :3].astype(np.float32))  # R^T n
         return RenderResult(
             rgb=rgb_flat.reshape(h, w, 3),
             depth=depth.reshape(h, w),

@@ -89,7 +89,7 @@ def texture_pattern(
     else:
         scale = np.float32(appearance.texture_scale)
         feature_footprint = None if footprint is None else footprint / scale
-        shade = _PATTERNS[appearance.texture](points / scale, feature_footprint, appearance.texture_strength)
+        shade = _PATTERNS[appearance.texture](_rotate(points / scale), feature_footprint, appearance.texture_strength)
     return np.broadcast_to(shade, (len(points), 3)).astype(np.float32)
 
 
@@ -98,13 +98,15 @@ def value_noise(
 ) -> np.ndarray:
     """Fractal 3D value noise at (N, 3) points given in feature-size units; values about [-1, 1].
 
-    Octave ``k`` has features ``2**-k`` units wide and weight ``2**-k``. The points are rotated
-    first (differently per seed) so the lattice axes never line up with the scene's axes.
-    ``footprint`` (N,), in the same units, fades out octaves finer than two pixels; the
-    weights are not renormalised, so far surfaces lose contrast as a camera would see them.
+    Octave ``k`` has features ``2**-k`` units wide and weight ``2**-k``; ``seed`` shifts the
+    lattice, so different seeds give unrelated patterns. ``footprint`` (N,), in the same units,
+    fades out octaves finer than two pixels; the weights are not renormalised, so far surfaces
+    lose contrast as a camera would see them. The lattice is axis-aligned (texture_pattern
+    rotates the points once so it never lines up with the scene).
     """
-    rotated = np.asarray(points, dtype=np.float32) @ _rotation(seed).T
-    total = np.zeros(len(rotated), dtype=np.float32)
+    points = np.asarray(points, dtype=np.float32)
+    shift = np.float32(_LATTICE_SIZE) * np.modf(np.array([0.6180, 0.4142, 0.7321]) * (seed + 1))[0].astype(np.float32)
+    total = np.zeros(len(points), dtype=np.float32)
     weight_sum = 0.0
     for k in range(octaves):
         weight = np.float32(0.5**k)
@@ -114,7 +116,7 @@ def value_noise(
             weight = weight * np.clip(np.float32(0.5**k) / footprint - 1.0, 0.0, 1.0)
             if not weight.any():
                 break  # finer octaves are finer still
-        total += weight * _noise3(rotated * np.float32(2.0**k) + np.float32(17.3 * k))
+        total += weight * _noise3(points * np.float32(2.0**k) + (shift + np.float32(17.3 * k)))
     return total / np.float32(weight_sum)
 
 
@@ -198,7 +200,14 @@ def _lattice() -> np.ndarray:
     return rng.uniform(-1.0, 1.0, (_LATTICE_SIZE, _LATTICE_SIZE)).astype(np.float32)
 
 
-@lru_cache(maxsize=64)
-def _rotation(index: int) -> np.ndarray:
-    q, r = np.linalg.qr(np.random.default_rng(index).normal(size=(3, 3)))
+def _rotate(points: np.ndarray) -> np.ndarray:
+    # A fixed rotation keeps the noise lattice from lining up with walls, posts and the ground.
+    # Written out rather than `points @ R.T`: BLAS threads stall when the cores are shared.
+    R = _rotation()
+    return points[:, :1] * R[:, 0] + points[:, 1:2] * R[:, 1] + points[:, 2:] * R[:, 2]
+
+
+@lru_cache(maxsize=1)
+def _rotation() -> np.ndarray:
+    q, r = np.linalg.qr(np.random.default_rng(7).normal(size=(3, 3)))
     return (q * np.sign(np.diag(r))).astype(np.float32)

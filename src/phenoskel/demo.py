@@ -1,0 +1,112 @@
+"""The demo: a small synthetic vine seen by the flash stereo camera, turned into a point cloud.
+
+Each step is one call into the package, in the order of the thesis's pipeline (Fig. 5.2):
+render a stereo pair under the night flash (Fig. 4.3b), SGBM disparity (Sec. 5.3.1),
+points in the camera frame carrying the pixel labels, and a check against the true depth.
+
+    phenoskel demo --out results/demo
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+DEMO_SEED = 0
+
+
+def run_demo(out: Path) -> None:
+    """Render, match and lift one stereo pair; write pictures and a PLY to ``out``."""
+    import cv2
+
+    from phenoskel.datasets.io import write_png
+    from phenoskel.datasets.synthetic import CLASS_COLOURS
+    from phenoskel.geometry import PinholeCamera, StereoRig, look_at
+    from phenoskel.pointcloud import write_cloud
+    from phenoskel.render.lighting import Lighting
+    from phenoskel.render.raycast import render_stereo
+    from phenoskel.stereo import SGBMConfig, check_stereo_depth, compute_disparity, disparity_to_points
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(DEMO_SEED)
+
+    # 1. A few canes on a cordon, a post, the ground; the camera 1.1 m away, level with the cordon.
+    scene = demo_scene(rng)
+    rig = StereoRig(PinholeCamera.from_fov(width=720, height=540, hfov_deg=70.0), baseline=0.11)
+    T_world_left = look_at([0.0, -1.1, 1.6], [0.0, 0.0, 1.6])
+
+    # 2. Render the stereo pair under the night flash.
+    pair = render_stereo(scene, rig, T_world_left, lighting=Lighting.night(), rng=rng)
+
+    # 3. Disparity, searched over the 0.7-3 m the scene spans.
+    disparity, valid = compute_disparity(pair.left.rgb, pair.right.rgb, SGBMConfig.for_depth_range(rig, near=0.7, far=3.0))
+
+    # 4. Points in the left camera frame, with colour, class and instance of their pixel.
+    labels = {"class": pair.left.class_map, "instance": pair.left.instance_map}
+    cloud = disparity_to_points(disparity, valid, rig, image=pair.left.rgb, labels=labels)
+
+    # 5. How far stereo is from the renderer's true depth, on the canes and overall.
+    canes = check_stereo_depth(disparity, valid, pair.left.depth, rig, mask=pair.left.class_map == 1)
+    everything = check_stereo_depth(disparity, valid, pair.left.depth, rig)
+
+    # 6. Pictures and the cloud.
+    write_png(out / "left.png", pair.left.rgb)
+    write_png(out / "right.png", pair.right.rgb)
+    write_png(out / "disparity.png", _colour_disparity(disparity, valid, cv2))
+    write_png(out / "labels.png", _label_overlay(pair.left.rgb, pair.left.class_map, CLASS_COLOURS))
+    write_cloud(out / "cloud.ply", cloud)
+
+    print(f"rendered {rig.camera.width}x{rig.camera.height} stereo pair of {scene.triangle_count} triangles")
+    for name, r in (("canes", canes), ("all surfaces", everything)):
+        print(
+            f"stereo vs true depth, {name}: median error {1000 * r['median_abs_error_m']:.1f} mm "
+            f"({100 * r['median_rel_error']:.2f} % of depth), valid pixels {100 * r['valid_fraction']:.0f} %"
+        )
+    print(f"cloud: {len(cloud)} points with colour, class and instance")
+    print(f"wrote left.png right.png disparity.png labels.png cloud.ply to {out.resolve()}")
+
+
+def demo_scene(rng: np.random.Generator):
+    """A cordon at 1.8 m with drooping bark-textured canes, a metal post, the ground (metres)."""
+    from phenoskel.render.scene import Appearance, Scene
+    from phenoskel.render.shapes import box_mesh, tube_mesh
+
+    bark = Appearance(albedo=(0.42, 0.27, 0.16), texture="bark", texture_scale=0.004, texture_strength=0.4)
+    old_wood = Appearance(albedo=(0.30, 0.25, 0.21), texture="bark", texture_scale=0.01, texture_strength=0.5)
+    metal = Appearance(albedo=(0.35, 0.36, 0.38), texture="metal", texture_scale=0.01, texture_strength=0.4)
+    cordon = np.stack([np.linspace(-1.5, 1.5, 30), np.zeros(30), 1.8 + 0.02 * np.sin(np.linspace(0, 6, 30))], 1)
+    meshes = [
+        tube_mesh(cordon, 0.02, class_id=2, instance_id=1, appearance=old_wood, sides=12),
+        box_mesh([-0.25, 0.05, 0.95], [0.05, 0.05, 1.9], class_id=3, instance_id=2, appearance=metal),
+    ]
+    s = np.linspace(0.0, 1.0, 40)[:, None]
+    for k, x in enumerate(np.linspace(-1.2, 1.2, 14)):
+        start = np.array([x, 0.0, 1.82])
+        reach = np.array([rng.uniform(-0.4, 0.4), rng.uniform(-0.35, 0.25), rng.uniform(0.1, 0.4)])
+        droop = np.array([0.0, 0.0, -rng.uniform(0.5, 1.0)])
+        line = start + s * reach + s**2 * droop
+        radius = rng.uniform(0.004, 0.006) * (1.0 - 0.5 * s[:, 0])
+        meshes.append(tube_mesh(line, radius, class_id=1, instance_id=10 + k, appearance=bark, sides=8))
+    return Scene(meshes, ground_height=0.0)
+
+
+def _colour_disparity(disparity: np.ndarray, valid: np.ndarray, cv2) -> np.ndarray:
+    """Turbo colour map over the valid range; invalid pixels black."""
+    if not valid.any():
+        return np.zeros(disparity.shape + (3,), dtype=np.uint8)
+    low, high = np.percentile(disparity[valid], [1, 99])
+    scaled = np.clip((disparity - low) / max(high - low, 1e-6), 0.0, 1.0)
+    bgr = cv2.applyColorMap((255 * scaled).astype(np.uint8), cv2.COLORMAP_TURBO)
+    rgb = bgr[:, :, ::-1].copy()
+    rgb[~valid] = 0
+    return rgb
+
+
+def _label_overlay(image: np.ndarray, class_map: np.ndarray, colours: np.ndarray, alpha: float = 0.5) -> np.ndarray:
+    out = image.astype(np.float32)
+    labelled = class_map > 0
+    colour = colours[np.clip(class_map, 0, len(colours) - 1)].astype(np.float32)
+    out[labelled] = (1 - alpha) * out[labelled] + alpha * colour[labelled]
+    return out.astype(np.uint8)
