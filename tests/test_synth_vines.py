@@ -81,20 +81,17 @@ def test_ground_truth_structure(vine):
 
 
 def test_canes_cross_closely_and_drape(vine):
-    """Many cane pairs come within a few mm of touching (the loops of Sec. 5.3.2), while
-    almost none pass through each other."""
+    """Many cane pairs come within a few mm of touching (the loops of Sec. 5.3.2), yet away
+    from the spurs and forks where they grow out of each other no cane passes through another."""
     canes = vine.ground_truth.canes
-    points = np.concatenate([c.centreline for c in canes])
-    radii = np.concatenate([c.radii for c in canes])
-    owner = np.repeat(np.arange(len(canes)), [len(c.centreline) for c in canes])
-    tree = cKDTree(points)
-    pairs = tree.query_pairs(0.02, output_type="ndarray")
+    points, radii, owner, arc = _densified(canes, spacing=0.002)
+    pairs = cKDTree(points).query_pairs(0.015, output_type="ndarray")
     pairs = pairs[owner[pairs[:, 0]] != owner[pairs[:, 1]]]
     gap = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1) - radii[pairs].sum(1)
-    touching = {tuple(sorted(p)) for p in owner[pairs[gap < 0.003]]}
-    assert len(touching) >= 20
-    # Centreline samples are 2 cm apart, so a sample pair can sit closer than a real crossing.
-    assert np.mean(gap < -0.003) < 0.2
+    away_from_base = arc[pairs].min(axis=1) > 0.05
+    touching = {tuple(sorted(p)) for p in owner[pairs[(gap < 0.003) & away_from_base]]}
+    assert len(touching) >= 25
+    assert not np.any(gap[away_from_base] < -0.002)
 
 
 def test_pruning_weight_counts_only_this_vines_canes():
@@ -191,17 +188,23 @@ def test_cli_rejects_bad_options(tmp_path):
     assert bad.exit_code == 2 and "--resolution" in bad.output
 
 
+def _densified(canes, *, spacing):
+    """All cane centrelines resampled every ``spacing`` metres: points, radii, owner, arc length."""
+    points, radii, owner, arc = [], [], [], []
+    for i, cane in enumerate(canes):
+        s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cane.centreline, axis=0), axis=1))])
+        t = np.arange(0.0, s[-1], spacing)
+        points.append(np.stack([np.interp(t, s, cane.centreline[:, k]) for k in range(3)], 1))
+        radii.append(np.interp(t, s, cane.radii))
+        owner.append(np.full(len(t), i))
+        arc.append(t)
+    return np.concatenate(points), np.concatenate(radii), np.concatenate(owner), np.concatenate(arc)
+
+
 def _distance_to_cane_surface(canes, points):
     """Signed distance of points to the nearest cane surface (metres) and that cane's index,
     from centrelines densified to 1 mm."""
-    dense, radius, owner = [], [], []
-    for i, cane in enumerate(canes):
-        s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(cane.centreline, axis=0), axis=1))])
-        t = np.arange(0.0, s[-1], 0.001)
-        dense.append(np.stack([np.interp(t, s, cane.centreline[:, k]) for k in range(3)], 1))
-        radius.append(np.interp(t, s, cane.radii))
-        owner.append(np.full(len(t), i))
-    dense, radius, owner = np.concatenate(dense), np.concatenate(radius), np.concatenate(owner)
+    dense, radius, owner, _ = _densified(canes, spacing=0.001)
     # The nearest surface, not the nearest axis: look at a few axis points.
     d, idx = cKDTree(dense).query(points, k=8)
     gap = d - radius[idx]

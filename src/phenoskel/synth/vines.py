@@ -405,7 +405,7 @@ def _settle(config: VineConfig, rng: np.random.Generator, cane: Branch, world: _
     free = _free_mask(cane)
     if rng.random() < config.drape_probability:
         _pull_onto(config, cane, tree, others, other_r, free)
-    for _ in range(4):
+    for _ in range(6):
         push = _penetration(config, cane, tree, others, other_r, free)
         if push is None:
             break
@@ -419,18 +419,26 @@ def _free_mask(cane: Branch) -> np.ndarray:
 
 
 def _penetration(config, cane, tree, others, other_r, free) -> np.ndarray | None:
-    d, idx = tree.query(cane.centreline, distance_upper_bound=cane.radii.max() + other_r.max() + 0.01)
-    ok = np.isfinite(d) & free
+    # Check every 5 mm, not only at the 2 cm samples, so thin canes cannot slip through.
+    sub = 4
+    k = np.arange(len(cane.centreline))
+    t = np.linspace(0.0, k[-1], k[-1] * sub + 1)
+    points = np.stack([np.interp(t, k, cane.centreline[:, a]) for a in range(3)], axis=1)
+    radii = np.interp(t, k, cane.radii)
+    sample = np.rint(t).astype(int)  # the centreline sample each check point moves with
+    d, idx = tree.query(points, distance_upper_bound=radii.max() + other_r.max() + 0.01)
+    ok = np.isfinite(d) & free[sample]
     need = np.zeros(len(d))
-    need[ok] = cane.radii[ok] + other_r[idx[ok]] + config.contact_gap - d[ok]
+    need[ok] = radii[ok] + other_r[idx[ok]] + config.contact_gap - d[ok]
     hits = np.flatnonzero(need > 0)
     if hits.size == 0:
         return None
-    push = np.zeros_like(cane.centreline)
-    away = cane.centreline[hits] - others[idx[hits]]
+    hits = hits[np.argsort(need[hits])]  # the deepest contact of a sample is assigned last
+    away = points[hits] - others[idx[hits]]
     # Canes laid later rest on top: bias the push upward.
     away = away / (np.linalg.norm(away, axis=1, keepdims=True) + 1e-9) + 0.7 * UP
-    push[hits] = away / np.linalg.norm(away, axis=1, keepdims=True) * (need[hits, None] + 0.001)
+    push = np.zeros_like(cane.centreline)
+    push[sample[hits]] = away / np.linalg.norm(away, axis=1, keepdims=True) * (need[hits, None] + 0.001)
     return _smooth_push(push, free)
 
 
