@@ -49,7 +49,7 @@ class SkeletonConfig:
     line_tension: float = 1e-4  # spring term keeping segment chains taut; 0 = bare thesis (ours)
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
     max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
-    max_iterations: int = 200  # L-BFGS-B iterations per batch (ours)
+    max_iterations: int = 50  # L-BFGS-B iterations per batch (ours; more changed F1 < 0.01)
     max_fit_points: int = 120_000  # random subset of points used by the fit (ours)
 
     # Radius estimation

@@ -18,17 +18,20 @@ _MIN_EDGE = 1e-9
 def downsample(points: np.ndarray, *, voxel_size: float) -> np.ndarray:
     """Centroids of the points in each occupied voxel of side ``voxel_size`` (metres).
 
+    Voxel keys are packed into one integer, which makes ``np.unique`` several times faster
+    than the row-wise ``np.unique(axis=0)`` of ``phenoskel.pointcloud.voxel_indices``.
+
     Examples
     --------
     >>> downsample(np.array([[0.0, 0, 0], [0.001, 0, 0], [0.1, 0, 0]]), voxel_size=0.01).shape
     (2, 3)
     """
     keys = np.floor(points / voxel_size).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
-    sums = np.zeros((counts.size, 3))
-    for axis in range(3):
-        sums[:, axis] = np.bincount(inverse, weights=points[:, axis], minlength=counts.size)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    packed = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+    _, inverse, counts = np.unique(packed, return_inverse=True, return_counts=True)
+    sums = np.column_stack([np.bincount(inverse, points[:, k], len(counts)) for k in range(3)])
     return sums / counts[:, None]
 
 

@@ -189,7 +189,7 @@ class _Batch:
         with threadpool_limits(1, user_api="blas"):
             result = minimize(
                 fun, x0, args=(fixed,), jac=True, method="L-BFGS-B", bounds=bounds,
-                options={"maxiter": max_iterations, "ftol": 1e-10, "gtol": 1e-8},
+                options={"maxiter": max_iterations, "ftol": 1e-7, "gtol": 1e-6},
             )
         endpoints = endpoints.copy()
         n_free = 3 * len(self.free)
