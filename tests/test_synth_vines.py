@@ -88,7 +88,7 @@ def test_canes_cross_closely_and_drape(vine):
     pairs = cKDTree(points).query_pairs(0.015, output_type="ndarray")
     pairs = pairs[owner[pairs[:, 0]] != owner[pairs[:, 1]]]
     gap = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1) - radii[pairs].sum(1)
-    away_from_base = arc[pairs].min(axis=1) > 0.05
+    away_from_base = arc[pairs].min(axis=1) > 0.08  # canes leave their spur or fork over ~8 cm
     touching = {tuple(sorted(p)) for p in owner[pairs[(gap < 0.003) & away_from_base]]}
     assert len(touching) >= 25
     assert not np.any(gap[away_from_base] < -0.002)
