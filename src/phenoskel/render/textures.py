@@ -164,34 +164,27 @@ _PATTERNS = {"plain": _plain, "bark": _bark, "seed_coat": _seed_coat, "metal": _
 
 def _noise3(p: np.ndarray) -> np.ndarray:
     """Single-octave value noise at (N, 3) float32 points in lattice units."""
+    count = len(p)
     z0 = np.floor(p[:, 2])
     fz = p[:, 2] - z0
     fz = fz * fz * (3.0 - 2.0 * fz)  # smoothstep hides the slice seams
-    slice_index = z0.astype(np.int64)
-    lower = _lookup(_lattice(), p[:, :2] + _slice_offset(slice_index))
-    upper = _lookup(_lattice(), p[:, :2] + _slice_offset(slice_index + 1))
-    return lower + fz * (upper - lower)
-
-
-def _slice_offset(z: np.ndarray) -> np.ndarray:
-    # Whole-cell offsets of slice z of the 3D lattice within the 2D lattice; remap's
-    # BORDER_WRAP wraps the x, y coordinates.
-    return np.stack([(z * 57) & (_LATTICE_SIZE - 1), (z * 113) & (_LATTICE_SIZE - 1)], axis=1).astype(np.float32)
-
-
-def _lookup(lattice: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    # cv2.remap wants 2D maps with sides below 32767, so fold the points into rows of 1024.
-    count = len(xy)
-    if count == 0:
-        return np.zeros(0, dtype=np.float32)
+    z = z0.astype(np.int32)
+    # Slice z of the 3D lattice is the 2D lattice shifted by whole cells; both slices around
+    # each point go through one remap call, in a buffer padded to rows of 1024 (remap wants
+    # 2D maps with sides below 32767). BORDER_WRAP wraps x and y.
     cols = 1024
-    rows = -(-count // cols)
-    maps = np.empty((rows * cols, 2), dtype=np.float32)
-    maps[:count] = xy
-    maps[count:] = 0.0
-    maps = maps.reshape(rows, cols, 2)
-    out = cv2.remap(lattice, maps, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-    return out.reshape(-1)[:count]
+    rows = max(1, -(-2 * count // cols))
+    maps = np.zeros((rows * cols, 2), dtype=np.float32)
+    for side in (0, 1):
+        slice_index = z + side
+        block = maps[side * count : (side + 1) * count]
+        block[:, 0] = ((slice_index * 57) & (_LATTICE_SIZE - 1)).astype(np.float32)
+        block[:, 1] = ((slice_index * 113) & (_LATTICE_SIZE - 1)).astype(np.float32)
+        block += p[:, :2]
+    values = cv2.remap(_lattice(), maps.reshape(rows, cols, 2), None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    values = values.reshape(-1)
+    lower, upper = values[:count], values[count : 2 * count]
+    return lower + fz * (upper - lower)
 
 
 @lru_cache(maxsize=1)
