@@ -1,4 +1,4 @@
-"""``phenoskel skeletonize CLOUD --out DIR``."""
+"""``phenoskel skeletonize CLOUD --out DIR [--config FILE]`` (thesis Sec. 5.3.2)."""
 
 from __future__ import annotations
 
@@ -6,10 +6,72 @@ from pathlib import Path
 
 import typer
 
+from phenoskel.cli._common import user_errors
+
 
 def skeletonize(
-    cloud: Path = typer.Argument(..., help="Point cloud (PLY, PCD, XYZ or NPZ)."),
-    out: Path = typer.Option(..., "--out", help="Output folder."),
+    cloud: Path = typer.Argument(..., help="Point cloud: PLY, PCD, XYZ, NPZ (LAS/LAZ with laspy)."),
+    out: Path = typer.Option(..., "--out", help="Output folder for skeleton.ply, segments.csv, skeleton.swc, skeleton.png."),
+    config: Path = typer.Option(None, "--config", help="JSON or YAML file of SkeletonConfig fields."),
+    thesis: bool = typer.Option(False, "--thesis", help="Start from SkeletonConfig.thesis() (no cylinder fit, no bridging)."),
+    png: bool = typer.Option(True, "--png/--no-png", help="Write the three-view PNG."),
 ) -> None:
-    """Skeletonize a plant point cloud (thesis Sec. 5.3.2)."""
-    raise typer.Exit(1)
+    """Skeletonize a plant point cloud (thesis Sec. 5.3.2) and write the skeleton exports."""
+    with user_errors():
+        import json
+
+        from phenoskel.pointcloud import read_cloud
+        from phenoskel.vine.skeleton import SkeletonConfig, skeletonize as run, write_skeleton
+
+        values = _read_config(config) if config is not None else {}
+        base = SkeletonConfig.thesis() if thesis else SkeletonConfig()
+        settings = SkeletonConfig.from_dict({**base.to_dict(), **values})
+        points = read_cloud(cloud).points
+        skeleton = run(points, settings)
+        paths = write_skeleton(skeleton, out, png=png)
+        _write_json(out / "skeleton_config.json", json.dumps(settings.to_dict(), indent=2))
+
+        summary = skeleton.summary()
+        typer.echo(f"{cloud}: {len(points)} points")
+        typer.echo(
+            f"segments {summary['segments']}  clusters {summary['clusters']}  "
+            f"junctions {summary['junctions']}  total length {summary['total_length_m']:.3f} m"
+        )
+        for stage, seconds in skeleton.stage_seconds.items():
+            typer.echo(f"  {stage:<26s} {seconds:7.3f} s")
+        typer.echo(f"  {'total':<26s} {sum(skeleton.stage_seconds.values()):7.3f} s")
+        for path in paths.values():
+            typer.echo(f"wrote {path}")
+
+
+def _read_config(path: Path) -> dict:
+    import json
+
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such config file")
+    text = path.read_text()
+    if path.suffix.lower() in (".yaml", ".yml"):
+        try:
+            import yaml
+        except ImportError as exc:
+            raise ValueError(f"{path}: reading YAML needs PyYAML (pip install pyyaml); or use JSON") from exc
+        values = yaml.safe_load(text) or {}
+    else:
+        try:
+            values = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: not valid JSON: {exc}") from exc
+    if not isinstance(values, dict):
+        raise ValueError(f"{path}: the config must be a mapping of SkeletonConfig fields")
+    return values
+
+
+def _write_json(path: Path, text: str) -> None:
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as handle:
+        handle.write(text + "\n")
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)

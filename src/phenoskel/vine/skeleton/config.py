@@ -1,12 +1,17 @@
 """Typed configuration of the skeletonizer (thesis Sec. 5.3.2).
 
 Every value the thesis gives is the default here, with its section in a comment. Values the
-thesis leaves open (voxel size, delta_l, segment length) are ours and say so. Two improvements
+thesis leaves open (voxel size, delta_l, segment length) are ours and say so. Improvements
 over the thesis are on by default and can be switched off with :meth:`SkeletonConfig.thesis`:
 
 - ``line_objective="cylinder"``: fit the cane axis (distance to the axis minus the radius)
   instead of point-to-line MSE, which a one-sided stereo view pulls toward the seen surface;
-- ``bridge_gaps=True``: join cluster ends that line up across a gap longer than r_s.
+- ``bridge_gaps=True``: join cluster ends that line up across a gap longer than r_s;
+- ``close_leaf_to_any=True``: a broken loop is re-closed even when only one side of the
+  MST's break is a leaf (two canes that merge where they touch);
+- ``prior_weight=0.1``: with axis distances from the cylinder fit the 5 mm radius prior is
+  needed only where a segment has few points; at the thesis weight (gamma_p = k) it pulls an
+  8 mm cane to 6.6 mm and a 2 cm cordon to 1.1 cm.
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ class SkeletonConfig:
 
     # Close MST cycles
     loop_min_graph_distance: float = 0.10  # delta_l, Sec. 5.3.2; no value given (ours, 4 r_s)
+    close_leaf_to_any: bool = True  # thesis: False (leaf-to-leaf only, Sec. 5.3.2)
+    loop_max_angle_deg: float = 45.0  # a leaf-to-any closure must continue the leaf (ours)
 
     # Remove barbs
     barb_length: float = 0.03  # delta_b, Sec. 5.3.2 "Remove barbs"
@@ -54,7 +61,7 @@ class SkeletonConfig:
 
     # Radius estimation
     radius_prior: float = 0.005  # r_prior = 5 mm, Sec. 5.3.2 "Radius Estimation"
-    prior_weight: float = 1.0  # gamma_p / k, Sec. 5.3.2 (gamma_p = k)
+    prior_weight: float = 0.1  # gamma_p / k; thesis: 1 (gamma_p = k, Sec. 5.3.2), see thesis()
     smoothing_weight: float = 0.1  # gamma_s / k, Sec. 5.3.2 (gamma_s = 0.1 k)
     min_radius: float = 0.001  # radii are clipped to [min_radius, max_radius] (ours)
     max_radius: float = 0.05
@@ -88,8 +95,12 @@ class SkeletonConfig:
 
     @classmethod
     def thesis(cls, **overrides: Any) -> "SkeletonConfig":
-        """The method exactly as Sec. 5.3.2 describes it: point-to-line fit, no gap bridging."""
-        return cls(**{"line_objective": "point_to_line", "bridge_gaps": False, **overrides})
+        """Sec. 5.3.2 as published: point-to-line fit, no gap bridging, gamma_p = k."""
+        thesis = {
+            "line_objective": "point_to_line", "bridge_gaps": False, "prior_weight": 1.0,
+            "close_leaf_to_any": False,
+        }
+        return cls(**{**thesis, **overrides})
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> "SkeletonConfig":

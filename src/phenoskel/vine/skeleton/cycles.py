@@ -13,7 +13,13 @@ from phenoskel.vine.skeleton.graph import RootedForest, edge_list
 
 
 def close_mst_cycles(
-    graph: csr_matrix, tree: csr_matrix, forest: RootedForest, *, min_graph_distance: float
+    graph: csr_matrix,
+    tree: csr_matrix,
+    forest: RootedForest,
+    *,
+    min_graph_distance: float,
+    nodes: np.ndarray | None = None,
+    max_angle_deg: float = 45.0,
 ) -> np.ndarray:
     """Locally connected edges to re-add between MST leaves, (C, 2) int.
 
@@ -21,6 +27,11 @@ def close_mst_cycles(
     along the tree (before closure) is at least ``min_graph_distance`` (delta_l, metres), so
     that neighbouring barbs do not close into tiny loops. Each leaf closes at most one loop,
     shortest edge first.
+
+    With ``nodes`` given (an addition to the thesis), a leaf may also close onto a non-leaf
+    node, as long as the closing edge continues the leaf's own direction within
+    ``max_angle_deg``. The MST breaks a loop at its longest edge, and where two canes merge
+    the far side of that edge is often a mid-node of the other cane, not a leaf.
 
     Examples
     --------
@@ -38,7 +49,10 @@ def close_mst_cycles(
     """
     degree = np.diff(tree.indptr)
     candidates = edge_list(graph)
-    leaf_pairs = candidates[(degree[candidates[:, 0]] == 1) & (degree[candidates[:, 1]] == 1)]
+    if nodes is None:
+        leaf_pairs = candidates[(degree[candidates[:, 0]] == 1) & (degree[candidates[:, 1]] == 1)]
+    else:
+        leaf_pairs = _continuing_edges(candidates, degree, forest, nodes, max_angle_deg)
     if len(leaf_pairs) == 0:
         return np.zeros((0, 2), dtype=np.int64)
     apart = _tree_distance(forest, leaf_pairs[:, 0], leaf_pairs[:, 1]) >= min_graph_distance
@@ -66,6 +80,27 @@ def _tree_distance(forest: RootedForest, a: np.ndarray, b: np.ndarray) -> np.nda
         deep[differ], shallow[differ] = up[deep[differ]], up[shallow[differ]]
     lca = np.where(deep == shallow, deep, ancestors[0][deep])
     return forest.depth[a] + forest.depth[b] - 2.0 * forest.depth[lca]
+
+
+def _continuing_edges(candidates, degree, forest, nodes, max_angle_deg) -> np.ndarray:
+    """(leaf, other) edges pointing on from the leaf, away from its MST neighbour."""
+    both = np.concatenate([candidates, candidates[:, ::-1]])
+    both = both[degree[both[:, 0]] == 1]
+    leaf, other = both[:, 0], both[:, 1]
+    # A leaf's MST neighbour is its parent, or its only child when it is the root.
+    neighbour = forest.parent.copy()
+    is_child = forest.parent >= 0
+    roots = np.flatnonzero(~is_child & (degree == 1))
+    child_of = np.full(len(nodes), -1)
+    child_of[forest.parent[is_child]] = np.flatnonzero(is_child)
+    neighbour[roots] = child_of[roots]
+    outward = nodes[leaf] - nodes[neighbour[leaf]]
+    step = nodes[other] - nodes[leaf]
+    cos = np.einsum("ij,ij->i", outward, step) / np.maximum(
+        np.linalg.norm(outward, axis=1) * np.linalg.norm(step, axis=1), 1e-12
+    )
+    keep = (cos >= np.cos(np.radians(max_angle_deg))) & (other != neighbour[leaf])
+    return both[keep]
 
 
 def _each_leaf_once(pairs: np.ndarray) -> np.ndarray:

@@ -60,7 +60,8 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
         forest = graph.root_forest(tree)
     with timer("close_mst_cycles"):
         closing = cycles.close_mst_cycles(
-            local, tree, forest, min_graph_distance=config.loop_min_graph_distance
+            local, tree, forest, min_graph_distance=config.loop_min_graph_distance,
+            nodes=nodes if config.close_leaf_to_any else None, max_angle_deg=config.loop_max_angle_deg,
         )
     with timer("remove_barbs"):
         loop_points = barbs.detect_loop_points(closing, len(nodes))
