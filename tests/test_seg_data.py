@@ -64,7 +64,7 @@ def test_colour_label_png_is_rejected(tmp_path):
 def test_missing_or_empty_folder(tmp_path):
     with pytest.raises(FileNotFoundError, match="does not exist"):
         find_labelled_images(tmp_path / "nope")
-    with pytest.raises(FileNotFoundError, match="no images/ folder"):
+    with pytest.raises(FileNotFoundError, match="no images/ folder.*no scans"):
         find_labelled_images(tmp_path)
     (tmp_path / "images").mkdir()
     with pytest.raises(ValueError, match="no labelled images"):
@@ -77,7 +77,7 @@ def test_split_keeps_each_vine_in_one_split_and_is_70_20_10(tmp_path, seed):
 
     from phenoskel.segmentation.data import LabelledImage
 
-    samples = [LabelledImage(Path(f"{i}.png"), Path(f"{i}.png"), f"vine{i // 3}") for i in range(60)]
+    samples = [LabelledImage(f"{i}", Path(f"{i}.png"), Path(f"{i}.png"), f"vine{i // 3}") for i in range(60)]
     split = split_by_vine(samples, seed=seed)
     vines = [{s.group for s in part} for part in (split.train, split.val, split.test)]
     assert not (vines[0] & vines[1]) and not (vines[0] & vines[2]) and not (vines[1] & vines[2])
@@ -90,7 +90,7 @@ def test_split_of_three_vines_fills_every_split_and_checks_input():
 
     from phenoskel.segmentation.data import LabelledImage
 
-    samples = [LabelledImage(Path(f"{i}.png"), Path(f"{i}.png"), f"v{i}") for i in range(3)]
+    samples = [LabelledImage(f"{i}", Path(f"{i}.png"), Path(f"{i}.png"), f"v{i}") for i in range(3)]
     split = split_by_vine(samples)
     assert (len(split.train), len(split.val), len(split.test)) == (1, 1, 1)
     with pytest.raises(ValueError, match="empty"):
@@ -144,3 +144,33 @@ def test_augment_rejects_wrong_shapes():
         augment_crop(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 5), np.uint8), crop_size=4, config=AugmentConfig(), rng=np.random.default_rng())
     with pytest.raises(ValueError, match="uint8"):
         augment_crop(np.zeros((4, 4), np.uint8), np.zeros((4, 4), np.uint8), crop_size=4, config=AugmentConfig(), rng=np.random.default_rng())
+
+
+def _write_toy_scan(folder, name, *, with_labels=True):
+    from phenoskel.datasets.scan import Frame, Scan
+    from phenoskel.datasets.synthetic import write_scan
+    from phenoskel.geometry import PinholeCamera, StereoRig
+
+    rig = StereoRig(PinholeCamera.from_fov(width=80, height=64, hfov_deg=60), baseline=0.1)
+    frames = []
+    for k in range(2):
+        image, label = toy_scene(k)
+        frames.append(Frame(f"side_{k:02d}", image, image, rig, np.eye(4), class_map=label if with_labels else None))
+    return write_scan(Scan(name, frames), folder / name, contact_sheet=False)
+
+
+def test_scan_format_dataset_is_read_frame_by_frame(tmp_path):
+    _write_toy_scan(tmp_path, "vine_0000")
+    _write_toy_scan(tmp_path, "vine_0001")
+    samples = find_labelled_images(tmp_path)
+    assert [s.name for s in samples] == ["vine_0000/side_00", "vine_0000/side_01", "vine_0001/side_00", "vine_0001/side_01"]
+    assert [s.group for s in samples] == ["vine_0000", "vine_0000", "vine_0001", "vine_0001"]
+    image, label = read_pair(samples[1])
+    assert (label == toy_scene(1)[1]).all() and image.shape == (64, 80, 3)
+    assert [s.name for s in find_labelled_images(tmp_path / "vine_0001")] == ["vine_0001/side_00", "vine_0001/side_01"]
+
+
+def test_scan_without_class_maps_is_a_clear_error(tmp_path):
+    _write_toy_scan(tmp_path, "vine_0000", with_labels=False)
+    with pytest.raises(FileNotFoundError, match="has no class label map"):
+        find_labelled_images(tmp_path)

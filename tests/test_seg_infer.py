@@ -83,3 +83,15 @@ def test_find_images_errors(tmp_path):
         find_images(tmp_path / "missing")
     with pytest.raises(ValueError, match="no images"):
         find_images(tmp_path)
+
+
+def test_find_images_of_a_scan_dataset_names_frames(tmp_path):
+    from test_seg_data import _write_toy_scan
+
+    _write_toy_scan(tmp_path, "vine_0000")
+    _write_toy_scan(tmp_path, "vine_0001")
+    found = find_images(tmp_path)
+    assert [n for n, _ in found][:2] == ["vine_0000/side_00", "vine_0000/side_01"]
+    assert [n for n, _ in find_images(tmp_path / "vine_0001")] == ["side_00", "side_01"]
+    written = predict_folder(_model(), found[:2], tmp_path / "out", tile=None, progress=False)
+    assert written[0] == tmp_path / "out" / "vine_0000" / "side_00.png"

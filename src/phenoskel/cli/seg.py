@@ -89,7 +89,7 @@ def eval_command(
     split: str = typer.Option("test", help="Which images to score: 'test', 'val', 'train' (the 70/20/10 split by vine) or 'all'."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the split; default: the one the checkpoint was trained with."),
     out: Path = typer.Option(Path("runs/seg_eval"), "--out", "-o", help="Folder for scores_<split>.json, the confusion-matrix PNG and the dilation sweep."),
-    tile: int = typer.Option(256, help="Inference tile side, pixels."),
+    tile: int = typer.Option(640, help="Inference tile side, pixels."),
     overlap: int = typer.Option(64, help="Overlap of neighbouring tiles, pixels."),
     dilation: bool = typer.Option(True, "--dilation/--no-dilation", help="Also sweep dilation for precision, k = 1..6 px (Sec. 4.4, Fig. 4.8)."),
 ) -> None:
@@ -105,7 +105,7 @@ def predict_command(
     images: Path = typer.Argument(..., help="Folder of images to segment (or a folder with an images/ subfolder)."),
     out: Path = typer.Option(Path("runs/seg_predict"), "--out", "-o", help="Output folder: <name>.png class ids, <name>_color.png, optional <name>_prob.npy and <name>_cane.png."),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
-    tile: int = typer.Option(256, help="Inference tile side, pixels; the image is covered by overlapping tiles."),
+    tile: int = typer.Option(640, help="Inference tile side, pixels; the image is covered by overlapping tiles."),
     overlap: int = typer.Option(64, help="Overlap of neighbouring tiles, pixels."),
     probabilities: bool = typer.Option(False, "--probabilities", help="Also write the class probabilities, float16 (6, H, W) .npy."),
     dilate: Optional[int] = typer.Option(None, help="Also write <name>_cane.png, the cane mask after dilation for precision by this many px (Sec. 4.4; 3 in the thesis)."),

@@ -11,11 +11,17 @@ Folder layout read by :func:`find_labelled_images` (what a user with real annota
 Images of one vine must stay in one split (Sec. 4.3.1 notes the thesis's split did not). The
 vine of an image is read from ``groups.csv``; without it, it is the part of the name before the
 first ``_`` (``vine012_cam3.png`` -> ``vine012``).
+
+Scans in the phenoskel scan format (``docs/scan_format.md``, written by ``phenoskel synth
+vines``) are read too: ``root`` may be one scan folder (with ``scan.json``) or a dataset of
+them. Each frame's ``left.png`` with its ``class.png`` is one labelled image named
+``<scan>/<frame>``, and the vine is the scan.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,15 +36,12 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 @dataclass(frozen=True)
 class LabelledImage:
-    """One image file, its label file and the vine (group) it shows."""
+    """One image file, its label file, the vine (group) it shows and a unique name."""
 
+    name: str
     image_path: Path
     label_path: Path
     group: str
-
-    @property
-    def name(self) -> str:
-        return self.image_path.stem
 
 
 @dataclass(frozen=True)
@@ -59,7 +62,7 @@ def find_labelled_images(root: str | Path) -> list[LabelledImage]:
     """List the labelled images under ``root``.
 
     Reads the ``images/`` + ``labels/`` layout of this module's docstring or, when ``root``
-    holds scans written by ``phenoskel synth vines``, their left images and class labels.
+    is a scan or a dataset of scans (``scan.json``), the frames' left images and class maps.
 
     Raises
     ------
@@ -71,9 +74,13 @@ def find_labelled_images(root: str | Path) -> list[LabelledImage]:
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"labelled-image folder {root} does not exist")
-    if not (root / "images").is_dir():
-        raise FileNotFoundError(f"{root} has no images/ folder (expected {root}/images and {root}/labels)")
-    samples = _find_folder_layout(root)
+    scans = scan_folders(root)
+    if scans:
+        samples = [sample for scan in scans for sample in _find_scan_frames(scan)]
+    elif (root / "images").is_dir():
+        samples = _find_folder_layout(root)
+    else:
+        raise FileNotFoundError(f"{root} has no images/ folder (expected {root}/images and {root}/labels) and no scans (scan.json)")
     if not samples:
         raise ValueError(f"no labelled images found under {root} (expected {root}/images and {root}/labels)")
     return samples
@@ -88,7 +95,31 @@ def _find_folder_layout(root: Path) -> list[LabelledImage]:
         if not label_path.is_file():
             raise FileNotFoundError(f"image {image_path} has no label file {label_path}")
         group = groups.get(image_path.stem, image_path.stem.split("_")[0])
-        samples.append(LabelledImage(image_path, label_path, group))
+        samples.append(LabelledImage(image_path.stem, image_path, label_path, group))
+    return samples
+
+
+def scan_folders(root: Path) -> list[Path]:
+    """``root`` itself if it is a scan (has ``scan.json``), else its scan subfolders."""
+    if (root / "scan.json").is_file():
+        return [root]
+    return sorted(p.parent for p in root.glob("*/scan.json"))
+
+
+def scan_frames(scan: Path) -> list[tuple[str, Path]]:
+    """(frame name, frame folder) of every frame listed in ``scan/scan.json``."""
+    index = json.loads((scan / "scan.json").read_text())
+    if not isinstance(index, dict) or "frames" not in index:
+        raise ValueError(f"{scan / 'scan.json'} has no 'frames' list")
+    return [(str(name), scan / "frames" / str(name)) for name in index["frames"]]
+
+
+def _find_scan_frames(scan: Path) -> list[LabelledImage]:
+    samples = []
+    for frame, folder in scan_frames(scan):
+        if not (folder / "class.png").is_file():
+            raise FileNotFoundError(f"frame {folder} has no class label map {folder / 'class.png'}")
+        samples.append(LabelledImage(f"{scan.name}/{frame}", folder / "left.png", folder / "class.png", scan.name))
     return samples
 
 
@@ -147,7 +178,7 @@ def split_by_vine(
 
     Examples
     --------
-    >>> s = [LabelledImage(Path(f"{i}.png"), Path(f"{i}.png"), f"v{i // 2}") for i in range(20)]
+    >>> s = [LabelledImage(f"{i}", Path(f"{i}.png"), Path(f"{i}.png"), f"v{i // 2}") for i in range(20)]
     >>> split = split_by_vine(s, seed=0)
     >>> len(split.train), len(split.val), len(split.test)
     (14, 4, 2)

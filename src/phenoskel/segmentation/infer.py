@@ -47,7 +47,7 @@ def predict_image(
     model: torch.nn.Module,
     image: np.ndarray,
     *,
-    tile: int | None = 256,
+    tile: int | None = 640,
     overlap: int = 64,
     batch_size: int = 4,
 ) -> Prediction:
@@ -143,7 +143,7 @@ def colorize(labels: np.ndarray) -> np.ndarray:
 
 
 def predict_labelled(
-    model: torch.nn.Module, samples: list[LabelledImage], *, tile: int | None = 256, overlap: int = 64
+    model: torch.nn.Module, samples: list[LabelledImage], *, tile: int | None = 640, overlap: int = 64
 ) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Predict every labelled image; returns (true label maps, predicted label maps)."""
     truths, predictions = [], []
@@ -154,43 +154,57 @@ def predict_labelled(
     return truths, predictions
 
 
-def find_images(folder: str | Path) -> list[Path]:
-    """Images to segment in ``folder``: its ``images/`` subfolder if present, else the folder itself."""
+def find_images(folder: str | Path) -> list[tuple[str, Path]]:
+    """(name, path) of the images to segment in ``folder``.
+
+    A scan (``scan.json``) or a dataset of scans gives each frame's ``left.png``, named
+    ``<frame>`` or ``<scan>/<frame>``; a folder with an ``images/`` subfolder gives those;
+    otherwise the images in ``folder`` itself, named by their stem.
+    """
+    from phenoskel.segmentation.data import scan_folders, scan_frames
+
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"input folder {folder} does not exist")
+    scans = scan_folders(folder)
+    if scans:
+        prefix = (lambda scan: "") if scans == [folder] else (lambda scan: f"{scan.name}/")
+        return [(prefix(scan) + frame, path / "left.png") for scan in scans for frame, path in scan_frames(scan)]
     source = folder / "images" if (folder / "images").is_dir() else folder
     images = sorted(p for p in source.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
     if not images:
         raise ValueError(f"no images ({', '.join(IMAGE_SUFFIXES)}) found in {source}")
-    return images
+    return [(p.stem, p) for p in images]
 
 
 def predict_folder(
     model: torch.nn.Module,
-    images: list[Path],
+    images: list[tuple[str, Path]],
     out_dir: str | Path,
     *,
-    tile: int | None = 256,
+    tile: int | None = 640,
     overlap: int = 64,
     save_probabilities: bool = False,
     progress: bool = True,
 ) -> list[Path]:
-    """Segment each image and write ``<out>/<name>.png`` (class ids), ``<name>_color.png`` and,
-    if asked, ``<name>_prob.npy`` (float16 (C, H, W)). Returns the label-map paths."""
+    """Segment each (name, path) of :func:`find_images` and write ``<out>/<name>.png`` (class
+    ids), ``<name>_color.png`` and, if asked, ``<name>_prob.npy`` (float16 (C, H, W)).
+    Returns the label-map paths."""
     from tqdm import tqdm
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    for path in tqdm(images, desc="segmenting", unit="image", disable=not progress):
+    for name, path in tqdm(images, desc="segmenting", unit="image", disable=not progress):
         prediction = predict_image(model, read_image(path), tile=tile, overlap=overlap)
-        written.append(_write_png(out_dir / f"{path.stem}.png", prediction.labels))
-        _write_png(out_dir / f"{path.stem}_color.png", cv2.cvtColor(colorize(prediction.labels), cv2.COLOR_RGB2BGR))
+        stem = out_dir / name
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        written.append(_write_png(stem.with_name(f"{stem.name}.png"), prediction.labels))
+        _write_png(stem.with_name(f"{stem.name}_color.png"), cv2.cvtColor(colorize(prediction.labels), cv2.COLOR_RGB2BGR))
         if save_probabilities:
-            tmp = out_dir / f".{path.stem}_prob.tmp.npy"
+            tmp = stem.with_name(f".{stem.name}_prob.tmp.npy")
             np.save(tmp, prediction.probabilities.astype(np.float16))
-            os.replace(tmp, out_dir / f"{path.stem}_prob.npy")
+            os.replace(tmp, stem.with_name(f"{stem.name}_prob.npy"))
     return written
 
 

@@ -60,7 +60,7 @@ class TrainConfig:
     split_fractions: tuple[float, float, float] = (0.7, 0.2, 0.1)  # train/val/test, Sec. 4.3.1
     split_seed: int = 0
     seed: int = 0
-    val_tile: int = 256  # tile side for validation inference, pixels
+    val_tile: int = 640  # tile side for validation inference, pixels (612x512 frames: one tile)
     val_overlap: int = 64
     device: str = "auto"  # "auto" = CUDA when present, else CPU
 
@@ -88,7 +88,7 @@ class TrainConfig:
 
 def gpu_config() -> TrainConfig:
     """The larger setting meant for one GPU: the thesis's 125 epochs, a wider UNet, big crops."""
-    return TrainConfig(width=32, epochs=125, crops_per_epoch=1024, batch_size=16, crop_size=384, learning_rate=1e-3, val_tile=512, val_overlap=128)
+    return TrainConfig(width=32, epochs=125, crops_per_epoch=1024, batch_size=16, crop_size=384, learning_rate=1e-3, val_tile=1024, val_overlap=128)
 
 
 @dataclass(frozen=True)
