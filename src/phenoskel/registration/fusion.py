@@ -74,24 +74,24 @@ def far_view_mask(
         raise ValueError("far_view_mask: points and view_distance must be finite (drop NaN points first)")
     if np.any(view_distance <= 0):
         raise ValueError("far_view_mask: view_distance must be > 0 metres")
-    keys = np.floor(points / config.voxel_size).astype(np.int64)
-    voxels, voxel = np.unique(keys, axis=0, return_inverse=True)
-    voxel = voxel.ravel()
+    cells = np.floor(points / config.voxel_size).astype(np.int64)
+    cells -= cells.min(axis=0) - 1  # >= 1, so neighbours' codes stay unique and non-negative
+    size = cells.max(axis=0) + 2
+    codes, voxel = np.unique(_encode(cells, size), return_inverse=True)
+    voxels = _decode(codes, size)
     nearest = np.full(len(voxels), np.inf)
     np.minimum.at(nearest, voxel, view_distance)
-    return view_distance <= config.distance_ratio * _neighbourhood_min(voxels, nearest)[voxel]
+    return view_distance <= config.distance_ratio * _neighbourhood_min(voxels, nearest, size)[voxel]
 
 
-def _neighbourhood_min(voxels: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Minimum of ``values`` over each voxel and its 26 neighbours (voxels: unique integer keys)."""
-    low = voxels.min(axis=0) - 1
-    size = voxels.max(axis=0) - low + 2
-    codes = _encode(voxels - low, size)
+def _neighbourhood_min(voxels: np.ndarray, values: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """Minimum of ``values`` over each voxel and its 26 neighbours (voxels: unique cells >= 1)."""
+    codes = _encode(voxels, size)
     order = np.argsort(codes)
     codes, sorted_values = codes[order], values[order]
     result = values.copy()
     for offset in np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1]), -1).reshape(-1, 3):
-        wanted = _encode(voxels - low + offset, size)
+        wanted = _encode(voxels + offset, size)
         index = np.clip(np.searchsorted(codes, wanted), 0, len(codes) - 1)
         found = codes[index] == wanted
         result[found] = np.minimum(result[found], sorted_values[index[found]])
@@ -100,3 +100,9 @@ def _neighbourhood_min(voxels: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 def _encode(cells: np.ndarray, size: np.ndarray) -> np.ndarray:
     return (cells[:, 0] * size[1] + cells[:, 1]) * size[2] + cells[:, 2]
+
+
+def _decode(codes: np.ndarray, size: np.ndarray) -> np.ndarray:
+    z = codes % size[2]
+    y = (codes // size[2]) % size[1]
+    return np.stack([codes // (size[1] * size[2]), y, z], axis=1)

@@ -18,14 +18,18 @@ class ICPConfig:
     """Options of :func:`icp_point_to_plane`. Lengths in metres.
 
     Sec. 5.3.1 names the method (ICP after a kinematic prior) but gives no parameters; the
-    defaults below are ours, sized for the pose-prior error of a slider (a centimetre or so)
-    and the 2-5 mm stereo noise of the vine scans.
+    defaults below are ours, sized for the pose-prior error of a slider (centimetres between
+    the two camera pairs) and the 2-5 mm stereo noise of the vine scans. ICP runs once per
+    entry of ``scales``, each starting where the previous one ended, with the correspondence
+    distance, voxel size and normal radius multiplied by that entry: the coarse passes pull
+    in offsets of several centimetres, the last one is precise.
     """
 
-    max_correspondence_distance: float = 0.02  # pairs farther apart are outliers (ours)
-    max_iterations: int = 50  # ICP iterations (ours)
+    max_correspondence_distance: float = 0.01  # pairs farther apart are outliers (ours)
+    max_iterations: int = 30  # ICP iterations per scale (ours)
     voxel_size: float = 0.004  # both clouds are voxel-downsampled first (ours); 0 = off
     normal_radius: float = 0.015  # neighbourhood of the target normals (ours)
+    scales: tuple[float, ...] = (4.0, 2.0, 1.0)  # coarse to fine: distances, voxels, normal radius times these
     normal_max_neighbors: int = 30
     relative_fitness: float = 1e-6  # convergence criteria of Open3D
     relative_rmse: float = 1e-6
@@ -38,6 +42,8 @@ class ICPConfig:
             raise ValueError(f"ICPConfig.voxel_size must be >= 0, got {self.voxel_size!r}")
         if self.max_iterations < 1 or self.normal_max_neighbors < 3:
             raise ValueError("ICPConfig: max_iterations must be >= 1 and normal_max_neighbors >= 3")
+        if not self.scales or any(not s > 0 for s in self.scales):
+            raise ValueError(f"ICPConfig.scales must be positive numbers, coarse to fine, got {self.scales!r}")
 
 
 @dataclass(frozen=True)
@@ -106,19 +112,23 @@ def _run_open3d(source: np.ndarray, target: np.ndarray, init: np.ndarray, config
     import open3d as o3d
 
     reg = o3d.pipelines.registration
-    src = _to_open3d(source, config.voxel_size)
-    tgt = _to_open3d(target, config.voxel_size)
-    search = o3d.geometry.KDTreeSearchParamHybrid(radius=config.normal_radius, max_nn=config.normal_max_neighbors)
-    tgt.estimate_normals(search)
     criteria = reg.ICPConvergenceCriteria(
         relative_fitness=config.relative_fitness,
         relative_rmse=config.relative_rmse,
         max_iteration=config.max_iterations,
     )
-    result = reg.registration_icp(
-        src, tgt, config.max_correspondence_distance, init,
-        reg.TransformationEstimationPointToPlane(), criteria,
-    )
+    transformation = init
+    for scale in config.scales:
+        src = _to_open3d(source, config.voxel_size * scale)
+        tgt = _to_open3d(target, config.voxel_size * scale)
+        tgt.estimate_normals(
+            o3d.geometry.KDTreeSearchParamHybrid(radius=config.normal_radius * scale, max_nn=config.normal_max_neighbors)
+        )
+        result = reg.registration_icp(
+            src, tgt, config.max_correspondence_distance * scale, transformation,
+            reg.TransformationEstimationPointToPlane(), criteria,
+        )
+        transformation = result.transformation
     return ICPResult(
         transformation=np.asarray(result.transformation, dtype=float).copy(),
         fitness=float(result.fitness),

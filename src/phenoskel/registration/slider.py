@@ -43,7 +43,7 @@ class SliderRegistrationConfig:
     icp: ICPConfig = field(default_factory=ICPConfig)
     vertical: bool = True  # the second pass of Sec. 5.3.1
     min_fitness: float = 0.2  # an ICP with fewer inlier pairs keeps the prior (ours)
-    max_translation: float = 0.05  # largest accepted correction, metres (ours)
+    max_translation: float = 0.08  # largest accepted correction, metres (ours)
     max_rotation_deg: float = 5.0  # largest accepted correction, degrees (ours)
     keep_prior_mean: bool = True  # move the refined scan so the mean correction is zero
 

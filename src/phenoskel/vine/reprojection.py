@@ -8,7 +8,7 @@ axis.
 Only cane and background pixels count; pixels of the other classes (cordon, post, leaf, sign)
 are ignored. "During model projection the camera position is allowed to adjust within 5 mm to
 find the position with greatest intersection" (Sec. 5.4.1): a small grid of camera
-translations is tried and the best IoU kept.
+shifts of the camera within a 5 mm disc of its image plane is searched and the best IoU kept.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ class ReprojectionConfig:
     """Options of :func:`reprojection_iou`. Lengths in metres."""
 
     max_shift: float = 0.005  # camera may move within 5 mm, Sec. 5.4.1
-    shift_steps: int = 3  # grid values per axis in [-max_shift, max_shift] (ours): 27 poses
+    shift_steps: int = 11  # grid values per axis in [-max_shift, max_shift], 1 mm apart (ours)
     near: float = 0.02  # segments are clipped this far in front of the camera (ours)
     min_radius_px: float = 0.5  # thinner segments are still drawn one pixel wide (ours)
 
@@ -149,6 +149,12 @@ def reprojection_iou(
 ) -> ReprojectionResult:
     """Best IoU of the projected skeleton against the cane mask, camera moved within 5 mm.
 
+    The search is fast and the answer exact: a camera shift ``(sx, sy)`` moves the projection
+    of a point at depth ``z`` by ``(-fx sx / z, -fy sy / z)`` pixels, so every shift of the grid
+    is scored by translating one rendering by the whole-pixel shift seen at the skeleton's
+    median depth; the grid shifts of the best translation are then rendered exactly, and the
+    best exact IoU is kept (the unshifted camera's if none beats it).
+
     Parameters
     ----------
     start, end, radius
@@ -169,15 +175,53 @@ def reprojection_iou(
         raise ValueError(
             f"reprojection_iou: class map is {class_map.shape}, the camera is {camera.height}x{camera.width}"
         )
-    best = None
-    for shift in _shift_grid(config):
-        pose = np.asarray(T_world_cam, dtype=float) @ make_pose(np.eye(3), shift)
-        model = render_segments(start, end, radius, camera, pose, config=config)
+    T_world_cam = np.asarray(T_world_cam, dtype=float)
+    base = render_segments(start, end, radius, camera, T_world_cam, config=config)
+    iou, inter, union = mask_iou(base, class_map)
+    unshifted = ReprojectionResult(iou, inter, union, np.zeros(3), base)
+    depth = _median_depth(start, end, T_world_cam)
+    if config.max_shift == 0 or config.shift_steps < 2 or not np.isfinite(depth):
+        return unshifted
+    best = unshifted
+    for shift in _best_shifts(base, class_map, camera, depth, config):
+        model = render_segments(start, end, radius, camera, T_world_cam @ make_pose(np.eye(3), shift), config=config)
         iou, inter, union = mask_iou(model, class_map)
-        score = -1.0 if np.isnan(iou) else iou
-        if best is None or score > best[0]:
-            best = (score, ReprojectionResult(iou, inter, union, shift, model))
-    return best[1]
+        if np.isfinite(iou) and not iou <= best.iou:
+            best = ReprojectionResult(iou, inter, union, shift, model)
+    return best
+
+
+def _best_shifts(base, class_map, camera, depth, config) -> list[np.ndarray]:
+    """The non-zero grid shifts whose whole-pixel translation of ``base`` scores best."""
+    groups: dict[tuple[int, int], list[np.ndarray]] = {}
+    for shift in _shift_grid(config):
+        key = (int(round(-camera.fx * shift[0] / depth)), int(round(-camera.fy * shift[1] / depth)))
+        groups.setdefault(key, []).append(shift)
+    scores = {key: mask_iou(_translate(base, *key), class_map)[0] for key in groups}
+    finite = {key: v for key, v in scores.items() if np.isfinite(v)}
+    if not finite:
+        return []
+    best = max(finite, key=finite.get)
+    return [shift for shift in groups[best] if np.any(shift)]
+
+
+def _translate(mask: np.ndarray, du: int, dv: int) -> np.ndarray:
+    """``mask`` moved by (du, dv) pixels (columns, rows), zero-filled."""
+    out = np.zeros_like(mask)
+    h, w = mask.shape
+    if abs(du) >= w or abs(dv) >= h:
+        return out
+    out[max(dv, 0): h + min(dv, 0), max(du, 0): w + min(du, 0)] = mask[max(-dv, 0): h - max(dv, 0), max(-du, 0): w - max(du, 0)]
+    return out
+
+
+def _median_depth(start, end, T_world_cam) -> float:
+    start, end = np.asarray(start, float).reshape(-1, 3), np.asarray(end, float).reshape(-1, 3)
+    if len(start) == 0:
+        return float("nan")
+    z = transform_points(invert_pose(T_world_cam), 0.5 * (start + end))[:, 2]
+    z = z[z > 0]
+    return float(np.median(z)) if len(z) else float("nan")
 
 
 def overlay_image(model_mask: np.ndarray, class_map: np.ndarray, image: np.ndarray | None = None) -> np.ndarray:
@@ -218,9 +262,14 @@ def write_png(path: str | os.PathLike, rgb: np.ndarray) -> None:
 
 
 def _shift_grid(config: ReprojectionConfig) -> np.ndarray:
-    values = np.linspace(-config.max_shift, config.max_shift, config.shift_steps) if config.shift_steps > 1 else [0.0]
-    grid = np.stack(np.meshgrid(values, values, values, indexing="ij"), -1).reshape(-1, 3)
-    # The unshifted camera first, so ties keep the pose as given.
+    """Camera shifts in the image plane (x, y of the camera frame) within the 5 mm disc.
+
+    A shift along the optical axis only rescales the projection by about 0.5 % at 1 m, far
+    below a pixel for a cane, so it is not searched.
+    """
+    values = np.linspace(-config.max_shift, config.max_shift, config.shift_steps)
+    grid = np.stack(np.meshgrid(values, values, [0.0], indexing="ij"), -1).reshape(-1, 3)
+    grid = grid[np.linalg.norm(grid, axis=1) <= config.max_shift * (1 + 1e-9)]
     return grid[np.argsort(np.linalg.norm(grid, axis=1), kind="stable")]
 
 
@@ -238,24 +287,33 @@ def _clip_to_near_plane(a, b, near):
 
 
 def _draw_tubes(mask, a, b, radius, camera, min_radius_px) -> None:
-    """Mark the pixels whose centre lies within the tube's projected radius of its 2D axis."""
+    """Mark the pixels whose centre lies within the tube's projected radius of its 2D axis.
+
+    Vectorised over all segments at once: every segment contributes the pixels of its
+    bounding box, and each candidate pixel is tested against its own segment.
+    """
     uv_a, z_a = camera.project(a)
     uv_b, z_b = camera.project(b)
     r_a = np.maximum(camera.fx * radius / z_a, min_radius_px)
     r_b = np.maximum(camera.fx * radius / z_b, min_radius_px)
-    reach = np.maximum(r_a, r_b)
-    low = np.floor(np.minimum(uv_a, uv_b) - reach[:, None]).astype(np.int64)
-    high = np.ceil(np.maximum(uv_a, uv_b) + reach[:, None]).astype(np.int64)
-    low = np.maximum(low, 0)
-    high = np.minimum(high, [camera.width - 1, camera.height - 1])
-    for i in np.nonzero(np.all(high >= low, axis=1))[0]:
-        u, v = np.meshgrid(np.arange(low[i, 0], high[i, 0] + 1), np.arange(low[i, 1], high[i, 1] + 1))
-        d = uv_b[i] - uv_a[i]
-        t = ((u - uv_a[i, 0]) * d[0] + (v - uv_a[i, 1]) * d[1]) / max(float(d @ d), 1e-12)
-        t = np.clip(t, 0.0, 1.0)
-        dist2 = (u - uv_a[i, 0] - t * d[0]) ** 2 + (v - uv_a[i, 1] - t * d[1]) ** 2
-        inside = dist2 <= (r_a[i] + t * (r_b[i] - r_a[i])) ** 2
-        mask[v[inside], u[inside]] = 1
+    reach = np.maximum(r_a, r_b)[:, None]
+    low = np.maximum(np.floor(np.minimum(uv_a, uv_b) - reach), 0).astype(np.int64)
+    high = np.minimum(np.ceil(np.maximum(uv_a, uv_b) + reach), [camera.width - 1, camera.height - 1]).astype(np.int64)
+    box = np.maximum(high - low + 1, 0)  # (E, 2) width, height; 0 when off the image
+    count = box[:, 0] * box[:, 1]
+    if count.sum() == 0:
+        return
+    seg = np.repeat(np.arange(len(a)), count)
+    k = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    u = low[seg, 0] + k % box[seg, 0]
+    v = low[seg, 1] + k // box[seg, 0]
+    d = (uv_b - uv_a)[seg]
+    pu, pv = u - uv_a[seg, 0], v - uv_a[seg, 1]
+    t = np.clip((pu * d[:, 0] + pv * d[:, 1]) / np.maximum((d * d).sum(axis=1), 1e-12), 0.0, 1.0)
+    dist2 = (pu - t * d[:, 0]) ** 2 + (pv - t * d[:, 1]) ** 2
+    r = r_a[seg] + t * (r_b[seg] - r_a[seg])
+    inside = dist2 <= r * r
+    mask[v[inside], u[inside]] = 1
 
 
 def _validate_segments(start, end, radius):

@@ -1,0 +1,427 @@
+"""The vine pipeline of thesis Fig. 5.2: stereo images -> fused cane cloud -> skeleton ->
+reprojection IoU and pruning-weight features.
+
+    per frame:  class masks (segmentation model, or the scan's own labels)
+                SGBM disparity -> points in the camera frame, class ids carried onto them,
+                cane pixels thinned by dilation for precision (Sec. 4.4)
+    registration: pose priors, then ICP horizontally then vertically (Sec. 5.3.1)
+    fusion:     points in the world, far-view points discarded (Sec. 5.3.1),
+                cane cloud and cordon cloud
+    skeleton:   Sec. 5.3.2 on the cane cloud
+    quality:    reprojection IoU in every image, cluster count (Sec. 5.4.1)
+    features:   Sec. 5.5.1 (and a pruning weight when a fitted model is given)
+    truth:      pose, cloud and skeleton errors when the scan has ground truth
+
+:func:`run_vine` does the work in memory; :func:`write_results` writes a results folder
+atomically; :func:`run_scan` does both for a scan on disk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+import shutil
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from phenoskel.geometry import transform_points
+from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, write_cloud
+from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
+from phenoskel.stereo import SGBMConfig, compute_disparity, disparity_to_points
+from phenoskel.vine.features import FeatureConfig, pruning_features
+from phenoskel.vine.reprojection import ReprojectionConfig, overlay_image, reprojection_iou, segments_of, write_png
+from phenoskel.vine.skeleton import SkeletonConfig, skeletonize, write_skeleton
+
+BACKGROUND, CANE, CORDON, POST = 0, 1, 2, 3  # class ids, Sec. 4.1
+CANE_EDGE = 255  # cane pixels removed by dilation for precision: not cane points, not other classes
+RESULT_FILE = "phenotypes.json"  # written last: its presence marks a finished scan
+
+
+@dataclass(frozen=True)
+class VinePipelineConfig:
+    """Every option of the vine pipeline, one typed config per stage. Lengths in metres."""
+
+    labels: Literal["model", "given"] = "model"  # class masks: segmentation model or scan labels
+    checkpoint: str | None = None  # segmentation checkpoint; None = the shipped UNet
+    segmentation_tile: int | None = 640  # tiled inference, Sec. 4.3
+    dilation_px: int | None = 3  # dilation for precision, 3 px (Sec. 4.4); None = off
+    stereo: SGBMConfig = field(default_factory=SGBMConfig)
+    use_scan_disparity: bool = False  # use a scan's precomputed disparity.npy instead of SGBM
+    max_depth: float = 2.5  # points farther from their camera are the next row (ours)
+    registration: SliderRegistrationConfig = field(default_factory=SliderRegistrationConfig)
+    register_background: bool = False  # ICP on vine points only: far background is noisy (ours)
+    far_view: FarViewConfig = field(default_factory=FarViewConfig)
+    cane_outlier_radius: float = 0.01  # isolated cane points (stereo edge errors) removed (ours)
+    cane_outlier_neighbors: int = 4  # ... when fewer neighbours than this within the radius
+    skeleton: SkeletonConfig = field(default_factory=SkeletonConfig)
+    reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    overlays: bool = True  # write a Fig. 5.9 overlay PNG per image
+
+    def __post_init__(self) -> None:
+        if self.labels not in ("model", "given"):
+            raise ValueError(f"VinePipelineConfig.labels must be 'model' or 'given', got {self.labels!r}")
+        if self.dilation_px is not None and self.dilation_px < 0:
+            raise ValueError(f"VinePipelineConfig.dilation_px must be >= 0 or None, got {self.dilation_px}")
+        if not self.max_depth > 0:
+            raise ValueError(f"VinePipelineConfig.max_depth must be > 0, got {self.max_depth}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class FrameData:
+    """What the per-frame stage produces for one stereo pair."""
+
+    name: str
+    class_map: np.ndarray  # (H, W) class ids used for the IoU (before dilation)
+    cloud: PointCloud  # camera frame; attributes "class" (CANE_EDGE for thinned cane), "range"
+    depth: np.ndarray  # (H, W) stereo depth, metres, NaN where unknown
+    image: np.ndarray  # (H, W, 3) left image
+
+
+@dataclass
+class VineResult:
+    """Everything :func:`run_vine` computed for one scan."""
+
+    scan: str
+    config: VinePipelineConfig
+    frames: list[FrameData]
+    poses_prior: np.ndarray
+    poses: np.ndarray
+    registration_steps: list
+    cane: PointCloud
+    cordon: PointCloud
+    skeleton: object
+    iou: dict[str, float]
+    iou_models: dict[str, np.ndarray]
+    features: dict[str, float]
+    phenotypes: dict
+    timings: dict[str, float]
+
+
+def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=None) -> VineResult:
+    """Run the whole pipeline of Fig. 5.2 on one ``Scan``.
+
+    Parameters
+    ----------
+    scan : phenoskel.datasets.Scan
+    config : VinePipelineConfig, optional
+    pruning_model : phenoskel.vine.pruning.PruningModel, optional
+        When given, the phenotypes include its predicted pruning weight (kg).
+
+    Returns
+    -------
+    VineResult
+    """
+    config = config or VinePipelineConfig()
+    if not scan.frames:
+        raise ValueError(f"scan {scan.name!r} has no frames")
+    timer = _StageTimer()
+    with timer("segmentation"):
+        class_maps = segment_frames(scan, config)
+    with timer("stereo"):
+        frames = [stereo_frame(f, labels, config) for f, labels in zip(scan.frames, class_maps)]
+    with timer("registration"):
+        priors = np.stack([f.T_world_left for f in scan.frames])
+        pairs, stations = slider_layout([f.name for f in scan.frames])
+        registration = register_slider([_registration_points(fd, config) for fd in frames], priors,
+                                       pairs=pairs, stations=stations, config=config.registration)
+    with timer("fusion"):
+        fused = fuse_frames(frames, registration.poses, config)
+        cane = _clean_cane(fused.select(fused.attributes["class"] == CANE), config)
+        cordon = fused.select(fused.attributes["class"] == CORDON)
+    with timer("skeleton"):
+        skeleton = skeletonize(cane.points, config.skeleton) if len(cane) >= 2 else _empty_skeleton()
+    with timer("reprojection"):
+        ious, models = reproject(skeleton, scan.frames, frames, registration.poses, config)
+    with timer("features"):
+        features = scan_features(scan, frames, cane, cordon, skeleton, config)
+    timings = dict(timer.seconds)
+    phenotypes = _phenotypes(scan, features, ious, skeleton, registration, pruning_model)
+    if _has_truth(scan):
+        with timer("truth_checks"):
+            phenotypes["truth"] = truth_checks(scan, priors, registration.poses, cane, skeleton)
+        timings["truth_checks"] = timer.seconds["truth_checks"]
+    timings["total"] = float(sum(v for k, v in timings.items() if k != "truth_checks"))
+    return VineResult(scan.name, config, frames, priors, registration.poses, registration.steps, cane, cordon,
+                      skeleton, ious, models, features, phenotypes, timings)
+
+
+def segment_frames(scan, config: VinePipelineConfig) -> list[np.ndarray]:
+    """Class map of every left image: the scan's own labels or the segmentation model's."""
+    if config.labels == "given":
+        missing = [f.name for f in scan.frames if f.class_map is None]
+        if missing:
+            raise ValueError(f"scan {scan.name!r}: --labels given, but frames {missing} have no class map")
+        return [np.asarray(f.class_map) for f in scan.frames]
+    from phenoskel.segmentation import DEFAULT_CHECKPOINT
+    from phenoskel.segmentation.infer import predict_image
+    from phenoskel.segmentation.train import load_checkpoint
+
+    model, _ = load_checkpoint(config.checkpoint or DEFAULT_CHECKPOINT)
+    return [predict_image(model, f.left, tile=config.segmentation_tile).labels for f in scan.frames]
+
+
+def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> FrameData:
+    """SGBM disparity -> points (camera frame) with class ids; cane edges thinned (Sec. 4.4)."""
+    if config.use_scan_disparity and frame.disparity is not None:
+        disparity = np.nan_to_num(np.asarray(frame.disparity, dtype=np.float32), nan=0.0)
+        valid = disparity > 0
+    else:
+        disparity, valid = compute_disparity(frame.left, frame.right, config.stereo)
+    depth = np.where(valid, frame.rig.disparity_to_depth(disparity), np.nan)
+    with np.errstate(invalid="ignore"):
+        valid &= depth <= config.max_depth
+    point_classes = _thin_cane(class_map, config.dilation_px)
+    cloud = disparity_to_points(disparity, valid, frame.rig, image=frame.left, labels={"class": point_classes})
+    cloud = cloud.with_attribute("range", np.linalg.norm(cloud.points, axis=1))
+    return FrameData(frame.name, np.asarray(class_map), cloud, depth.astype(np.float32), frame.left)
+
+
+def slider_layout(names: list[str]) -> tuple[list[str], list[float]]:
+    """Camera pair and slider stop of each frame from names like ``side_03`` / ``cams23_4``.
+
+    Names without a numeric suffix put every frame in one pair, in the given order.
+    """
+    parsed = [re.fullmatch(r"(.+?)_?(\d+)", name) for name in names]
+    if all(parsed):
+        return [m.group(1) for m in parsed], [float(m.group(2)) for m in parsed]
+    return ["all"] * len(names), [float(i) for i in range(len(names))]
+
+
+def fuse_frames(frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig) -> PointCloud:
+    """World-frame union of the frame clouds, far-view points removed (Sec. 5.3.1)."""
+    clouds = [fd.cloud.transformed(T).with_attribute("view", np.full(len(fd.cloud), i, np.int32))
+              for i, (fd, T) in enumerate(zip(frames, poses))]
+    fused = concatenate(clouds)
+    if fused.is_empty:
+        return fused
+    return fused.select(far_view_mask(fused.points, fused.attributes["range"], config=config.far_view))
+
+
+def reproject(skeleton, scan_frames, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig):
+    """Reprojection IoU of the skeleton in every image (Sec. 5.4.1); returns IoUs and model masks."""
+    start, end, radius = segments_of(skeleton)
+    ious, models = {}, {}
+    for frame, fd, pose in zip(scan_frames, frames, poses):
+        result = reprojection_iou(start, end, radius, frame.rig.camera, pose, fd.class_map, config=config.reprojection)
+        ious[fd.name] = result.iou
+        models[fd.name] = result.model_mask
+    return ious, models
+
+
+def scan_features(scan, frames: list[FrameData], cane: PointCloud, cordon: PointCloud, skeleton,
+                  config: VinePipelineConfig) -> dict[str, float]:
+    """Sec. 5.5.1 features of the scan (see :mod:`phenoskel.vine.features`)."""
+    camera = scan.frames[0].rig.camera
+    return pruning_features(
+        cane_points=cane.points,
+        cordon_points=cordon.points,
+        post_ranges=[fd.cloud.attributes["range"][fd.cloud.attributes["class"] == POST] for fd in frames],
+        skeleton_length=float(skeleton.total_length) if len(skeleton.edges) else 0.0,
+        class_maps=[fd.class_map for fd in frames],
+        images=[fd.image for fd in frames],
+        depths=[fd.depth for fd in frames],
+        fx=camera.fx,
+        fy=camera.fy,
+        config=config.features,
+    )
+
+
+def truth_checks(scan, priors: np.ndarray, poses: np.ndarray, cane: PointCloud, skeleton) -> dict:
+    """Pose, fused-cloud and skeleton errors against the scan's ground truth.
+
+    Cloud and skeleton are first moved by the mean rigid correction from the registered poses
+    to the true ones: a common error of all pose priors moves the whole scan, which no image
+    can reveal, and would otherwise dominate every distance.
+    """
+    from phenoskel.vine.truth import cloud_to_truth, pose_errors, scan_alignment, skeleton_to_truth
+
+    checks = {}
+    scan_motion = np.eye(4)  # the rigid motion of the whole scan that no image can observe
+    if all(f.T_world_left_true is not None for f in scan.frames):
+        truth = np.stack([f.T_world_left_true for f in scan.frames])
+        checks["pose_prior"] = pose_errors(priors, truth)
+        checks["pose_registered"] = pose_errors(poses, truth)
+        scan_motion = scan_alignment(poses, truth)
+    gt = scan.ground_truth
+    if gt is not None and gt.canes:
+        centrelines, radii = gt.centrelines()
+        checks["cane_cloud"] = cloud_to_truth(cane.transformed(scan_motion).points, centrelines, radii)
+        if len(skeleton.edges):
+            moved = dataclasses.replace(skeleton, nodes=transform_points(scan_motion, skeleton.nodes))
+            checks["skeleton"] = skeleton_to_truth(moved, centrelines, radii)
+        checks["pruning_weight_kg"] = float(gt.pruning_weight)
+        checks["pruning_weight_true_kg"] = float(gt.pruning_weight_true)
+    return checks
+
+
+def write_results(result: VineResult, out: str | os.PathLike) -> Path:
+    """Write the results folder atomically: built as ``.<name>.partial``, renamed at the end.
+
+    Layout: config.json, phenotypes.json (written last), timings.json, registration.json,
+    clouds/cane.ply, clouds/cordon.ply, skeleton/ (PLY, segments CSV, SWC, PNG),
+    figures/overlay_<frame>.png.
+    """
+    out = Path(out)
+    partial = out.with_name(f".{out.name}.partial")
+    if partial.exists():
+        shutil.rmtree(partial)
+    try:
+        _write_folder(result, partial)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(partial, out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    return out
+
+
+def run_scan(scan_path: str | os.PathLike, out: str | os.PathLike, config: VinePipelineConfig | None = None,
+             *, pruning_model=None) -> VineResult:
+    """Load the scan at ``scan_path``, run :func:`run_vine` and write the results to ``out``."""
+    t0 = time.perf_counter()
+    scan = load_scan(scan_path)
+    load_seconds = time.perf_counter() - t0
+    result = run_vine(scan, config, pruning_model=pruning_model)
+    result.timings = {"load": load_seconds, **result.timings}
+    result.timings["total"] += load_seconds
+    write_results(result, out)
+    return result
+
+
+def load_scan(path: str | os.PathLike):
+    """A phenoskel scan folder (scan.json) or a real-scan folder; errors name the bad file."""
+    from phenoskel.datasets import read_folder, read_scan
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: scan folder not found")
+    reader = read_scan if (path / "scan.json").is_file() else read_folder
+    try:
+        return reader(path)
+    except ValueError as exc:
+        raise ValueError(_explain_size_mismatch(path, exc)) from None
+
+
+def _explain_size_mismatch(path: Path, exc: ValueError) -> str:
+    """Point at the calibration file when a frame's images do not match its calibration."""
+    match = re.search(r"Frame '([^']+)'.*to match the rig", str(exc))
+    if not match:
+        return str(exc)
+    frame_dir = path / "frames" / match.group(1)
+    calibration = frame_dir / "calibration.json" if frame_dir.is_dir() else path / "calibration.json"
+    return f"{calibration}: calibration image size does not match the images of frame {match.group(1)!r} ({exc})"
+
+
+def _registration_points(fd: FrameData, config: VinePipelineConfig) -> np.ndarray:
+    if config.register_background:
+        return fd.cloud.points
+    return fd.cloud.points[fd.cloud.attributes["class"] != BACKGROUND]
+
+
+def _thin_cane(class_map: np.ndarray, dilation_px: int | None) -> np.ndarray:
+    from phenoskel.segmentation.dilation import dilate_for_precision
+
+    labels = np.asarray(class_map).astype(np.uint8, copy=True)
+    if dilation_px is None:
+        return labels
+    cane = labels == CANE
+    labels[cane & ~dilate_for_precision(cane, k=dilation_px)] = CANE_EDGE
+    return labels
+
+
+def _clean_cane(cane: PointCloud, config: VinePipelineConfig) -> PointCloud:
+    if len(cane) == 0 or config.cane_outlier_neighbors <= 0:
+        return cane
+    keep = radius_outlier_mask(cane.points, radius=config.cane_outlier_radius,
+                               min_neighbors=config.cane_outlier_neighbors)
+    return cane.select(keep)
+
+
+def _empty_skeleton():
+    from phenoskel.vine.skeleton import skeleton_from_segments
+
+    return skeleton_from_segments(np.empty((0, 3)), np.empty((0, 2), int), np.empty(0))
+
+
+def _has_truth(scan) -> bool:
+    return scan.ground_truth is not None or any(f.T_world_left_true is not None for f in scan.frames)
+
+
+def _phenotypes(scan, features, ious, skeleton, registration, pruning_model) -> dict:
+    values = [v for v in ious.values() if np.isfinite(v)]
+    phenotypes = {
+        "scan": scan.name,
+        **features,
+        "iou_mean": float(np.mean(values)) if values else float("nan"),
+        "iou_per_image": ious,
+        "clusters": int(skeleton.n_clusters) if len(skeleton.edges) else 0,
+        "skeleton": skeleton.summary() if len(skeleton.edges) else {"segments": 0},
+        "registration_accepted": int(sum(s.accepted for s in registration.steps)),
+        "registration_steps": len(registration.steps),
+    }
+    if pruning_model is not None:
+        phenotypes["pruning_weight_predicted_kg"] = float(pruning_model.predict({k: [v] for k, v in features.items()})[0])
+    return phenotypes
+
+
+def _write_folder(result: VineResult, folder: Path) -> None:
+    for sub in ("clouds", "skeleton", "figures"):
+        (folder / sub).mkdir(parents=True, exist_ok=True)
+    _write_json(folder / "config.json", result.config.to_dict())
+    write_cloud(folder / "clouds" / "cane.ply", result.cane)
+    write_cloud(folder / "clouds" / "cordon.ply", result.cordon)
+    if len(result.skeleton.edges):
+        write_skeleton(result.skeleton, folder / "skeleton")
+    if result.config.overlays:
+        for fd in result.frames:
+            write_png(folder / "figures" / f"overlay_{fd.name}.png",
+                      overlay_image(result.iou_models[fd.name], fd.class_map, fd.image))
+    _write_json(folder / "registration.json", {
+        "poses_prior": result.poses_prior.tolist(),
+        "poses_registered": result.poses.tolist(),
+        "steps": [{"kind": s.kind, "source": s.source, "target": s.target, "fitness": s.result.fitness,
+                   "inlier_rmse": s.result.inlier_rmse, "accepted": s.accepted} for s in result.registration_steps],
+    })
+    _write_json(folder / "timings.json", result.timings)
+    _write_json(folder / RESULT_FILE, result.phenotypes)
+
+
+def _write_json(path: Path, value) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(value, indent=2, default=_json_default))
+    os.replace(tmp, path)
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"cannot write {type(value).__name__} to JSON")
+
+
+class _StageTimer:
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, name: str):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
