@@ -64,7 +64,7 @@ def adtree_skeleton(points: np.ndarray, config: AdTreeConfig | None = None) -> S
     paths = topology.get_topology(edges, len(nodes))
     lines = initial_lines(nodes, paths, np.zeros(len(nodes), np.int64), segment_length=config.segment_length)
     downstream = _downstream_length(forest, kept)
-    radius = _allometric_radii(points, nodes, lines, downstream, root, config)
+    radius = _allometric_radii(points, nodes, kept, lines, downstream, root, config)
     seconds["branches_and_radii"] = time.perf_counter() - start
     return skeleton_from_segments(lines.endpoints, lines.segments, radius, seconds)
 
@@ -94,14 +94,15 @@ def _downstream_length(forest: RootedForest, kept: np.ndarray) -> np.ndarray:
     return downstream
 
 
-def _allometric_radii(points, nodes, lines, downstream, root, config) -> np.ndarray:
+def _allometric_radii(points, nodes, kept, lines, downstream, root, config) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     near = points[np.linalg.norm(points - nodes[root], axis=1) < config.root_radius_search]
     centred = near - near.mean(axis=0)
     axis = np.linalg.svd(centred, full_matrices=False)[2][0] if len(near) >= 3 else np.array([0, 0, 1.0])
     r_root = float(np.median(np.linalg.norm(centred - np.outer(centred @ axis, axis), axis=1))) if len(near) else 0.005
-    # Each segment carries the downstream length of the node nearest its midpoint.
+    # Each segment carries the downstream length of the kept node nearest its midpoint.
     middle = lines.endpoints[lines.segments].mean(axis=1)
-    carried = downstream[cKDTree(nodes).query(middle)[1]]
+    kept_ids = np.flatnonzero(kept)
+    carried = downstream[kept_ids[cKDTree(nodes[kept_ids]).query(middle)[1]]]
     return r_root * (np.maximum(carried, 1e-6) / max(downstream[root], 1e-6)) ** config.allometry_exponent
