@@ -10,6 +10,77 @@ from phenoskel.cli._common import user_errors
 
 app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=True)
 
+_LABELS_HELP = "Class masks: 'model' (segmentation model) or 'given' (the scan's own labels, for ablation)."
+_CHECKPOINT_HELP = "Segmentation checkpoint (.pt with its .json); default: the shipped UNet."
+_MODEL_HELP = "A pruning-weight model saved by 'vine pruning-weight --save-model': adds a predicted weight."
+
+
+@app.command("run")
+def run(
+    scan: Path = typer.Argument(..., help="Scan folder (phenoskel scan format or a real-scan folder)."),
+    out: Path = typer.Option(..., "--out", help="Results folder (replaced atomically)."),
+    labels: str = typer.Option("model", "--labels", help=_LABELS_HELP),
+    checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
+    model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
+    overlays: bool = typer.Option(True, "--overlays/--no-overlays", help="Write a Fig. 5.9 overlay per image."),
+) -> None:
+    """Run the vine pipeline of Fig. 5.2 on one scan: fused clouds, skeleton, IoU, phenotypes."""
+    with user_errors():
+        from phenoskel.vine.pipeline import run_scan
+
+        config = _config(labels, checkpoint, overlays)
+        result = run_scan(scan, out, config, pruning_model=_load_model(model))
+        p = result.phenotypes
+        typer.echo(f"{result.scan}: {p['clusters']} skeleton clusters, mean reprojection IoU {p['iou_mean']:.3f}, "
+                   f"skeleton length {p['skeleton_length']:.2f} m, {result.timings['total']:.1f} s")
+        if "pruning_weight_predicted_kg" in p:
+            typer.echo(f"predicted pruning weight: {p['pruning_weight_predicted_kg']:.3f} kg")
+        typer.echo(f"phenotypes: {out / 'phenotypes.json'}")
+        typer.echo(f"skeleton:   {out / 'skeleton'}/ (skeleton.ply, segments.csv, skeleton.swc)")
+        typer.echo(f"clouds:     {out / 'clouds'}/cane.ply, cordon.ply")
+        if overlays:
+            typer.echo(f"overlays:   {out / 'figures'}/overlay_<frame>.png")
+
+
+@app.command("batch")
+def batch(
+    dataset: Path = typer.Argument(..., help="Folder of scan folders."),
+    out: Path = typer.Option(..., "--out", help="Results folder: one subfolder per scan plus phenotypes.csv/.parquet."),
+    workers: int = typer.Option(1, "--workers", help="Local processes."),
+    labels: str = typer.Option("model", "--labels", help=_LABELS_HELP),
+    checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
+    model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
+    overlays: bool = typer.Option(True, "--overlays/--no-overlays"),
+) -> None:
+    """Run the pipeline on every scan of DATASET; finished scans are skipped, failures reported."""
+    with user_errors():
+        from phenoskel.batch import run_batch
+
+        result = run_batch(dataset, out, config=_config(labels, checkpoint, overlays), workers=workers,
+                           pruning_model=_load_model(model))
+        typer.echo(f"{len(result.computed)} computed, {len(result.skipped)} already finished, {len(result.failed)} failed")
+        for name, reason in result.failed.items():
+            typer.echo(f"failed {name}: {reason}")
+        typer.echo(f"table: {out / 'phenotypes.csv'} (and .parquet)")
+        if result.failed:
+            raise typer.Exit(1)
+
+
+def _config(labels: str, checkpoint: Path | None, overlays: bool):
+    from phenoskel.vine.pipeline import VinePipelineConfig
+
+    if checkpoint is not None and not Path(checkpoint).is_file():
+        raise FileNotFoundError(f"segmentation checkpoint {checkpoint} does not exist")
+    return VinePipelineConfig(labels=labels, checkpoint=None if checkpoint is None else str(checkpoint), overlays=overlays)
+
+
+def _load_model(path: Path | None):
+    if path is None:
+        return None
+    from phenoskel.vine.pruning import PruningModel
+
+    return PruningModel.load(path)
+
 
 @app.command("pruning-weight")
 def pruning_weight(

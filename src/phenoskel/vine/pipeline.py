@@ -52,8 +52,9 @@ class VinePipelineConfig:
     checkpoint: str | None = None  # segmentation checkpoint; None = the shipped UNet
     segmentation_tile: int | None = 640  # tiled inference, Sec. 4.3
     dilation_px: int | None = 3  # dilation for precision, 3 px (Sec. 4.4); None = off
-    stereo: SGBMConfig = field(default_factory=SGBMConfig)
+    stereo: SGBMConfig | None = None  # None: SGBM search sized to the rig for min..max depth
     use_scan_disparity: bool = False  # use a scan's precomputed disparity.npy instead of SGBM
+    min_depth: float = 0.4  # nearest depth searched by SGBM when sized to the rig (ours)
     max_depth: float = 2.5  # points farther from their camera are the next row (ours)
     registration: SliderRegistrationConfig = field(default_factory=SliderRegistrationConfig)
     register_background: bool = False  # ICP on vine points only: far background is noisy (ours)
@@ -70,8 +71,8 @@ class VinePipelineConfig:
             raise ValueError(f"VinePipelineConfig.labels must be 'model' or 'given', got {self.labels!r}")
         if self.dilation_px is not None and self.dilation_px < 0:
             raise ValueError(f"VinePipelineConfig.dilation_px must be >= 0 or None, got {self.dilation_px}")
-        if not self.max_depth > 0:
-            raise ValueError(f"VinePipelineConfig.max_depth must be > 0, got {self.max_depth}")
+        if not 0 < self.min_depth < self.max_depth:
+            raise ValueError(f"VinePipelineConfig: need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -177,7 +178,8 @@ def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> Fr
         disparity = np.nan_to_num(np.asarray(frame.disparity, dtype=np.float32), nan=0.0)
         valid = disparity > 0
     else:
-        disparity, valid = compute_disparity(frame.left, frame.right, config.stereo)
+        stereo = config.stereo or SGBMConfig.for_depth_range(frame.rig, near=config.min_depth, far=config.max_depth)
+        disparity, valid = compute_disparity(frame.left, frame.right, stereo)
     depth = np.where(valid, frame.rig.disparity_to_depth(disparity), np.nan)
     with np.errstate(invalid="ignore"):
         valid &= depth <= config.max_depth

@@ -1,0 +1,215 @@
+"""Run the vine pipeline over every scan of a dataset: resumable, one table, failures isolated.
+
+    phenoskel vine batch DATASET --out DIR [--workers N]
+
+- Every scan folder under DATASET (phenoskel scan format, or a real-scan folder) gets its own
+  results folder ``DIR/<scan>``, written atomically by :func:`phenoskel.vine.pipeline.run_scan`.
+- A scan whose results folder holds a ``phenotypes.json`` is finished and is not recomputed,
+  so a killed batch resumes where it stopped (a half-written ``.<scan>.partial`` is redone).
+- A scan that fails is reported with its reason; the others go on.
+- ``DIR/phenotypes.csv`` and ``DIR/phenotypes.parquet``: one row per scan, with the measured
+  pruning weight when the dataset knows it (``dataset.csv`` or the scan's ground truth).
+- ``workers > 1`` runs scans in local processes (``concurrent.futures``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from phenoskel.vine.pipeline import RESULT_FILE, VinePipelineConfig, run_scan
+
+TABLE_NAME = "phenotypes"
+
+
+@dataclass
+class BatchResult:
+    """Outcome of :func:`run_batch`: the table and which scans were computed, skipped, failed."""
+
+    table: object  # pandas.DataFrame
+    computed: list[str]
+    skipped: list[str]
+    failed: dict[str, str]
+
+
+def find_scans(dataset: str | os.PathLike) -> list[Path]:
+    """Scan folders directly under ``dataset``, sorted by name.
+
+    A scan folder holds a ``scan.json`` (phenoskel format), a calibration file (generic
+    real-scan layout) or ``rectified_cam0_images`` (lab layout).
+    """
+    dataset = Path(dataset)
+    if not dataset.is_dir():
+        raise FileNotFoundError(f"{dataset}: dataset folder not found")
+    markers = ("scan.json", "calibration.json", "calibration.yaml", "calibration.yml", "rectified_cam0_images")
+    scans = [p for p in sorted(dataset.iterdir()) if p.is_dir() and not p.name.startswith(".")
+             and any((p / m).exists() for m in markers)]
+    if not scans:
+        raise ValueError(f"{dataset}: no scan folders found (folders with scan.json or a calibration file)")
+    return scans
+
+
+def is_finished(result_folder: str | os.PathLike) -> bool:
+    """True when ``result_folder`` holds a complete pipeline result."""
+    return (Path(result_folder) / RESULT_FILE).is_file()
+
+
+def run_batch(
+    dataset: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    config: VinePipelineConfig | None = None,
+    workers: int = 1,
+    pruning_model=None,
+    progress: bool = True,
+) -> BatchResult:
+    """Run the pipeline on every unfinished scan of ``dataset`` and write the phenotype table.
+
+    Parameters
+    ----------
+    dataset, out : path
+        Folder of scans; folder of results (created).
+    config : VinePipelineConfig, optional
+    workers : int
+        1 runs scans one after the other in this process; more uses that many processes.
+    pruning_model : PruningModel, optional
+        Adds each scan's predicted pruning weight.
+    progress : bool
+        Show a progress bar.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    config = config or VinePipelineConfig()
+    scans = find_scans(dataset)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    skipped = [s.name for s in scans if is_finished(out / s.name)]
+    todo = [s for s in scans if s.name not in skipped]
+    failed: dict[str, str] = {}
+    computed: list[str] = []
+    with _progress_bar(len(scans), len(skipped), enabled=progress) as advance:
+        for name, error in _run_all(todo, out, config, workers, pruning_model):
+            if error is None:
+                computed.append(name)
+            else:
+                failed[name] = error
+            advance(name, error)
+    table = _table(scans, out, failed, dataset)
+    _write_table(table, out)
+    return BatchResult(table, sorted(computed), skipped, failed)
+
+
+def _run_all(todo, out, config, workers, pruning_model):
+    """Yield ``(scan name, error message or None)`` as scans finish."""
+    model = None if pruning_model is None else pruning_model.to_dict()
+    if workers == 1:
+        for scan in todo:
+            yield scan.name, _run_one(scan, out / scan.name, config, model)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(_run_one, scan, out / scan.name, config, model): scan.name for scan in todo}
+        for future in as_completed(futures):
+            try:
+                yield futures[future], future.result()
+            except Exception as exc:  # the worker process itself died
+                yield futures[future], f"{type(exc).__name__}: {exc}"
+
+
+def _run_one(scan: Path, result_folder: Path, config: VinePipelineConfig, model: dict | None) -> str | None:
+    """Run one scan; return None on success or the reason it failed (never raises)."""
+    from phenoskel.vine.pruning import PruningModel
+
+    try:
+        run_scan(scan, result_folder, config, pruning_model=None if model is None else PruningModel.from_dict(model))
+        return None
+    except Exception as exc:  # one bad scan must not stop the batch
+        return f"{type(exc).__name__}: {exc}"
+
+
+def _table(scans: list[Path], out: Path, failed: dict[str, str], dataset):
+    import pandas as pd
+
+    measured = _measured_weights(Path(dataset))
+    rows = []
+    for scan in scans:
+        row = {"scan": scan.name, "status": "failed" if scan.name in failed else "missing", "error": failed.get(scan.name, "")}
+        path = out / scan.name / RESULT_FILE
+        if scan.name not in failed and path.is_file():
+            row.update(_flatten(json.loads(path.read_text())))
+            row["status"] = "ok"
+            timings = out / scan.name / "timings.json"
+            if timings.is_file():
+                row["seconds"] = json.loads(timings.read_text()).get("total", float("nan"))
+        if scan.name in measured:
+            row["pruning_weight"] = measured[scan.name]
+        elif "truth.pruning_weight_kg" in row:
+            row["pruning_weight"] = row["truth.pruning_weight_kg"]
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _flatten(phenotypes: dict) -> dict:
+    """One table row: scalar phenotypes, skeleton summary and truth checks as dotted columns."""
+    row = {}
+    for key, value in phenotypes.items():
+        if key == "iou_per_image":
+            continue
+        if isinstance(value, dict):
+            for sub, inner in _flatten(value).items():
+                row[f"{key}.{sub}"] = inner
+        else:
+            row[key] = value
+    return row
+
+
+def _measured_weights(dataset: Path) -> dict[str, float]:
+    """Pruning weights (kg) from ``dataset.csv`` when it has them."""
+    import pandas as pd
+
+    path = dataset / "dataset.csv"
+    if not path.is_file():
+        return {}
+    table = pd.read_csv(path)
+    column = next((c for c in ("pruning_weight_kg", "pruning_weight") if c in table.columns), None)
+    if column is None or "scan" not in table.columns:
+        return {}
+    return {str(s): float(w) for s, w in zip(table["scan"], table[column]) if pd.notna(w)}
+
+
+def _write_table(table, out: Path) -> None:
+    for suffix, write in ((".csv", lambda t, p: t.to_csv(p, index=False)), (".parquet", lambda t, p: t.to_parquet(p, index=False))):
+        path = out / f"{TABLE_NAME}{suffix}"
+        tmp = out / f".{TABLE_NAME}{suffix}.tmp"
+        write(table, tmp)
+        os.replace(tmp, path)
+
+
+class _progress_bar:
+    """A rich progress bar over scans; a no-op when disabled."""
+
+    def __init__(self, total: int, done: int, *, enabled: bool) -> None:
+        self.total, self.done, self.enabled = total, done, enabled
+
+    def __enter__(self):
+        if not self.enabled:
+            return lambda name, error: None
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.progress = Progress(TextColumn("scans"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                                 TextColumn("{task.description}"))
+        self.progress.start()
+        self.task = self.progress.add_task("", total=self.total, completed=self.done)
+
+        def advance(name: str, error: str | None) -> None:
+            if error is not None:
+                self.progress.console.print(f"[red]failed[/red] {name}: {error}")
+            self.progress.update(self.task, advance=1, description=name)
+
+        return advance
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self.progress.stop()

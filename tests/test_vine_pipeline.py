@@ -1,0 +1,123 @@
+"""End-to-end tests of phenoskel.vine.pipeline on a tiny generated scan (Fig. 5.2)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from _vine_scan import tiny_scan_folder
+from phenoskel.vine import pipeline
+from phenoskel.vine.pipeline import VinePipelineConfig, load_scan, run_scan, slider_layout
+
+GIVEN = VinePipelineConfig(labels="given")
+
+
+@pytest.fixture
+def scan_folder(tmp_path):
+    return tiny_scan_folder(tmp_path)
+
+
+def test_tiny_scan_end_to_end(scan_folder, tmp_path):
+    out = tmp_path / "result"
+    result = run_scan(scan_folder, out, GIVEN)
+    names = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert {"config.json", "phenotypes.json", "timings.json", "registration.json",
+            "clouds/cane.ply", "clouds/cordon.ply"} <= names
+    assert {f"figures/overlay_{f}.png" for f in ("side_00", "side_01", "down_00", "down_01")} <= names
+    phenotypes = json.loads((out / "phenotypes.json").read_text())
+    for key in ("cane_voxels", "cordon_voxels", "pole_distance", "skeleton_length", "cane_pixels",
+                "brightness", "skeleton_2d_pixels", "cane_area", "iou_mean", "clusters"):
+        assert key in phenotypes
+    assert phenotypes["cane_voxels"] > 0 and phenotypes["cane_pixels"] > 0
+    assert set(phenotypes["iou_per_image"]) == {"side_00", "side_01", "down_00", "down_01"}
+    truth = phenotypes["truth"]
+    assert truth["pose_prior"]["translation_mm"] > 0
+    assert np.isfinite(truth["pose_registered"]["translation_mm_aligned"])
+    assert truth["pruning_weight_kg"] > 0 and "cane_cloud" in truth
+    timings = json.loads((out / "timings.json").read_text())
+    assert {"load", "segmentation", "stereo", "registration", "fusion", "skeleton", "reprojection",
+            "features", "total"} <= set(timings)
+    assert json.loads((out / "config.json").read_text())["labels"] == "given"
+    if result.skeleton.edges.size:
+        assert {"skeleton/skeleton.ply", "skeleton/segments.csv", "skeleton/skeleton.swc"} <= names
+    assert not list(tmp_path.glob(".*partial"))
+
+
+def test_model_labels_run_with_a_checkpoint(scan_folder, tmp_path):
+    from phenoskel.segmentation.models import build_model
+    from phenoskel.segmentation.train import TrainConfig, save_checkpoint
+
+    config = TrainConfig(width=4)
+    checkpoint = save_checkpoint(build_model("unet", **config.model_kwargs()), tmp_path / "tiny.pt", config=config)
+    out = tmp_path / "model_result"
+    result = run_scan(scan_folder, out, VinePipelineConfig(labels="model", checkpoint=str(checkpoint), overlays=False))
+    assert result.timings["segmentation"] > 0
+    assert all(fd.class_map.shape == (170, 204) for fd in result.frames)
+    assert (out / "phenotypes.json").is_file() and not list((out / "figures").iterdir())
+
+
+def test_missing_image_fails_naming_the_file(scan_folder, tmp_path):
+    (scan_folder / "frames" / "down_01" / "right.png").unlink()
+    out = tmp_path / "result"
+    with pytest.raises(FileNotFoundError, match=r"down_01/right\.png"):
+        run_scan(scan_folder, out, GIVEN)
+    assert not out.exists() and not list(tmp_path.glob(".*partial"))
+
+
+def test_wrong_size_calibration_fails_naming_the_file(scan_folder, tmp_path):
+    path = scan_folder / "frames" / "side_01" / "calibration.json"
+    calibration = json.loads(path.read_text())
+    calibration["image_width"] = 2 * calibration["image_width"]
+    path.write_text(json.dumps(calibration))
+    with pytest.raises(ValueError, match=r"side_01/calibration\.json"):
+        load_scan(scan_folder)
+
+
+def test_given_labels_require_class_maps(scan_folder):
+    for frame in (scan_folder / "frames").iterdir():
+        (frame / "class.png").unlink()
+    with pytest.raises(ValueError, match="no class map"):
+        pipeline.run_vine(load_scan(scan_folder), GIVEN)
+
+
+def test_failed_run_leaves_no_result(scan_folder, tmp_path, monkeypatch):
+    out = tmp_path / "result"
+    out.mkdir()
+    (out / "old.txt").write_text("previous result")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(pipeline, "_write_json", broken)
+    with pytest.raises(RuntimeError, match="disk full"):
+        run_scan(scan_folder, out, GIVEN)
+    assert (out / "old.txt").is_file() and not (out / "phenotypes.json").exists()
+    assert not list(tmp_path.glob(".*partial"))
+
+
+def test_slider_layout_from_frame_names():
+    assert slider_layout(["side_00", "side_01", "down_00"]) == (["side", "side", "down"], [0.0, 1.0, 0.0])
+    assert slider_layout(["cams01_3", "cams23_3"]) == (["cams01", "cams23"], [3.0, 3.0])
+    assert slider_layout(["a", "b"]) == (["all", "all"], [0.0, 1.0])
+
+
+def test_config_validates():
+    with pytest.raises(ValueError, match="labels"):
+        VinePipelineConfig(labels="truth")
+    with pytest.raises(ValueError, match="min_depth"):
+        VinePipelineConfig(min_depth=3.0, max_depth=2.0)
+
+
+def test_cli_run_prints_where_results_are(scan_folder, tmp_path):
+    from typer.testing import CliRunner
+
+    from phenoskel.cli import app
+
+    out = tmp_path / "cli_result"
+    result = CliRunner().invoke(app, ["vine", "run", str(scan_folder), "--out", str(out), "--labels", "given"])
+    assert result.exit_code == 0, result.output
+    assert str(out / "phenotypes.json") in result.output and "overlay" in result.output
+    bad = CliRunner().invoke(app, ["vine", "run", str(tmp_path / "nope"), "--out", str(out), "--labels", "given"])
+    assert bad.exit_code == 2 and "nope" in bad.output
