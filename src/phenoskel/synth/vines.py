@@ -267,8 +267,10 @@ def _cordon(
     if trunk:
         z = np.linspace(0.0, h - 0.04, 24)
         wobble = gaussian_filter1d(rng.normal(0.0, 0.03, (24, 2)), 3.0, axis=0)
-        line = np.column_stack([x0 + wobble[:, 0], wobble[:, 1] - wobble[0, 1], z])
-        line[:, :2] -= line[:1, :2] - [x0, 0.0]
+        # Pin the foot and the head (where the arms start) on the vine's axis.
+        ramp = np.linspace(0.0, 1.0, 24)[:, None]
+        wobble -= (1 - ramp) * wobble[0] + ramp * wobble[-1]
+        line = np.column_stack([x0 + wobble[:, 0], wobble[:, 1], z])
         pieces.append(Branch(line, np.full(24, config.trunk_radius), -1, source))
     head = np.array([x0, 0.0, h - 0.04])
     r0, r1 = config.cordon_radius
