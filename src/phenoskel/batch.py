@@ -138,7 +138,9 @@ def _table(scans: list[Path], out: Path, failed: dict[str, str], dataset):
         row = {"scan": scan.name, "status": "failed" if scan.name in failed else "missing", "error": failed.get(scan.name, "")}
         path = out / scan.name / RESULT_FILE
         if scan.name not in failed and path.is_file():
-            row.update(_flatten(json.loads(path.read_text())))
+            phenotypes = _flatten(json.loads(path.read_text()))
+            phenotypes["scan_name"] = phenotypes.pop("scan", scan.name)  # the folder name is the key
+            row.update(phenotypes)
             row["status"] = "ok"
             timings = out / scan.name / "timings.json"
             if timings.is_file():
