@@ -55,13 +55,15 @@ def cane_scene(triangles: int, seed: int = 0) -> Scene:
     return Scene(meshes, ground_height=0.0)
 
 
-def median_seconds(fn, repeat: int) -> float:
-    times = []
+def median_seconds(fn, repeat: int) -> tuple[float, float]:
+    """Median wall-clock and CPU (all threads) seconds of ``repeat`` calls."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return float(np.median(wall)), float(np.median(cpu))
 
 
 def main() -> None:
@@ -72,7 +74,8 @@ def main() -> None:
     camera = PinholeCamera.from_fov(width=WIDTH, height=HEIGHT, hfov_deg=HFOV_DEG)
     T = look_at([0.0, -1.1, 1.6], [0.0, 0.0, 1.6])
     print(f"{WIDTH}x{HEIGHT}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}, Open3D {o3d.__version__}")
-    print(f"{'triangles':>10} {'prepare s':>9} {'cast_rays s':>11} {'render s':>9} {'render/cast':>11} {'hit %':>6}")
+    print("wall-clock seconds (CPU seconds of all threads in brackets); other jobs share the cores")
+    print(f"{'triangles':>10} {'prepare s':>9} {'cast_rays s':>16} {'render s':>16} {'render/cast':>11} {'hit %':>6}")
     for size in args.sizes:
         scene = cane_scene(size)
         start = time.perf_counter()
@@ -84,11 +87,13 @@ def main() -> None:
         rays[:, 3:] = renderer._camera_rays(camera) @ T[:3, :3].T.astype(np.float32)
         rays_tensor = o3d.core.Tensor(rays)
         renderer._raycaster.cast_rays(rays_tensor)  # warm-up: Open3D builds the BVH lazily
-        cast = median_seconds(lambda: renderer._raycaster.cast_rays(rays_tensor), args.repeat)
+        cast, cast_cpu = median_seconds(lambda: renderer._raycaster.cast_rays(rays_tensor), args.repeat)
         view = renderer.render(camera, T, lighting=Lighting.night())
-        render = median_seconds(lambda: renderer.render(camera, T, lighting=Lighting.night()), args.repeat)
+        render, render_cpu = median_seconds(lambda: renderer.render(camera, T, lighting=Lighting.night()), args.repeat)
         hit = 100.0 * float((view.depth > 0).mean())
-        print(f"{renderer.triangle_count:10d} {prepare:9.2f} {cast:11.3f} {render:9.3f} {render / cast:11.2f} {hit:6.1f}")
+        print(f"{renderer.triangle_count:10d} {prepare:9.2f} {cast:7.3f} ({cast_cpu:6.3f}) {render:7.3f} ({render_cpu:6.3f}) "
+              f"{render / cast:11.2f} {hit:6.1f}")
+    print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
