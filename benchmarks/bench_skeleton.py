@@ -4,6 +4,9 @@ Vine clouds: ``phenoskel.synth.vines`` Concord vines (scanned vine's canes plus 
 cordon), their true surfaces sampled by ``phenoskel.synth.cane_sampling`` with depth noise,
 gaps and (by default) only the side a stereo camera on the robot's side sees.
 
+Wall times depend on what else runs on the machine: the load average is printed with each
+run, and ``cpu_total`` (process CPU seconds) is given beside the wall time.
+
 Two tables are printed:
 
 1. scaling: wall time per stage and peak traced memory (tracemalloc) of phenoskel at each
@@ -22,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 import tracemalloc
 from pathlib import Path
@@ -57,9 +61,10 @@ def run_method(name: str, points: np.ndarray, trace_memory: bool):
     }
     if trace_memory:
         tracemalloc.start()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     skeleton = methods[name](points)
     seconds = time.perf_counter() - start
+    skeleton.stage_seconds["cpu_total"] = time.process_time() - cpu
     peak = tracemalloc.get_traced_memory()[1] / 2**20 if trace_memory else float("nan")
     if trace_memory:
         tracemalloc.stop()
@@ -76,7 +81,8 @@ def scaling_table(args) -> list[dict]:
             rows.append({"method": name, "points": n, "seconds": seconds, "peak_mb": peak,
                          **{f"t_{k}": v for k, v in skeleton.stage_seconds.items()},
                          **{k: scores[k] for k in METRICS}})
-            print(f"  {name:<17s} {n:>7d} pts  {seconds:6.2f} s  {peak:7.1f} MB  F1@5mm {scores['f1@5mm']:.3f}", flush=True)
+            print(f"  {name:<17s} {n:>7d} pts  {seconds:6.2f} s  {peak:7.1f} MB  F1@5mm {scores['f1@5mm']:.3f}"
+                  f"  (load average {os.getloadavg()[0]:.1f})", flush=True)
     return rows
 
 
@@ -88,7 +94,8 @@ def quality_table(args) -> list[dict]:
         for name in methods:
             skeleton, seconds, _ = run_method(name, points, trace_memory=False)
             scores = score_skeleton(skeleton, lines, radii).as_row()
-            rows.append({"method": name, "seed": seed, "canes": len(lines), "seconds": seconds, **{k: scores[k] for k in METRICS}})
+            rows.append({"method": name, "seed": seed, "canes": len(lines), "seconds": seconds,
+                         "cpu_seconds": skeleton.stage_seconds["cpu_total"], **{k: scores[k] for k in METRICS}})
             print(f"  vine {seed} {name:<17s} {seconds:6.2f} s  F1@5mm {scores['f1@5mm']:.3f}  components {scores['components']}", flush=True)
     return rows
 
@@ -133,14 +140,14 @@ def main() -> None:
     print(f"## Quality at {args.compare_size} points, vines {args.seeds}", flush=True)
     results["quality"] = quality_table(args)
     print()
-    print_table(results["quality"], ["method", "seed", "canes", "seconds", *METRICS])
+    print_table(results["quality"], ["method", "seed", "canes", "seconds", "cpu_seconds", *METRICS])
     print()
     print("Mean over vines:")
     means = []
     for name in dict.fromkeys(r["method"] for r in results["quality"]):
         group = [r for r in results["quality"] if r["method"] == name]
-        means.append({"method": name, **{k: float(np.mean([r[k] for r in group])) for k in ("seconds", *METRICS)}})
-    print_table(means, ["method", "seconds", *METRICS])
+        means.append({"method": name, **{k: float(np.mean([r[k] for r in group])) for k in ("seconds", "cpu_seconds", *METRICS)}})
+    print_table(means, ["method", "seconds", "cpu_seconds", *METRICS])
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(results, indent=1))

@@ -30,13 +30,14 @@ def test_straight_noisy_cylinder_is_one_cane_with_its_radius():
 
 
 def test_one_sided_view_cylinder_fit_finds_the_axis_and_thesis_fit_does_not():
-    points = _cloud([[[0, 0, 1.0], [0.6, 0, 1.0]]], 0.008, 4000, noise=0.001, view_direction=[0, 1.0, 0])
+    # A cordon-thick cane (15 mm) seen from one side only.
+    points = _cloud([[[0, 0, 1.0], [0.6, 0, 1.0]]], 0.015, 4000, noise=0.001, view_direction=[0, 1.0, 0])
     offset = {}
     for name, config in [("cylinder", SkeletonConfig()), ("thesis", SkeletonConfig.thesis())]:
         nodes = skeletonize(points, config).nodes
         offset[name] = np.median(np.hypot(nodes[:, 1], nodes[:, 2] - 1.0))
-    assert offset["cylinder"] < 0.0015
-    assert offset["thesis"] > 0.003  # pulled toward the seen side (~0.64 r)
+    assert offset["cylinder"] < 0.002
+    assert offset["thesis"] > 0.006  # pulled toward the seen side (~0.64 r)
 
 
 def test_y_has_one_junction():

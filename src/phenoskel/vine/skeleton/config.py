@@ -37,7 +37,7 @@ class SkeletonConfig:
 
     # Locally connected graph and MST path
     voxel_size: float = 0.01  # downsampling before the graph; the thesis gives no value (ours)
-    contraction_iterations: int = 3  # mean-shift steps pulling nodes onto the axis (ours)
+    contraction_iterations: int = 10  # steps pulling nodes onto the axis (ours; 3 left trunks hollow)
     contraction_radius: float = 0.025  # neighbourhood of those steps (ours, = r_s)
     radius_search: float = 0.025  # r_s, Sec. 5.3.2 "Connect components"
     min_cluster_nodes: int = 3  # clusters with fewer downsampled nodes are noise (ours)
@@ -53,7 +53,8 @@ class SkeletonConfig:
     # Get lines along topology
     segment_length: float = 0.04  # target line length along a topological edge (ours)
     line_objective: LineObjective = "cylinder"  # thesis: "point_to_line" (Sec. 5.3.2)
-    line_tension: float = 1e-4  # spring term keeping segment chains taut; 0 = bare thesis (ours)
+    cylinder_min_radius: float = 0.008  # thinner segments keep point-to-line (ours, swept 0-8 mm)
+    line_tension: float = 1e-3  # spring term keeping segment chains taut; 0 = bare thesis (ours)
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
     max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
     max_iterations: int = 50  # L-BFGS-B iterations per batch (ours; more changed F1 < 0.01)
@@ -79,7 +80,7 @@ class SkeletonConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SkeletonConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
+        for name in ("cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.line_objective not in ("point_to_line", "cylinder"):

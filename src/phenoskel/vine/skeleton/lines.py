@@ -97,6 +97,7 @@ def get_lines_along_topology(
     radius_bounds: tuple[float, float] = (0.001, 0.05),
     tension: float = 1e-4,
     max_shift: float = 0.025,
+    cylinder_min_radius: float = 0.0,
 ) -> Lines:
     """Fit the segment endpoints to their associated points by L-BFGS-B, batch by batch.
 
@@ -117,6 +118,10 @@ def get_lines_along_topology(
         The point terms alone leave endpoints free to slide along a cane and a segment free to
         turn about its points; the spring keeps the chain taut and evenly spaced. Its pull on a
         cane tip is below a millimetre at the default. ``0`` gives the bare thesis objective.
+    cylinder_min_radius : float
+        With ``"cylinder"``, segments whose seed radius is below this keep the point-to-line
+        residual: on canes not much thicker than the depth noise the radius is not observable
+        and fitting it only adds noise to the axis.
     max_shift : float
         L-BFGS-B box: an endpoint moves at most this far per axis from its start (twice this
         at cane tips, which node contraction pulled in).
@@ -133,6 +138,7 @@ def get_lines_along_topology(
         raise ValueError(f"objective must be 'point_to_line' or 'cylinder', got {objective!r}")
     endpoints = lines.endpoints.copy()
     radius = _seed_radii(points, segment_of_point, lines, radius_bounds)
+    as_cylinder = radius >= cylinder_min_radius
     fitted = np.zeros(len(endpoints), dtype=bool)
     is_tip = np.bincount(lines.segments.ravel(), minlength=len(endpoints)) == 1
     used = segment_of_point >= 0
@@ -146,11 +152,12 @@ def get_lines_along_topology(
         problem = _Batch(
             lines.segments, batch, fitted, is_tip, endpoints, points[point_ids[lo:hi]], point_segment[lo:hi]
         )
+        problem.as_cylinder = as_cylinder[point_segment[lo:hi]]
         endpoints, radius = problem.solve(
             endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip
         )
         fitted[problem.free] = True
-    out_radius = radius if objective == "cylinder" else lines.radius.copy()
+    out_radius = np.where(as_cylinder, radius, lines.radius) if objective == "cylinder" else lines.radius.copy()
     return Lines(endpoints, lines.segments.copy(), out_radius, lines.cluster.copy())
 
 
@@ -235,7 +242,7 @@ class _Batch:
         t, offset = self._geometry(x, fixed)
         # Points past a cane tip are fitted like point-to-line: the cane ends at its points,
         # otherwise sliding the tip outward would cost nothing and overshoot.
-        beyond_tip = ((t <= 0) & self.a_tip) | ((t >= 1) & self.b_tip)
+        beyond_tip = ((t <= 0) & self.a_tip) | ((t >= 1) & self.b_tip) | ~self.as_cylinder
         radius = np.where(beyond_tip, 0.0, x[3 * len(self.free):][self.seg_local])
         distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         residual = distance - radius

@@ -131,7 +131,10 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
         segment_of_point, _ = lines.associate_points(
             fit_points, fitted, max_distance=config.radius_search, spacing=spacing
         )
-        fitted = lines.get_lines_along_topology(fit_points, segment_of_point, fitted, objective="cylinder", **fit)
+        fitted = lines.get_lines_along_topology(
+            fit_points, segment_of_point, fitted, objective="cylinder",
+            cylinder_min_radius=config.cylinder_min_radius, **fit,
+        )
     return fitted
 
 
