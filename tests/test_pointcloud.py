@@ -138,3 +138,15 @@ def test_outlier_removal():
     assert radius_outlier_mask(np.empty((0, 3)), radius=0.1, min_neighbors=1).shape == (0,)
     with pytest.raises(ValueError, match="radius"):
         radius_outlier_mask(pts, radius=-1, min_neighbors=1)
+
+
+def test_written_files_have_ordinary_permissions(tmp_path, cloud):
+    import os
+    import stat
+
+    write_cloud(tmp_path / "p.ply", cloud)
+    mode = stat.S_IMODE(os.stat(tmp_path / "p.ply").st_mode)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert mode == 0o666 & ~mask
+    assert [p.name for p in tmp_path.iterdir()] == ["p.ply"]  # no temporary file left behind
