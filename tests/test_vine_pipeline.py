@@ -25,7 +25,8 @@ def test_tiny_scan_end_to_end(scan_folder, tmp_path):
     names = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
     assert {"config.json", "phenotypes.json", "timings.json", "registration.json",
             "clouds/cane.ply", "clouds/cordon.ply"} <= names
-    assert {f"figures/overlay_{f}.png" for f in ("side_00", "side_01", "down_00", "down_01")} <= names
+    frames = ("side_00", "side_01", "down_00", "down_01")
+    assert {f"figures/overlay_{f}.png" for f in frames} | {f"masks/{f}.png" for f in frames} <= names
     phenotypes = json.loads((out / "phenotypes.json").read_text())
     for key in ("cane_voxels", "cordon_voxels", "pole_distance", "skeleton_length", "cane_pixels",
                 "brightness", "skeleton_2d_pixels", "cane_area", "iou_mean", "clusters"):

@@ -65,6 +65,7 @@ def run_batch(
     workers: int = 1,
     pruning_model=None,
     progress: bool = True,
+    only: list[str] | None = None,
 ) -> BatchResult:
     """Run the pipeline on every unfinished scan of ``dataset`` and write the phenotype table.
 
@@ -79,11 +80,18 @@ def run_batch(
         Adds each scan's predicted pruning weight.
     progress : bool
         Show a progress bar.
+    only : list of str, optional
+        Restrict the batch (and the table) to these scan names.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     config = config or VinePipelineConfig()
     scans = find_scans(dataset)
+    if only is not None:
+        unknown = sorted(set(only) - {s.name for s in scans})
+        if unknown:
+            raise ValueError(f"{dataset}: no scan folder(s) {unknown}")
+        scans = [s for s in scans if s.name in set(only)]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     skipped = [s.name for s in scans if is_finished(out / s.name)]

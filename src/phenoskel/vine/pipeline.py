@@ -272,7 +272,7 @@ def write_results(result: VineResult, out: str | os.PathLike) -> Path:
 
     Layout: config.json, phenotypes.json (written last), timings.json, registration.json,
     clouds/cane.ply, clouds/cordon.ply, skeleton/ (PLY, segments CSV, SWC, PNG),
-    figures/overlay_<frame>.png.
+    figures/overlay_<frame>.png, masks/<frame>.png (the class maps used, uint8 ids).
     """
     out = Path(out)
     partial = out.with_name(f".{out.name}.partial")
@@ -379,8 +379,10 @@ def _phenotypes(scan, features, ious, skeleton, registration, pruning_model) -> 
 
 
 def _write_folder(result: VineResult, folder: Path) -> None:
-    for sub in ("clouds", "skeleton", "figures"):
+    for sub in ("clouds", "skeleton", "figures", "masks"):
         (folder / sub).mkdir(parents=True, exist_ok=True)
+    for fd in result.frames:  # the class maps the IoU was measured against (model or given)
+        _write_label_png(folder / "masks" / f"{fd.name}.png", fd.class_map)
     _write_json(folder / "config.json", result.config.to_dict())
     write_cloud(folder / "clouds" / "cane.ply", result.cane)
     write_cloud(folder / "clouds" / "cordon.ply", result.cordon)
@@ -398,6 +400,17 @@ def _write_folder(result: VineResult, folder: Path) -> None:
     })
     _write_json(folder / "timings.json", result.timings)
     _write_json(folder / RESULT_FILE, result.phenotypes)
+
+
+def _write_label_png(path: Path, labels: np.ndarray) -> None:
+    import cv2
+
+    ok, data = cv2.imencode(".png", np.asarray(labels, dtype=np.uint8))
+    if not ok:
+        raise ValueError(f"could not encode the class map for {path}")
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data.tobytes())
+    os.replace(tmp, path)
 
 
 def _write_json(path: Path, value) -> None:
