@@ -18,7 +18,7 @@ from phenoskel.registration import (
     ICPConfig,
     SliderRegistrationConfig,
     far_view_mask,
-    icp_point_to_plane,
+    align_icp,
     register_slider,
 )
 
@@ -89,7 +89,7 @@ def test_icp_recovers_known_offset():
     target = _scene(rng)
     T = perturb_pose(np.eye(4), rotation_sigma=np.radians(0.5), translation_sigma=0.006, rng=rng)
     source = transform_points(invert_pose(T), target)
-    result = icp_point_to_plane(source, target)
+    result = align_icp(source, target)
     rot, trans = pose_error(result.transformation, T)
     assert rot < 0.1 and trans < 0.001
     assert result.fitness > 0.9 and result.inlier_rmse < 0.003
@@ -99,7 +99,7 @@ def test_icp_recovers_known_offset():
 def test_icp_tiny_or_empty_input_returns_init():
     init = np.eye(4)
     init[0, 3] = 0.1
-    result = icp_point_to_plane(np.empty((0, 3)), np.zeros((10, 3)), init=init)
+    result = align_icp(np.empty((0, 3)), np.zeros((10, 3)), init=init)
     assert result.fitness == 0.0 and result.num_correspondences == 0
     np.testing.assert_array_equal(result.transformation, init)
 
@@ -110,12 +110,23 @@ def test_icp_tiny_or_empty_input_returns_init():
 )
 def test_icp_rejects_bad_points(source, message):
     with pytest.raises(ValueError, match=message):
-        icp_point_to_plane(source, np.zeros((5, 3)))
+        align_icp(source, np.zeros((5, 3)))
+
+
+def test_icp_point_to_point_variant_runs():
+    rng = np.random.default_rng(2)
+    target = _scene(rng)
+    result = align_icp(target + [0.003, 0, 0], target, config=ICPConfig(method="point_to_point"))
+    assert abs(result.transformation[0, 3] + 0.003) < 0.002 and result.fitness > 0.9
 
 
 def test_icp_config_validates():
     with pytest.raises(ValueError, match="max_correspondence_distance"):
         ICPConfig(max_correspondence_distance=0)
+    with pytest.raises(ValueError, match="method"):
+        ICPConfig(method="plane")
+    with pytest.raises(ValueError, match="scales"):
+        ICPConfig(scales=())
 
 
 def test_slider_registration_recovers_perturbed_poses(slider_scene):

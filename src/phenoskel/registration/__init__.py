@@ -4,7 +4,7 @@ Thesis Sec. 5.3.1 for the vine slider scans.
 """
 
 from phenoskel.registration.fusion import FarViewConfig, far_view_mask
-from phenoskel.registration.icp import ICPConfig, ICPResult, icp_point_to_plane
+from phenoskel.registration.icp import ICPConfig, ICPResult, align_icp
 from phenoskel.registration.slider import (
     RegistrationStep,
     SliderRegistrationConfig,
@@ -20,6 +20,6 @@ __all__ = [
     "SliderRegistrationConfig",
     "SliderRegistrationResult",
     "far_view_mask",
-    "icp_point_to_plane",
+    "align_icp",
     "register_slider",
 ]

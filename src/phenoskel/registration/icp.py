@@ -1,4 +1,4 @@
-"""Point-to-plane ICP between two point clouds (thesis Sec. 5.3.1).
+"""ICP between two point clouds, point-to-plane by default (thesis Sec. 5.3.1).
 
 The thesis fine-tunes the camera poses given by the robot's kinematics "by running Iterative
 Closest Point (ICP) between frames"; point-to-plane ICP was measured far more reliable on the
@@ -9,13 +9,14 @@ many equally good sliding solutions while the plane term locks the surfaces toge
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 
 @dataclass(frozen=True)
 class ICPConfig:
-    """Options of :func:`icp_point_to_plane`. Lengths in metres.
+    """Options of :func:`align_icp`. Lengths in metres.
 
     Sec. 5.3.1 names the method (ICP after a kinematic prior) but gives no parameters; the
     defaults below are ours, sized for the pose-prior error of a slider (centimetres between
@@ -30,6 +31,7 @@ class ICPConfig:
     voxel_size: float = 0.004  # both clouds are voxel-downsampled first (ours); 0 = off
     normal_radius: float = 0.015  # neighbourhood of the target normals (ours)
     scales: tuple[float, ...] = (4.0, 2.0, 1.0)  # coarse to fine: distances, voxels, normal radius times these
+    method: Literal["point_to_plane", "point_to_point"] = "point_to_plane"  # point-to-point for comparison
     normal_max_neighbors: int = 30
     relative_fitness: float = 1e-6  # convergence criteria of Open3D
     relative_rmse: float = 1e-6
@@ -42,6 +44,8 @@ class ICPConfig:
             raise ValueError(f"ICPConfig.voxel_size must be >= 0, got {self.voxel_size!r}")
         if self.max_iterations < 1 or self.normal_max_neighbors < 3:
             raise ValueError("ICPConfig: max_iterations must be >= 1 and normal_max_neighbors >= 3")
+        if self.method not in ("point_to_plane", "point_to_point"):
+            raise ValueError(f"ICPConfig.method must be 'point_to_plane' or 'point_to_point', got {self.method!r}")
         if not self.scales or any(not s > 0 for s in self.scales):
             raise ValueError(f"ICPConfig.scales must be positive numbers, coarse to fine, got {self.scales!r}")
 
@@ -67,14 +71,14 @@ class ICPResult:
     num_correspondences: int
 
 
-def icp_point_to_plane(
+def align_icp(
     source: np.ndarray,
     target: np.ndarray,
     *,
     init: np.ndarray | None = None,
     config: ICPConfig | None = None,
 ) -> ICPResult:
-    """Align ``source`` to ``target`` with point-to-plane ICP (Open3D).
+    """Align ``source`` to ``target`` with ICP (Open3D), point-to-plane unless ``config.method`` says otherwise.
 
     Parameters
     ----------
@@ -93,8 +97,8 @@ def icp_point_to_plane(
     --------
     >>> rng = np.random.default_rng(0)
     >>> target = rng.uniform(-0.2, 0.2, (2000, 3)) * [1, 1, 0.02]
-    >>> result = icp_point_to_plane(target + [0.0, 0.0, 0.005], target)
-    >>> abs(result.transformation[2, 3] + 0.005) < 1e-3
+    >>> result = align_icp(target + [0.0, 0.0, 0.005], target)
+    >>> bool(abs(result.transformation[2, 3] + 0.005) < 1e-3)
     True
     """
     config = config or ICPConfig()
@@ -102,7 +106,7 @@ def icp_point_to_plane(
     target = _as_points(target, "target")
     init = np.eye(4) if init is None else np.asarray(init, dtype=float)
     if init.shape != (4, 4) or not np.all(np.isfinite(init)):
-        raise ValueError(f"icp_point_to_plane: init must be a finite (4, 4) matrix, got shape {init.shape}")
+        raise ValueError(f"align_icp: init must be a finite (4, 4) matrix, got shape {init.shape}")
     if len(source) < 3 or len(target) < 3:
         return ICPResult(init.copy(), 0.0, 0.0, 0)
     return _run_open3d(source, target, init, config)
@@ -117,6 +121,8 @@ def _run_open3d(source: np.ndarray, target: np.ndarray, init: np.ndarray, config
         relative_rmse=config.relative_rmse,
         max_iteration=config.max_iterations,
     )
+    estimation = (reg.TransformationEstimationPointToPlane() if config.method == "point_to_plane"
+                  else reg.TransformationEstimationPointToPoint())
     transformation = init
     for scale in config.scales:
         src = _to_open3d(source, config.voxel_size * scale)
@@ -126,7 +132,7 @@ def _run_open3d(source: np.ndarray, target: np.ndarray, init: np.ndarray, config
         )
         result = reg.registration_icp(
             src, tgt, config.max_correspondence_distance * scale, transformation,
-            reg.TransformationEstimationPointToPlane(), criteria,
+            estimation, criteria,
         )
         transformation = result.transformation
     return ICPResult(
@@ -149,7 +155,7 @@ def _as_points(points: np.ndarray, name: str) -> np.ndarray:
     if points.size == 0:
         return points.reshape(0, 3)
     if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"icp_point_to_plane: {name} must be (N, 3) points, got shape {points.shape}")
+        raise ValueError(f"align_icp: {name} must be (N, 3) points, got shape {points.shape}")
     if not np.all(np.isfinite(points)):
-        raise ValueError(f"icp_point_to_plane: {name} contains NaN or infinite coordinates")
+        raise ValueError(f"align_icp: {name} contains NaN or infinite coordinates")
     return points

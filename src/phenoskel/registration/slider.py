@@ -28,7 +28,7 @@ from phenoskel.geometry import (
     rotation_from_axis_angle,
     transform_points,
 )
-from phenoskel.registration.icp import ICPConfig, ICPResult, icp_point_to_plane
+from phenoskel.registration.icp import ICPConfig, ICPResult, align_icp
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,7 @@ def _register_horizontal(clouds, priors, poses, order, config) -> list[Registrat
         start = poses[previous] @ invert_pose(priors[previous]) @ priors[current]
         target = transform_points(poses[previous], clouds[previous])
         source = transform_points(start, clouds[current])
-        result = icp_point_to_plane(source, target, config=config.icp)
+        result = align_icp(source, target, config=config.icp)
         accepted = _acceptable(result, config)
         poses[current] = (result.transformation if accepted else np.eye(4)) @ start
         steps.append(RegistrationStep("horizontal", current, previous, result, accepted))
@@ -151,7 +151,7 @@ def _register_vertical(clouds, poses, pairs, reference_pair, config) -> list[Reg
         if pair == reference_pair:
             continue
         members = [i for i, p in enumerate(pairs) if p == pair]
-        result = icp_point_to_plane(_fused(clouds, poses, members), target, config=config.icp)
+        result = align_icp(_fused(clouds, poses, members), target, config=config.icp)
         accepted = _acceptable(result, config)
         if accepted:
             poses[members] = result.transformation @ poses[members]
