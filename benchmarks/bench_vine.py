@@ -40,6 +40,10 @@ def main() -> None:
     parser.add_argument("--folds", type=int, default=100)
     parser.add_argument("--baseline-vines", type=int, default=10, help="Vines for the Fig. 5.10 comparison.")
     parser.add_argument("--no-laplacian", action="store_true", help="Skip the (slow) Laplacian baseline.")
+    parser.add_argument("--registration-vines", type=int, default=5,
+                        help="Vines for the point-to-plane vs point-to-point registration comparison.")
+    parser.add_argument("--sections", default="timing,truth,pruning,iou,registration",
+                        help="Comma-separated report sections to compute after the pipeline runs.")
     parser.add_argument("--follow", action="store_true",
                         help="Keep picking up scans a running 'phenoskel synth vines' is still writing.")
     args = parser.parse_args()
@@ -47,15 +51,24 @@ def main() -> None:
     finished, seconds = run_pipeline(args.dataset, args.out, count=args.count, labels=args.labels,
                                      budget=args.time_budget, follow=args.follow)
     print(f"\n{len(finished)} of {args.count} vines have results ({seconds:.0f} s spent in this run, labels={args.labels})")
-    summary = {"vines": len(finished), "labels": args.labels, "timing": timing_table([args.out / n for n in finished])}
+    sections = set(args.sections.split(","))
+    summary_path = args.out / "bench_vine.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    summary.update({"vines": len(finished), "labels": args.labels})
+    if "timing" in sections:
+        summary["timing"] = timing_table([args.out / n for n in finished])
     table = phenotype_table(args.dataset, args.out, finished)
-    summary["truth"] = truth_table(table)
-    if len(table) >= 10:
+    if "truth" in sections:
+        summary["truth"] = truth_table(table)
+    if "pruning" in sections and len(table) >= 10:
         summary["pruning"] = pruning_section(table, args.out / "pruning", folds=args.folds)
-    else:
+    elif "pruning" in sections:
         print(f"\nTable 5.1 needs at least 10 vines; have {len(table)}")
-    summary["iou"] = iou_section(args.dataset, args.out, finished[: args.baseline_vines], laplacian=not args.no_laplacian)
-    (args.out / "bench_vine.json").write_text(json.dumps(summary, indent=2, default=float))
+    if "iou" in sections:
+        summary["iou"] = iou_section(args.dataset, args.out, finished[: args.baseline_vines], laplacian=not args.no_laplacian)
+    if "registration" in sections:
+        summary["registration"] = registration_section(args.dataset, finished[: args.registration_vines])
+    summary_path.write_text(json.dumps(summary, indent=2, default=float))
     print(f"\nsummary: {args.out / 'bench_vine.json'}")
 
 
@@ -191,6 +204,42 @@ def iou_section(dataset: Path, out: Path, names: list[str], *, laplacian: bool) 
     if result:
         _plot_fig_5_10(result, out / "fig_5_10.png")
         print(f"figure: {out / 'fig_5_10.png'}")
+    return result
+
+
+def registration_section(dataset: Path, names: list[str]) -> dict:
+    """Pose error (aligned, see docs) of the priors and of slider ICP, point-to-plane vs point-to-point."""
+    from dataclasses import replace
+
+    from phenoskel.registration import ICPConfig, SliderRegistrationConfig, register_slider
+    from phenoskel.vine.pipeline import VinePipelineConfig, _registration_points, load_scan, slider_layout, stereo_frame
+    from phenoskel.vine.truth import pose_errors
+
+    config = VinePipelineConfig(labels="given")
+    methods = {"point_to_plane": ICPConfig(), "point_to_point": ICPConfig(method="point_to_point")}
+    rows = {"prior": [], **{m: [] for m in methods}}
+    for name in names:
+        scan = load_scan(dataset / name)
+        frames = [stereo_frame(f, f.class_map, config) for f in scan.frames]
+        clouds = [_registration_points(fd, config) for fd in frames]
+        priors = np.stack([f.T_world_left for f in scan.frames])
+        truth = np.stack([f.T_world_left_true for f in scan.frames])
+        pairs, stations = slider_layout([f.name for f in scan.frames])
+        rows["prior"].append(pose_errors(priors, truth))
+        for method, icp in methods.items():
+            reg = replace(SliderRegistrationConfig(), icp=icp)
+            poses = register_slider(clouds, priors, pairs=pairs, stations=stations, config=reg).poses
+            rows[method].append(pose_errors(poses, truth))
+    print(f"\nRegistration (Sec. 5.3.1), pose error after aligning the whole scan, mean over {len(names)} vines")
+    print(f"{'poses':<18}{'rotation (deg)':>16}{'translation (mm)':>18}")
+    result = {}
+    for method, errors in rows.items():
+        if not errors:
+            continue
+        rot = float(np.mean([e["rotation_deg_aligned"] for e in errors]))
+        trans = float(np.mean([e["translation_mm_aligned"] for e in errors]))
+        result[method] = {"rotation_deg_aligned": rot, "translation_mm_aligned": trans}
+        print(f"{method:<18}{rot:>16.3f}{trans:>18.2f}")
     return result
 
 
