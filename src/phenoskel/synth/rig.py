@@ -22,11 +22,16 @@ Examples
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from phenoskel.datasets.scan import Frame, Scan
 from phenoskel.geometry import PinholeCamera, StereoRig, look_at, perturb_pose
+
+if TYPE_CHECKING:
+    from phenoskel.render.lighting import Lighting
+    from phenoskel.synth.vines import VineScene
 
 FULL_WIDTH, FULL_HEIGHT = 2448, 2048  # 5 MP sensor of the flash camera [42]
 LIGHTING = ("night", "day")
@@ -129,7 +134,7 @@ def rig_views(config: SliderRigConfig = SliderRigConfig(), *, rng: np.random.Gen
     return views
 
 
-def lighting_variant(name: str):
+def lighting_variant(name: str) -> Lighting:
     """The renderer's ``Lighting`` for ``"night"`` or ``"day"`` (Fig. 4.3)."""
     from phenoskel.render.lighting import Lighting
 
@@ -139,7 +144,7 @@ def lighting_variant(name: str):
 
 
 def scan_vine(
-    vine,
+    vine: VineScene,
     config: SliderRigConfig = SliderRigConfig(),
     *,
     seed: int,
