@@ -6,6 +6,7 @@ over the thesis are on by default and can be switched off with :meth:`SkeletonCo
 
 - ``line_objective="cylinder"``: fit the cane axis (distance to the axis minus the radius)
   instead of point-to-line MSE, which a one-sided stereo view pulls toward the seen surface;
+- ``fit_rounds=2``: points are re-associated to the fitted lines and fitted once more;
 - ``bridge_gaps=True``: join cluster ends that line up across a gap longer than r_s;
 - ``close_leaf_to_any=True``: a broken loop is re-closed even when only one side of the
   MST's break is a leaf (two canes that merge where they touch);
@@ -53,6 +54,7 @@ class SkeletonConfig:
     # Get lines along topology
     segment_length: float = 0.04  # target line length along a topological edge (ours)
     line_objective: LineObjective = "cylinder"  # thesis: "point_to_line" (Sec. 5.3.2)
+    fit_rounds: int = 2  # associate-and-fit rounds; thesis: 1; rounds > 1 use line_objective
     cylinder_min_radius: float = 0.008  # thinner segments keep point-to-line (ours, swept 0-8 mm)
     line_tension: float = 1e-3  # spring term keeping segment chains taut; 0 = bare thesis (ours)
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
@@ -90,7 +92,7 @@ class SkeletonConfig:
             )
         if self.min_radius >= self.max_radius:
             raise ValueError("SkeletonConfig.min_radius must be below max_radius")
-        for name in ("min_cluster_nodes", "max_batch_endpoints", "max_iterations", "max_fit_points"):
+        for name in ("fit_rounds", "min_cluster_nodes", "max_batch_endpoints", "max_iterations", "max_fit_points"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 1, got {getattr(self, name)!r}")
 
@@ -99,7 +101,7 @@ class SkeletonConfig:
         """Sec. 5.3.2 as published: point-to-line fit, no gap bridging, gamma_p = k."""
         thesis = {
             "line_objective": "point_to_line", "bridge_gaps": False, "prior_weight": 1.0,
-            "close_leaf_to_any": False,
+            "close_leaf_to_any": False, "fit_rounds": 1,
         }
         return cls(**{**thesis, **overrides})
 

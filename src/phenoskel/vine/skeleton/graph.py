@@ -45,20 +45,46 @@ def contract_nodes(nodes: np.ndarray, *, radius: float, iterations: int) -> np.n
     collapse onto their axes while canes keep their length and do not break into clumps.
     Lines are still fitted to the original points.
     """
+    if iterations == 0 or len(nodes) < 2:
+        return nodes
+    centre = nodes.mean(axis=0)
+    nodes = nodes - centre
+    upper = [(a, b) for a in range(3) for b in range(a, 3)]
+    axis = np.ones((len(nodes), 3)) / np.sqrt(3.0)
     for _ in range(iterations):
-        pairs = cKDTree(nodes).query_pairs(radius, output_type="ndarray")
-        i, j = np.r_[pairs[:, 0], pairs[:, 1], np.arange(len(nodes))], np.r_[pairs[:, 1], pairs[:, 0], np.arange(len(nodes))]
-        count = np.bincount(i, minlength=len(nodes)).astype(float)
-        mean = np.column_stack([np.bincount(i, nodes[j, k], len(nodes)) for k in range(3)]) / count[:, None]
-        offset = nodes[j] - mean[i]
-        covariance = np.zeros((len(nodes), 3, 3))
-        for a in range(3):
-            for b in range(a, 3):
-                covariance[:, a, b] = covariance[:, b, a] = np.bincount(i, offset[:, a] * offset[:, b], len(nodes))
-        axis = np.linalg.eigh(covariance)[1][:, :, 2]
+        average = _neighbour_average(nodes, radius)
+        mean = average @ nodes
+        moments = average @ np.column_stack([nodes[:, a] * nodes[:, b] for a, b in upper])
+        covariance = np.empty((len(nodes), 3, 3))
+        for k, (a, b) in enumerate(upper):
+            covariance[:, a, b] = covariance[:, b, a] = moments[:, k] - mean[:, a] * mean[:, b]
+        axis = _principal_direction(covariance, axis)
         step = mean - nodes
         nodes = nodes + step - np.einsum("ij,ij->i", step, axis)[:, None] * axis
-    return nodes
+    return nodes + centre
+
+
+def _principal_direction(covariance: np.ndarray, start: np.ndarray, steps: int = 6) -> np.ndarray:
+    """Leading eigenvector of each 3x3 matrix by power iteration from ``start``.
+
+    Warm-started from the previous contraction step, a few products match ``eigh`` where
+    the direction is defined and cost a tenth of it.
+    """
+    axis = start
+    for _ in range(steps):
+        axis = np.einsum("nij,nj->ni", covariance, axis)
+        axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-300)
+    return axis
+
+
+def _neighbour_average(nodes: np.ndarray, radius: float) -> csr_matrix:
+    """Row-stochastic matrix averaging each node with its neighbours within ``radius``."""
+    n = len(nodes)
+    pairs = cKDTree(nodes).query_pairs(radius, output_type="ndarray")
+    rows = np.r_[pairs[:, 0], pairs[:, 1], np.arange(n)]
+    cols = np.r_[pairs[:, 1], pairs[:, 0], np.arange(n)]
+    count = np.bincount(rows, minlength=n).astype(float)
+    return csr_matrix((1.0 / count[rows], (rows, cols)), shape=(n, n))
 
 
 def locally_connected_graph(nodes: np.ndarray, *, radius_search: float) -> csr_matrix:

@@ -126,13 +126,14 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
         fit_points, initial, max_distance=2 * config.radius_search, spacing=spacing
     )
     fitted = lines.get_lines_along_topology(fit_points, segment_of_point, initial, objective="point_to_line", **fit)
-    if config.line_objective == "cylinder":
-        # Re-associate to the fitted lines, then refine axes and radii together.
+    for _ in range(config.fit_rounds - 1):
+        # Re-associate the points to the fitted lines, then fit again; with the cylinder
+        # objective this round also fits the axes and radii of thick segments.
         segment_of_point, _ = lines.associate_points(
             fit_points, fitted, max_distance=config.radius_search, spacing=spacing
         )
         fitted = lines.get_lines_along_topology(
-            fit_points, segment_of_point, fitted, objective="cylinder",
+            fit_points, segment_of_point, fitted, objective=config.line_objective,
             cylinder_min_radius=config.cylinder_min_radius, **fit,
         )
     return fitted
