@@ -6,7 +6,8 @@ over the thesis are on by default and can be switched off with :meth:`SkeletonCo
 
 - ``line_objective="cylinder"``: fit the cane axis (distance to the axis minus the radius)
   instead of point-to-line MSE, which a one-sided stereo view pulls toward the seen surface;
-- ``fit_rounds=2``: points are re-associated to the fitted lines and fitted once more;
+- ``fit_rounds=2``: points are re-associated to the fitted lines and fitted once more, with
+  a Cauchy loss (``robust_scale`` 4 mm) so points of a crossing cane barely pull;
 - ``bridge_gaps=True``: join cluster ends that line up across a gap longer than r_s;
 - ``close_leaf_to_any=True``: a broken loop is re-closed even when only one side of the
   MST's break is a leaf (two canes that merge where they touch);
@@ -56,6 +57,7 @@ class SkeletonConfig:
     line_objective: LineObjective = "cylinder"  # thesis: "point_to_line" (Sec. 5.3.2)
     fit_rounds: int = 2  # associate-and-fit rounds; thesis: 1; rounds > 1 use line_objective
     cylinder_min_radius: float = 0.008  # thinner segments keep point-to-line (ours, swept 0-8 mm)
+    robust_scale: float = 0.004  # Cauchy loss scale of rounds > 1; thesis: 0 = squares (ours)
     line_tension: float = 1e-3  # spring term keeping segment chains taut; 0 = bare thesis (ours)
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
     max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
@@ -82,7 +84,7 @@ class SkeletonConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SkeletonConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
+        for name in ("robust_scale", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.line_objective not in ("point_to_line", "cylinder"):
@@ -101,7 +103,7 @@ class SkeletonConfig:
         """Sec. 5.3.2 as published: point-to-line fit, no gap bridging, gamma_p = k."""
         thesis = {
             "line_objective": "point_to_line", "bridge_gaps": False, "prior_weight": 1.0,
-            "close_leaf_to_any": False, "fit_rounds": 1,
+            "close_leaf_to_any": False, "fit_rounds": 1, "robust_scale": 0.0,
         }
         return cls(**{**thesis, **overrides})
 

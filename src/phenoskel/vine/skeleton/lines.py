@@ -98,6 +98,7 @@ def get_lines_along_topology(
     tension: float = 1e-4,
     max_shift: float = 0.025,
     cylinder_min_radius: float = 0.0,
+    robust_scale: float = 0.0,
 ) -> Lines:
     """Fit the segment endpoints to their associated points by L-BFGS-B, batch by batch.
 
@@ -122,6 +123,9 @@ def get_lines_along_topology(
         With ``"cylinder"``, segments whose seed radius is below this keep the point-to-line
         residual: on canes not much thicker than the depth noise the radius is not observable
         and fitting it only adds noise to the axis.
+    robust_scale : float
+        With ``"cylinder"`` and > 0, residuals pass through a Cauchy loss of this scale
+        (metres), so points of another cane near a crossing barely pull the line.
     max_shift : float
         L-BFGS-B box: an endpoint moves at most this far per axis from its start (twice this
         at cane tips, which node contraction pulled in).
@@ -154,7 +158,8 @@ def get_lines_along_topology(
         )
         problem.as_cylinder = as_cylinder[point_segment[lo:hi]]
         endpoints, radius = problem.solve(
-            endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip
+            endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip,
+            robust_scale if objective == "cylinder" else 0.0,
         )
         fitted[problem.free] = True
     out_radius = np.where(as_cylinder, radius, lines.radius) if objective == "cylinder" else lines.radius.copy()
@@ -182,7 +187,7 @@ class _Batch:
         self.n_local = len(ends)
         self.seg_a, self.seg_b = local[segments[batch, 0]], local[segments[batch, 1]]
 
-    def solve(self, endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip):
+    def solve(self, endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip, robust_scale):
         fixed = (endpoints[self.fixed] - self.origin) * _SCALE
         x0 = ((endpoints[self.free] - self.origin) * _SCALE).ravel()
         shift = np.repeat(np.where(is_tip[self.free], 2.0, 1.0) * max_shift * _SCALE, 3)
@@ -191,6 +196,7 @@ class _Batch:
             x0 = np.r_[x0, radius[self.batch] * _SCALE]
             bounds += [tuple(v * _SCALE for v in radius_bounds)] * len(self.batch)
         self.spring = tension * len(self.points) / max(len(self.batch), 1)
+        self.robust = robust_scale * _SCALE
         fun = self._point_to_line if objective == "point_to_line" else self._cylinder
         # L-BFGS-B's small BLAS calls get much slower with threads (measured 5x on 2 cores).
         with threadpool_limits(1, user_api="blas"):
@@ -247,7 +253,13 @@ class _Batch:
         distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         residual = distance - radius
         spring, spring_grad = self._springs(x, fixed)
-        value = residual @ residual + spring
+        if self.robust > 0:
+            # Cauchy loss c^2 log(1 + e^2 / c^2): points of a neighbouring cane stop pulling.
+            c2 = self.robust**2
+            value = c2 * np.log1p(residual**2 / c2).sum() + spring
+            residual = residual / (1.0 + residual**2 / c2)
+        else:
+            value = residual @ residual + spring
         weight = 2.0 * residual / np.maximum(distance, 1e-9)
         grad_ends = self._endpoint_gradient(t, weight[:, None] * offset) + spring_grad
         grad_radius = -2.0 * np.bincount(self.seg_local, np.where(beyond_tip, 0.0, residual), len(self.batch))

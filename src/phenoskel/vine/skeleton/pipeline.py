@@ -134,7 +134,7 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
         )
         fitted = lines.get_lines_along_topology(
             fit_points, segment_of_point, fitted, objective=config.line_objective,
-            cylinder_min_radius=config.cylinder_min_radius, **fit,
+            cylinder_min_radius=config.cylinder_min_radius, robust_scale=config.robust_scale, **fit,
         )
     return fitted
 
