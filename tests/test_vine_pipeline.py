@@ -102,6 +102,8 @@ def test_slider_layout_from_frame_names():
     assert slider_layout(["side_00", "side_01", "down_00"]) == (["side", "side", "down"], [0.0, 1.0, 0.0])
     assert slider_layout(["cams01_3", "cams23_3"]) == (["cams01", "cams23"], [3.0, 3.0])
     assert slider_layout(["a", "b"]) == (["all", "all"], [0.0, 1.0])
+    assert slider_layout(["0007", "0003"]) == (["all", "all"], [7.0, 3.0])
+    assert slider_layout(["left_a", "x_1"]) == (["all", "all"], [0.0, 1.0])
 
 
 def test_config_validates():

@@ -192,11 +192,15 @@ def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> Fr
 def slider_layout(names: list[str]) -> tuple[list[str], list[float]]:
     """Camera pair and slider stop of each frame from names like ``side_03`` / ``cams23_4``.
 
-    Names without a numeric suffix put every frame in one pair, in the given order.
+    The pair is the part before the last underscore, the stop the number after it. Names
+    without that form (``0007``, ``left``) put every frame in one pair, ordered by the number
+    when every name is one, else as given.
     """
-    parsed = [re.fullmatch(r"(.+?)_?(\d+)", name) for name in names]
-    if all(parsed):
-        return [m.group(1) for m in parsed], [float(m.group(2)) for m in parsed]
+    parts = [name.rsplit("_", 1) for name in names]
+    if all(len(p) == 2 and p[1].isdigit() for p in parts):
+        return [p[0] for p in parts], [float(p[1]) for p in parts]
+    if all(name.isdigit() for name in names):
+        return ["all"] * len(names), [float(name) for name in names]
     return ["all"] * len(names), [float(i) for i in range(len(names))]
 
 
