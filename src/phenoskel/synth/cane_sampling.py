@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 @dataclass
@@ -69,13 +70,13 @@ def sample_cane_surfaces(
         raise ValueError(f"got {len(centrelines)} centrelines but {len(radii)} radius arrays")
     if n_points < 1:
         raise ValueError(f"n_points must be >= 1, got {n_points}")
-    start, end, r0, r1, cane, arc0, keep_arc = _segments(centrelines, radii, gap_fraction, mean_gap, rng)
+    start, end, r0, r1, cane, keep_arc = _segments(centrelines, radii, gap_fraction, mean_gap, rng)
     area = np.linalg.norm(end - start, axis=1) * (r0 + r1) * np.pi
     visible_share = 0.5 if view_direction is not None else 1.0
     gathered, owners, have = [], [], 0
     while have < n_points:
         want = int(1.3 * (n_points - have) / visible_share / max(keep_arc, 1e-6)) + 16
-        points, owner, keep = _draw(start, end, r0, r1, cane, arc0, area, want, view_direction, rng)
+        points, owner, keep = _draw(start, end, r0, r1, cane, area, want, view_direction, rng)
         gathered.append(points[keep])
         owners.append(owner[keep])
         have += int(keep.sum())
@@ -128,8 +129,6 @@ def _drape(lines, radii, fraction, rng) -> None:
     canes = list(range(2, len(lines)))
     for i in rng.choice(canes, size=int(fraction * len(canes)), replace=False):
         j = int(rng.choice([c for c in canes if c != i]))
-        from scipy.spatial import cKDTree
-
         distance, nearest = cKDTree(lines[j]).query(lines[i])
         k = int(np.argmin(distance))
         if distance[k] > 0.25 or k < 5:
@@ -142,7 +141,7 @@ def _drape(lines, radii, fraction, rng) -> None:
 
 
 def _segments(centrelines, radii, gap_fraction, mean_gap, rng):
-    starts, ends, r0s, r1s, canes, arcs = [], [], [], [], [], []
+    starts, ends, r0s, r1s, canes = [], [], [], [], []
     seen = total = 0.0
     for index, (line, radius) in enumerate(zip(centrelines, radii)):
         line, radius = np.asarray(line, float), np.asarray(radius, float)
@@ -158,9 +157,8 @@ def _segments(centrelines, radii, gap_fraction, mean_gap, rng):
         r0s.append(radius[:-1][visible])
         r1s.append(radius[1:][visible])
         canes.append(np.full(int(visible.sum()), index))
-        arcs.append(arc[:-1][visible])
     cat = np.concatenate
-    return cat(starts), cat(ends), cat(r0s), cat(r1s), cat(canes), cat(arcs), seen / max(total, 1e-12)
+    return cat(starts), cat(ends), cat(r0s), cat(r1s), cat(canes), seen / max(total, 1e-12)
 
 
 def _outside_gaps(at, length, fraction, mean_gap, rng) -> np.ndarray:
@@ -173,7 +171,7 @@ def _outside_gaps(at, length, fraction, mean_gap, rng) -> np.ndarray:
     return visible
 
 
-def _draw(start, end, r0, r1, cane, arc0, area, count, view_direction, rng):
+def _draw(start, end, r0, r1, cane, area, count, view_direction, rng):
     segment = rng.choice(len(start), size=count, p=area / area.sum())
     u = rng.uniform(0, 1, count)
     axis = end[segment] - start[segment]

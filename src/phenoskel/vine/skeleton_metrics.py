@@ -124,7 +124,7 @@ def true_junctions(centrelines: list[np.ndarray], *, attach_tolerance: float = 0
             continue
         tree = cKDTree(np.concatenate(others))
         for end in (line[0], line[-1]):
-            distance, index = tree.query(end)
+            distance = tree.query(end)[0]
             if distance <= attach_tolerance:
                 found.append(end)
     return np.array(found).reshape(-1, 3)

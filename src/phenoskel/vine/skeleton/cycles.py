@@ -35,13 +35,12 @@ def close_mst_cycles(
 
     Examples
     --------
-    A U-shaped chain whose tips are 2 cm apart but 30 cm apart along the chain:
+    A ring with a 2 cm break: its tips are 2 cm apart but 60 cm apart along the chain.
 
     >>> from phenoskel.vine.skeleton.graph import (
     ...     locally_connected_graph, mst_path, root_forest)
-    >>> t = np.linspace(0, np.pi, 40)
-    >>> nodes = np.column_stack([0.01 * np.cos(t) * 0 + 0.1 * np.sin(t), 0.1 * np.cos(t), 0 * t])
-    >>> nodes[-1] = nodes[0] + [0.0, -0.02, 0.0]
+    >>> t = np.linspace(0, 2 * np.pi - 0.2, 80)
+    >>> nodes = np.column_stack([0.1 * np.cos(t), 0.1 * np.sin(t), 0 * t])
     >>> g = locally_connected_graph(nodes, radius_search=0.025)
     >>> tree = mst_path(g)
     >>> close_mst_cycles(g, tree, root_forest(tree), min_graph_distance=0.1).shape

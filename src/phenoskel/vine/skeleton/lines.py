@@ -154,9 +154,8 @@ def get_lines_along_topology(
         if hi == lo:
             continue
         problem = _Batch(
-            lines.segments, batch, fitted, is_tip, endpoints, points[point_ids[lo:hi]], point_segment[lo:hi]
+            lines.segments, batch, fitted, is_tip, as_cylinder, endpoints, points[point_ids[lo:hi]], point_segment[lo:hi]
         )
-        problem.as_cylinder = as_cylinder[point_segment[lo:hi]]
         endpoints, radius = problem.solve(
             endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip,
             robust_scale if objective == "cylinder" else 0.0,
@@ -169,7 +168,7 @@ def get_lines_along_topology(
 class _Batch:
     """One L-BFGS-B problem: consecutive segments, their free endpoints and their points."""
 
-    def __init__(self, segments, batch, fitted, is_tip, endpoints, points, point_segment):
+    def __init__(self, segments, batch, fitted, is_tip, as_cylinder, endpoints, points, point_segment):
         ends = np.unique(segments[batch])
         self.free = ends[~fitted[ends]]
         self.fixed = ends[fitted[ends]]
@@ -178,12 +177,12 @@ class _Batch:
         self.batch = batch
         self.origin = points.mean(axis=0)
         self.points = (points - self.origin) * _SCALE
-        seg_local = np.searchsorted(batch, point_segment)
-        self.seg_local = seg_local
+        self.seg_local = point_segment - batch[0]  # batches are consecutive segment runs
         self.a = local[segments[point_segment, 0]]
         self.b = local[segments[point_segment, 1]]
         self.a_tip = is_tip[segments[point_segment, 0]]
         self.b_tip = is_tip[segments[point_segment, 1]]
+        self.as_cylinder = as_cylinder[point_segment]
         self.n_local = len(ends)
         self.seg_a, self.seg_b = local[segments[batch, 0]], local[segments[batch, 1]]
 

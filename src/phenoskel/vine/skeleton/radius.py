@@ -57,7 +57,7 @@ def estimate_radii(
     total = np.bincount(seg, delta, minlength=n_segments)
 
     # k = |P| / |R| per cluster.
-    labels, cluster_index = np.unique(segment_cluster, return_inverse=True)
+    cluster_index = np.unique(segment_cluster, return_inverse=True)[1]
     k_cluster = np.bincount(cluster_index, count) / np.bincount(cluster_index)
     k = np.maximum(k_cluster[cluster_index], 1.0)
     gamma_p, gamma_s = prior_weight * k, smoothing_weight * k
