@@ -27,8 +27,8 @@ class ICPConfig:
     """
 
     max_correspondence_distance: float = 0.01  # pairs farther apart are outliers (ours)
-    max_iterations: int = 30  # ICP iterations per scale (ours)
-    voxel_size: float = 0.004  # both clouds are voxel-downsampled first (ours); 0 = off
+    max_iterations: int = 20  # ICP iterations per scale (ours)
+    voxel_size: float = 0.005  # both clouds are voxel-downsampled first (ours); 0 = off
     normal_radius: float = 0.015  # neighbourhood of the target normals (ours)
     scales: tuple[float, ...] = (4.0, 2.0, 1.0)  # coarse to fine: distances, voxels, normal radius times these
     method: Literal["point_to_plane", "point_to_point"] = "point_to_plane"  # point-to-point for comparison
