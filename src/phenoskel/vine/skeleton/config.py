@@ -1,8 +1,9 @@
 """Typed configuration of the skeletonizer (thesis Sec. 5.3.2).
 
-Every value the thesis gives is the default here, with its section in a comment. Values the
-thesis leaves open (voxel size, delta_l, segment length) are ours and say so. Improvements
-over the thesis are on by default and can be switched off with :meth:`SkeletonConfig.thesis`:
+Every value the thesis gives is here with its section in a comment. Values the thesis leaves
+open (voxel size, delta_l, segment length, contraction, line springs) are ours and say so.
+Improvements over the thesis are on by default and switched off by
+:meth:`SkeletonConfig.thesis`:
 
 - ``line_objective="cylinder"``: fit the cane axis (distance to the axis minus the radius)
   instead of point-to-line MSE, which a one-sided stereo view pulls toward the seen surface;

@@ -25,8 +25,10 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
     points : (N, 3) float array, metres
         A segmented cane/cordon cloud; at least 2 finite points.
     config : SkeletonConfig, optional
-        Defaults to ``SkeletonConfig()`` (thesis values, plus cylinder fit and gap bridging);
-        ``SkeletonConfig.thesis()`` runs the method exactly as published.
+        Defaults to ``SkeletonConfig()`` (thesis values plus the improvements listed in
+        ``config.py``); ``SkeletonConfig.thesis()`` switches the improvements off. Both share
+        our choices where the thesis gives no method (axis contraction after downsampling,
+        the spring term and box of the line fit).
 
     Returns
     -------
