@@ -1,4 +1,4 @@
-"""Sample points on cane surfaces, and a simple procedural cane set, for tests and benchmarks.
+"""Sample points on cane surfaces (tubes around centrelines), for tests and benchmarks.
 
 A cane is a tube of varying radius around a centreline polyline. Sampling follows a stereo
 scan's faults: 1-2 mm depth noise, gaps where the cane was not seen, and (optionally) only the
@@ -7,22 +7,7 @@ side facing the camera. Lengths in metres.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-from scipy.spatial import cKDTree
-
-
-@dataclass
-class CaneSet:
-    """True cane centrelines: ``centrelines[i]`` (P_i, 3) with ``radii[i]`` (P_i,)."""
-
-    centrelines: list[np.ndarray]
-    radii: list[np.ndarray]
-
-    @property
-    def total_length(self) -> float:
-        return float(sum(np.linalg.norm(np.diff(c, axis=0), axis=1).sum() for c in self.centrelines))
 
 
 def sample_cane_surfaces(
@@ -83,61 +68,6 @@ def sample_cane_surfaces(
     points = np.concatenate(gathered)[:n_points]
     owner = np.concatenate(owners)[:n_points]
     return points + rng.normal(0.0, noise, points.shape), owner
-
-
-def procedural_canes(
-    n_canes: int = 60, *, rng: np.random.Generator | int | None = None, touching_fraction: float = 0.3
-) -> CaneSet:
-    """A Concord-like vine: trunk, two-armed cordon, ``n_canes`` drooping canes.
-
-    Canes start on the cordon (1.7 m high, x in [-1, 1]), rise, arch and hang down through a
-    30 cm deep canopy; ``touching_fraction`` of them are bent to pass within 1 cm (surface to
-    surface) of another cane, as canes draped over each other do.
-    """
-    rng = np.random.default_rng(rng)
-    step = 0.01
-    z_cordon = 1.7
-    trunk = np.column_stack([np.zeros(71), np.zeros(71), np.linspace(1.0, z_cordon, 71)])
-    x = np.arange(-1.0, 1.0 + step / 2, step)
-    cordon = np.column_stack([x, 0.01 * np.sin(3 * x), z_cordon + 0.01 * np.cos(5 * x)])
-    lines = [trunk, cordon]
-    radii = [np.full(len(trunk), 0.025), np.linspace(0.02, 0.015, len(cordon))]
-    for _ in range(n_canes):
-        base = cordon[rng.integers(0, len(cordon))]
-        cane = _drooping_cane(base, rng.uniform(0.6, 1.4), step, rng)
-        lines.append(cane)
-        radii.append(np.linspace(0.0055, 0.003, len(cane)))
-    _drape(lines, radii, touching_fraction, rng)
-    return CaneSet(lines, radii)
-
-
-def _drooping_cane(base, length, step, rng) -> np.ndarray:
-    n = int(length / step)
-    heading = np.array([rng.normal(0, 0.5), rng.normal(0, 0.4), 1.0])
-    heading /= np.linalg.norm(heading)
-    points = [base + heading * 0.02]
-    for _ in range(n):
-        # Gravity bends the cane down; a random walk gives its wander.
-        heading = heading + rng.normal(0, 0.08, 3) + np.array([0, -0.6 * points[-1][1], -0.06])
-        heading /= np.linalg.norm(heading)
-        points.append(points[-1] + step * heading)
-    return np.array(points)
-
-
-def _drape(lines, radii, fraction, rng) -> None:
-    """Bend some canes so they pass 0-1 cm (surface to surface) from another cane."""
-    canes = list(range(2, len(lines)))
-    for i in rng.choice(canes, size=int(fraction * len(canes)), replace=False):
-        j = int(rng.choice([c for c in canes if c != i]))
-        distance, nearest = cKDTree(lines[j]).query(lines[i])
-        k = int(np.argmin(distance))
-        if distance[k] > 0.25 or k < 5:
-            continue
-        gap = radii[i][k] + radii[j][nearest[k]] + rng.uniform(0.0, 0.01)
-        towards = lines[j][nearest[k]] - lines[i][k]
-        shift = towards * (1.0 - gap / max(distance[k], 1e-9))
-        arc = np.arange(len(lines[i])) - k
-        lines[i] += shift * np.exp(-0.5 * (arc / 6.0) ** 2)[:, None]
 
 
 def _segments(centrelines, radii, gap_fraction, mean_gap, rng):
