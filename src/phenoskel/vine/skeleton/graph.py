@@ -83,8 +83,12 @@ def _neighbour_average(nodes: np.ndarray, radius: float) -> csr_matrix:
     pairs = cKDTree(nodes).query_pairs(radius, output_type="ndarray")
     rows = np.r_[pairs[:, 0], pairs[:, 1], np.arange(n)]
     cols = np.r_[pairs[:, 1], pairs[:, 0], np.arange(n)]
-    count = np.bincount(rows, minlength=n).astype(float)
-    return csr_matrix((1.0 / count[rows], (rows, cols)), shape=(n, n))
+    count = np.bincount(rows, minlength=n)
+    # Grouped by row (column order within a row is free), CSR built directly: the COO
+    # route sorts the indices of every row, which cost a fifth of the contraction.
+    order = np.argsort(rows)
+    indptr = np.r_[0, np.cumsum(count)]
+    return csr_matrix((1.0 / count[rows[order]], cols[order], indptr), shape=(n, n))
 
 
 def locally_connected_graph(nodes: np.ndarray, *, radius_search: float) -> csr_matrix:

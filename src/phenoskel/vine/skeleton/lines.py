@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
@@ -185,6 +186,17 @@ class _Batch:
         self.as_cylinder = as_cylinder[point_segment]
         self.n_local = len(ends)
         self.seg_a, self.seg_b = local[segments[batch, 0]], local[segments[batch, 1]]
+        # Sums per-point terms onto the endpoints a (first N columns) and b (last N) in one
+        # sparse product; six bincounts over strided columns cost twice as much.
+        n = len(points)
+        self.scatter = csr_matrix(
+            (np.ones(2 * n), (np.r_[self.a, self.b], np.arange(2 * n))), shape=(self.n_local, 2 * n)
+        )
+        self.spring_scatter = csr_matrix(
+            (np.r_[-np.ones(len(batch)), np.ones(len(batch))],
+             (np.r_[self.seg_a, self.seg_b], np.r_[np.arange(len(batch)), np.arange(len(batch))])),
+            shape=(self.n_local, len(batch)),
+        )
 
     def solve(self, endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip, robust_scale):
         fixed = (endpoints[self.fixed] - self.origin) * _SCALE
@@ -213,28 +225,24 @@ class _Batch:
 
     def _geometry(self, x, fixed):
         positions = np.concatenate([x[: 3 * len(self.free)].reshape(-1, 3), fixed])
-        a, b = positions[self.a], positions[self.b]
-        ab = b - a
-        t = np.clip(np.einsum("ij,ij->i", self.points - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), _EPS), 0, 1)
-        offset = self.points - a - t[:, None] * ab
-        return t, offset
+        # Segment quantities once per segment, then gathered per point.
+        start = positions[self.seg_a]
+        span = positions[self.seg_b] - start
+        inverse_square = 1.0 / np.maximum(np.einsum("ij,ij->i", span, span), _EPS)
+        from_a = self.points - start[self.seg_local]
+        ab = span[self.seg_local]
+        t = np.clip(np.einsum("ij,ij->i", from_a, ab) * inverse_square[self.seg_local], 0, 1)
+        return t, from_a - t[:, None] * ab
 
     def _endpoint_gradient(self, t, weighted_offset):
         # Envelope theorem: t is optimal for each point, so d(dist^2)/da = -2(1-t)(p-q).
-        grad = np.zeros((self.n_local, 3))
-        for axis in range(3):
-            grad[:, axis] = -np.bincount(self.a, (1 - t) * weighted_offset[:, axis], self.n_local)
-            grad[:, axis] -= np.bincount(self.b, t * weighted_offset[:, axis], self.n_local)
-        return grad[: len(self.free)].ravel()
+        terms = np.concatenate([(1 - t)[:, None] * weighted_offset, t[:, None] * weighted_offset])
+        return -(self.scatter @ terms)[: len(self.free)].ravel()
 
     def _springs(self, x, fixed):
         positions = np.concatenate([x[: 3 * len(self.free)].reshape(-1, 3), fixed])
         span = positions[self.seg_b] - positions[self.seg_a]
-        grad = np.zeros((self.n_local, 3))
-        for axis in range(3):
-            grad[:, axis] = 2.0 * self.spring * (
-                np.bincount(self.seg_b, span[:, axis], self.n_local) - np.bincount(self.seg_a, span[:, axis], self.n_local)
-            )
+        grad = 2.0 * self.spring * (self.spring_scatter @ span)
         return self.spring * np.einsum("ij,ij->", span, span), grad[: len(self.free)].ravel()
 
     def _point_to_line(self, x, fixed):
