@@ -12,6 +12,8 @@ Improvements over the thesis are on by default and switched off by
 - ``bridge_gaps=True``: join cluster ends that line up across a gap longer than r_s;
 - ``close_leaf_to_any=True``: a broken loop is re-closed even when only one side of the
   MST's break is a leaf (two canes that merge where they touch);
+- ``contraction_min_spread=0.003`` with 20 contraction steps (thesis(): 0 and 10): nodes on
+  a thin cane's axis stop moving, so canes 1-3 cm apart are not pulled onto one line;
 - ``prior_weight=0.1``: with axis distances from the cylinder fit the 5 mm radius prior is
   needed only where a segment has few points; at the thesis weight (gamma_p = k) it pulls an
   8 mm cane to 6.6 mm and a 2 cm cordon to 1.1 cm.
@@ -40,7 +42,8 @@ class SkeletonConfig:
 
     # Locally connected graph and MST path
     voxel_size: float = 0.01  # downsampling before the graph; the thesis gives no value (ours)
-    contraction_iterations: int = 10  # steps pulling nodes onto the axis (ours; 3 left trunks hollow)
+    contraction_iterations: int = 20  # steps pulling nodes onto the axis (ours; thesis(): 10; 3 left trunks hollow)
+    contraction_min_spread: float = 0.003  # a node stops once its neighbours' RMS spread across the axis is below this; thesis(): 0 (ours)
     contraction_radius: float = 0.025  # neighbourhood of those steps (ours, = r_s)
     radius_search: float = 0.025  # r_s, Sec. 5.3.2 "Connect components"
     min_cluster_nodes: int = 3  # clusters with fewer downsampled nodes are noise (ours)
@@ -85,7 +88,7 @@ class SkeletonConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SkeletonConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("robust_scale", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
+        for name in ("robust_scale", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.line_objective not in ("point_to_line", "cylinder"):
@@ -104,7 +107,7 @@ class SkeletonConfig:
         """Sec. 5.3.2 as published: point-to-line fit, no gap bridging, gamma_p = k."""
         thesis = {
             "line_objective": "point_to_line", "bridge_gaps": False, "prior_weight": 1.0,
-            "close_leaf_to_any": False, "fit_rounds": 1, "robust_scale": 0.0,
+            "close_leaf_to_any": False, "contraction_iterations": 10, "contraction_min_spread": 0.0, "fit_rounds": 1, "robust_scale": 0.0,
         }
         return cls(**{**thesis, **overrides})
 

@@ -35,7 +35,7 @@ def downsample(points: np.ndarray, *, voxel_size: float) -> np.ndarray:
     return sums / counts[:, None]
 
 
-def contract_nodes(nodes: np.ndarray, *, radius: float, iterations: int) -> np.ndarray:
+def contract_nodes(nodes: np.ndarray, *, radius: float, iterations: int, min_spread: float = 0.0) -> np.ndarray:
     """Pull every node onto the local cane axis, ``iterations`` times.
 
     Not in the thesis, which leaves the downsampling open. Points of a thick cane or cordon
@@ -44,6 +44,20 @@ def contract_nodes(nodes: np.ndarray, *, radius: float, iterations: int) -> np.n
     neighbours within ``radius``, but only across the local principal direction, so tubes
     collapse onto their axes while canes keep their length and do not break into clumps.
     Lines are still fitted to the original points.
+
+    ``min_spread`` > 0 (metres) stops a node for good once the RMS distance of its
+    neighbours across the principal direction is below it: the node is on a thin cane's
+    axis, and further steps would only pull it toward a cane 1-3 cm away (the two merge
+    into one line between them) or toward the inside of a bend. Thick canes, the cordon
+    and the trunk keep contracting; only moving nodes are averaged, so late steps are cheap.
+
+    Examples
+    --------
+    >>> ring = np.array([[0.0, np.cos(a), np.sin(a)] for a in np.linspace(0, 6, 12)]) * 0.01
+    >>> tube = np.concatenate([ring + [x, 0, 0] for x in np.arange(0, 0.1, 0.01)])
+    >>> contracted = contract_nodes(tube, radius=0.025, iterations=10)
+    >>> bool(np.abs(contracted[:, 1:]).max() < np.abs(tube[:, 1:]).max())
+    True
     """
     if iterations == 0 or len(nodes) < 2:
         return nodes
@@ -51,16 +65,25 @@ def contract_nodes(nodes: np.ndarray, *, radius: float, iterations: int) -> np.n
     nodes = nodes - centre
     upper = [(a, b) for a in range(3) for b in range(a, 3)]
     axis = np.ones((len(nodes), 3)) / np.sqrt(3.0)
+    moving = np.arange(len(nodes))
     for _ in range(iterations):
-        average = _neighbour_average(nodes, radius)
+        average = _neighbour_average(nodes, moving, radius)
         mean = average @ nodes
         moments = average @ np.column_stack([nodes[:, a] * nodes[:, b] for a, b in upper])
-        covariance = np.empty((len(nodes), 3, 3))
+        covariance = np.empty((len(moving), 3, 3))
         for k, (a, b) in enumerate(upper):
             covariance[:, a, b] = covariance[:, b, a] = moments[:, k] - mean[:, a] * mean[:, b]
-        axis = _principal_direction(covariance, axis)
-        step = mean - nodes
-        nodes = nodes + step - np.einsum("ij,ij->i", step, axis)[:, None] * axis
+        direction = _principal_direction(covariance, axis[moving])
+        axis[moving] = direction
+        step = mean - nodes[moving]
+        step -= np.einsum("ij,ij->i", step, direction)[:, None] * direction
+        if min_spread > 0:
+            across = np.trace(covariance, axis1=1, axis2=2) - np.einsum("ni,nij,nj->n", direction, covariance, direction)
+            still = across > min_spread**2
+            moving, step = moving[still], step[still]
+            if len(moving) == 0:
+                break
+        nodes[moving] += step
     return nodes + centre
 
 
@@ -77,18 +100,18 @@ def _principal_direction(covariance: np.ndarray, start: np.ndarray, steps: int =
     return axis
 
 
-def _neighbour_average(nodes: np.ndarray, radius: float) -> csr_matrix:
-    """Row-stochastic matrix averaging each node with its neighbours within ``radius``."""
-    n = len(nodes)
-    pairs = cKDTree(nodes).query_pairs(radius, output_type="ndarray")
-    rows = np.r_[pairs[:, 0], pairs[:, 1], np.arange(n)]
-    cols = np.r_[pairs[:, 1], pairs[:, 0], np.arange(n)]
-    count = np.bincount(rows, minlength=n)
+def _neighbour_average(nodes: np.ndarray, rows: np.ndarray, radius: float) -> csr_matrix:
+    """(len(rows), M) row-stochastic matrix averaging each node of ``rows`` with all nodes
+    within ``radius`` (itself included)."""
+    # Every pair within radius, each node with itself included (distance 0).
+    pairs = cKDTree(nodes[rows]).sparse_distance_matrix(cKDTree(nodes), radius, output_type="ndarray")
+    row, col = pairs["i"], pairs["j"]
+    count = np.bincount(row, minlength=len(rows))
     # Grouped by row (column order within a row is free), CSR built directly: the COO
     # route sorts the indices of every row, which cost a fifth of the contraction.
-    order = np.argsort(rows)
+    order = np.argsort(row)
     indptr = np.r_[0, np.cumsum(count)]
-    return csr_matrix((1.0 / count[rows[order]], cols[order], indptr), shape=(n, n))
+    return csr_matrix((1.0 / count[row[order]], col[order], indptr), shape=(len(rows), len(nodes)))
 
 
 def locally_connected_graph(nodes: np.ndarray, *, radius_search: float) -> csr_matrix:

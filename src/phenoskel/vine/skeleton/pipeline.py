@@ -50,7 +50,8 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
     with timer("downsample"):
         nodes = graph.downsample(points, voxel_size=config.voxel_size)
         nodes = graph.contract_nodes(
-            nodes, radius=config.contraction_radius, iterations=config.contraction_iterations
+            nodes, radius=config.contraction_radius, iterations=config.contraction_iterations,
+            min_spread=config.contraction_min_spread,
         )
         # Contracted nodes crowd onto the axes; merge them back to one per voxel.
         nodes = graph.downsample(nodes, voxel_size=config.voxel_size)
