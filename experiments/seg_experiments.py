@@ -34,14 +34,13 @@ from phenoskel.segmentation.metrics import save_figure, segmentation_scores, wri
 from phenoskel.segmentation.train import TrainConfig, load_checkpoint, train
 
 MODEL_WIDTHS = {"unet": 8, "fcn": 8, "bisenet": 8, "segformer": 16}  # ~0.3-0.5 M parameters each
-ABLATIONS = {  # Fig. 4.7: one augmentation at a time, all geometric, geometric + photometric
+ABLATIONS = {  # Fig. 4.7: none, one augmentation at a time, all geometric (the default)
     "none": AugmentConfig.none(),
     "rotation": dataclasses.replace(AugmentConfig.none(), rotation=True),
     "resize": dataclasses.replace(AugmentConfig.none(), resize=True),
     "cutout": dataclasses.replace(AugmentConfig.none(), cutout=True),
     "photometric": dataclasses.replace(AugmentConfig.none(), photometric=True),
     "geometric": AugmentConfig(),
-    "geometric+photometric": AugmentConfig(photometric=True),
 }
 
 
@@ -68,7 +67,9 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int) -> None:
     write_json({"vines": vines, "positions": positions, "seed": seed, "rig": dataclasses.asdict(rig)}, out / "generation.json")
 
 
-def run(data: Path, out: Path, *, epochs: int, crops_per_epoch: int, final_run: Path | None, parts: set[str]) -> None:
+def run(
+    data: Path, out: Path, *, epochs: int, crops_per_epoch: int, augment_crops_per_epoch: int, final_run: Path | None, parts: set[str]
+) -> None:
     out.mkdir(parents=True, exist_ok=True)
     samples = find_labelled_images(data)
     base = TrainConfig(epochs=epochs, crops_per_epoch=crops_per_epoch)
@@ -100,17 +101,18 @@ def run(data: Path, out: Path, *, epochs: int, crops_per_epoch: int, final_run: 
         for name in ("fcn", "bisenet", "segformer"):
             results_by_name[name] = train_and_test(name, dataclasses.replace(base, model=name, width=MODEL_WIDTHS[name]))
         results = [results_by_name[n] for n in ("unet", "fcn", "bisenet", "segformer")]
-        write_json({"epochs": epochs, "results": results}, out / "fig4_5_models.json")
+        write_json({"epochs": epochs, "crops_per_epoch": crops_per_epoch, "results": results}, out / "fig4_5_models.json")
         _bar_chart(results, out / "fig4_5_models.png", title=f"Fig. 4.5: the four models, {epochs} epochs (test split)")
     if "augment" in parts:
         results = []
+        ablation_base = dataclasses.replace(base, crops_per_epoch=augment_crops_per_epoch)
         for name, augment in ABLATIONS.items():
-            if name == "geometric":  # the default, already trained as "unet"
+            if name == "geometric" and ablation_base == base:  # the default, already trained as "unet"
                 results.append({**results_by_name["unet"], "name": name})
                 continue
-            results.append({**train_and_test(f"augment_{name}", dataclasses.replace(base, augment=augment)), "name": name})
-            write_json({"epochs": epochs, "results": results}, out / "fig4_7_augmentations.json")
-        _bar_chart(results, out / "fig4_7_augmentations.png", title=f"Fig. 4.7: UNet augmentations, {epochs} epochs (test split)")
+            results.append({**train_and_test(f"augment_{name}", dataclasses.replace(ablation_base, augment=augment)), "name": name})
+            write_json({"epochs": epochs, "crops_per_epoch": augment_crops_per_epoch, "results": results}, out / "fig4_7_augmentations.json")
+        _bar_chart(results, out / "fig4_7_augmentations.png", title=f"Fig. 4.7: UNet augmentations, {epochs} epochs of {augment_crops_per_epoch} crops (test split)")
     if final_run is not None:
         results_by_name["final"] = test_scores("final", final_run)
     if not results_by_name:
@@ -169,13 +171,19 @@ def main() -> None:
     go.add_argument("--out", type=Path, default=Path("results/seg"))
     go.add_argument("--epochs", type=int, default=12, help="epochs of every comparison run (same schedule for all)")
     go.add_argument("--crops-per-epoch", type=int, default=TrainConfig.crops_per_epoch)
+    go.add_argument("--augment-crops-per-epoch", type=int, default=None, help="crops per epoch of the ablation runs (default: --crops-per-epoch)")
     go.add_argument("--final-run", type=Path, default=None, help="finished default-config run folder: Table 4.1 and Fig. 4.8 use it")
+    go.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription on shared cores)")
     go.add_argument("--parts", default="models,augment,dilation", help="comma list of models, augment, dilation")
     args = parser.parse_args()
     if args.command == "make-data":
         make_data(args.out, vines=args.vines, positions=args.positions, seed=args.seed)
     else:
-        run(args.data, args.out, epochs=args.epochs, crops_per_epoch=args.crops_per_epoch, final_run=args.final_run, parts=set(args.parts.split(",")))
+        import torch
+
+        torch.set_num_threads(args.threads)
+        run(args.data, args.out, epochs=args.epochs, crops_per_epoch=args.crops_per_epoch,
+            augment_crops_per_epoch=args.augment_crops_per_epoch or args.crops_per_epoch, final_run=args.final_run, parts=set(args.parts.split(",")))
 
 
 if __name__ == "__main__":

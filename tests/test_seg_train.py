@@ -114,3 +114,14 @@ def test_too_few_vines_is_a_clear_error(tmp_path):
     samples = find_labelled_images(write_toy_folder(tmp_path / "d", vines=1, views=2))
     with pytest.raises(ValueError, match="at least 2 vines"):
         train(samples, tmp_path / "out", config=TINY, progress=False)
+
+
+def test_shipped_checkpoint_loads_and_segments_an_odd_sized_image():
+    from phenoskel.segmentation import DEFAULT_CHECKPOINT
+    from phenoskel.segmentation.infer import predict_image
+
+    model, meta = load_checkpoint(DEFAULT_CHECKPOINT)
+    assert DEFAULT_CHECKPOINT.stat().st_size < 10 * 2**20
+    assert meta["model"] == "unet" and meta["class_names"] == ["background", "cane", "cordon", "post", "leaf", "sign"]
+    labels = predict_image(model, np.zeros((45, 71, 3), np.uint8), tile=None).labels
+    assert labels.shape == (45, 71) and labels.max() < 6

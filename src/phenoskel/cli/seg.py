@@ -47,12 +47,17 @@ def train_command(
     photometric: Optional[bool] = typer.Option(None, "--photometric/--no-photometric", help="Brightness/contrast/saturation/hue jitter (off by default: it hurt in Sec. 4.3.2)."),
     device: Optional[str] = typer.Option(None, help="'auto' (CUDA when present, else CPU), 'cpu' or 'cuda'."),
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue an interrupted run found in --out."),
+    threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice); 1 is fastest when other jobs share the cores."),
 ) -> None:
     """Train a segmentation network from scratch; prints the validation and test scores."""
     with user_errors():
         import dataclasses
         import json
 
+        import torch
+
+        if threads is not None:
+            torch.set_num_threads(threads)
         from phenoskel.segmentation.data import find_labelled_images
         from phenoskel.segmentation.train import TrainConfig, gpu_config, train
 
