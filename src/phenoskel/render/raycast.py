@@ -34,6 +34,7 @@ from phenoskel.render.lighting import Lighting, SensorNoise
 from phenoskel.render.scene import Appearance, Scene
 from phenoskel.render.textures import surface_albedo, texture_pattern, value_noise
 
+GROUND_RANGE = 200.0  # metres; the ground plane ends here (towards the horizon it is sky)
 _GROUND = -1  # mesh index of the analytic ground plane in per-hit arrays
 _SKY_TINT = np.array([0.80, 0.90, 1.00], dtype=np.float32)
 _GRASS_TINT = np.array([0.55, 0.80, 0.35], dtype=np.float32)
@@ -216,7 +217,8 @@ class Renderer:
         if self.ground_height is not None:
             with np.errstate(divide="ignore", invalid="ignore"):
                 t_ground = (np.float32(self.ground_height) - np.float32(origin[2])) / directions[:, 2]
-            on_ground = (t_ground > 0) & (t_ground < t)
+            # Past GROUND_RANGE the flash adds nothing and texture lattice indices overflow.
+            on_ground = (t_ground > 0) & (t_ground < t) & (t_ground < GROUND_RANGE)
             t = np.where(on_ground, t_ground, t)
         pixel = np.flatnonzero(np.isfinite(t))
         t_hit, ground = t[pixel], on_ground[pixel]
