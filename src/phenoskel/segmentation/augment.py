@@ -1,9 +1,10 @@
 """Training augmentations of Sec. 4.3.2: geometric (rotation, random resize, cutout) and
 photometric (brightness, contrast, saturation, hue), each switchable and seeded.
 
-Every function takes an RGB ``uint8`` image (H, W, 3) and its ``uint8`` label map (H, W) and
-returns new arrays; pixels without a label (outside a rotated image, inside a cutout) get
-``IGNORE_INDEX`` so they count in neither the loss nor the metrics.
+The geometric functions take an RGB ``uint8`` image (H, W, 3) and its ``uint8`` label map
+(H, W) and return new arrays; pixels without a label (outside a rotated image, inside a
+cutout, padding) get ``IGNORE_INDEX`` so they count in neither the loss nor the metrics.
+Photometric jitter changes the image only.
 """
 
 from __future__ import annotations

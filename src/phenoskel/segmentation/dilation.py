@@ -116,6 +116,7 @@ def dilation_sweep(
 
 
 def rows_to_dicts(rows: list[DilationRow]) -> list[dict]:
+    """The sweep as plain dicts, for JSON."""
     return [asdict(row) for row in rows]
 
 
