@@ -7,8 +7,8 @@ Improvements over the thesis are on by default and switched off by
 
 - ``line_objective="cylinder"``: fit the cane axis (distance to the axis minus the radius)
   instead of point-to-line MSE, which a one-sided stereo view pulls toward the seen surface;
-- ``fit_rounds=2``: points are re-associated to the fitted lines and fitted once more, with
-  a Cauchy loss (``robust_scale`` 4 mm) so points of a crossing cane barely pull;
+- ``fit_rounds=3``: points are re-associated to the fitted lines and fitted twice more, with
+  a Cauchy loss (``robust_scale`` 3 mm) so points of a crossing cane barely pull;
 - ``bridge_gaps=True``: join cluster ends that line up across a gap longer than r_s;
 - ``close_leaf_to_any=True``: a broken loop is re-closed even when only one side of the
   MST's break is a leaf (two canes that merge where they touch);
@@ -59,13 +59,13 @@ class SkeletonConfig:
     # Get lines along topology
     segment_length: float = 0.04  # target line length along a topological edge (ours)
     line_objective: LineObjective = "cylinder"  # thesis: "point_to_line" (Sec. 5.3.2)
-    fit_rounds: int = 2  # associate-and-fit rounds; thesis: 1; rounds > 1 use line_objective
+    fit_rounds: int = 3  # associate-and-fit rounds; thesis: 1; rounds > 1 use line_objective
     cylinder_min_radius: float = 0.008  # thinner segments keep point-to-line (ours, swept 0-8 mm)
-    robust_scale: float = 0.004  # Cauchy loss scale of rounds > 1; thesis: 0 = squares (ours)
+    robust_scale: float = 0.003  # Cauchy loss scale of rounds > 1; thesis: 0 = squares (ours)
     line_tension: float = 1e-3  # spring term keeping segment chains taut; 0 = bare thesis (ours)
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
     max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
-    max_iterations: int = 50  # L-BFGS-B iterations per batch (ours; more changed F1 < 0.01)
+    max_iterations: int = 30  # L-BFGS-B iterations per batch and round (ours; 3 rounds x 30 beat 2 x 50)
     max_fit_points: int = 120_000  # random subset of points used by the fit (ours)
 
     # Radius estimation
@@ -107,7 +107,8 @@ class SkeletonConfig:
         """Sec. 5.3.2 as published: point-to-line fit, no gap bridging, gamma_p = k."""
         thesis = {
             "line_objective": "point_to_line", "bridge_gaps": False, "prior_weight": 1.0,
-            "close_leaf_to_any": False, "contraction_iterations": 10, "contraction_min_spread": 0.0, "fit_rounds": 1, "robust_scale": 0.0,
+            "close_leaf_to_any": False, "contraction_iterations": 10, "contraction_min_spread": 0.0,
+            "fit_rounds": 1, "max_iterations": 50, "robust_scale": 0.0,
         }
         return cls(**{**thesis, **overrides})
 
