@@ -1,6 +1,7 @@
 """Axis contraction of the downsampled nodes (ours, before the graph of Sec. 5.3.2)."""
 
 import numpy as np
+import pytest
 
 from phenoskel.vine.skeleton.graph import contract_nodes
 
@@ -57,3 +58,13 @@ def test_zero_iterations_and_single_node_return_the_input():
     assert contract_nodes(nodes, radius=0.025, iterations=5, min_spread=0.003) is nodes
     many = _noisy(np.zeros((5, 3)))
     assert contract_nodes(many, radius=0.025, iterations=0) is many
+
+
+def test_config_stopping_is_an_improvement_and_validated():
+    from phenoskel.vine.skeleton import SkeletonConfig
+
+    assert SkeletonConfig().contraction_min_spread == 0.003
+    assert SkeletonConfig.thesis().contraction_min_spread == 0.0
+    assert SkeletonConfig.thesis().contraction_iterations == 10
+    with pytest.raises(ValueError, match="contraction_min_spread"):
+        SkeletonConfig(contraction_min_spread=-0.001)
