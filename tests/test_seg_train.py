@@ -125,3 +125,11 @@ def test_shipped_checkpoint_loads_and_segments_an_odd_sized_image():
     assert meta["model"] == "unet" and meta["class_names"] == ["background", "cane", "cordon", "post", "leaf", "sign"]
     labels = predict_image(model, np.zeros((45, 71, 3), np.uint8), tile=None).labels
     assert labels.shape == (45, 71) and labels.max() < 6
+
+
+def test_unweighted_cross_entropy_and_ce_only_train(samples, tmp_path):
+    config = TrainConfig(**{**TINY.__dict__, "epochs": 1, "class_weighting": "none", "dice_weight": 0.0})
+    result = train(samples, tmp_path, config=config, progress=False)
+    assert len(result.history) == 1 and np.isfinite(result.history[0]["loss"])
+    with pytest.raises(ValueError, match="class_weighting"):
+        train(samples, tmp_path / "bad", config=TrainConfig(**{**TINY.__dict__, "class_weighting": "median"}), progress=False)

@@ -147,7 +147,9 @@ def train(
         seed=config.seed,
         rare_class_prob=config.rare_class_prob,
     )
-    class_weights = _class_weights([l for _, l in train_pairs], config).to(device)
+    class_weights = _class_weights([l for _, l in train_pairs], config)
+    if class_weights is not None:
+        class_weights = class_weights.to(device)
 
     torch.manual_seed(config.seed)
     model = build_model(config.model, config.num_classes, **config.model_kwargs()).to(device)
