@@ -9,8 +9,9 @@ run, and ``cpu_total`` (process CPU seconds) is given beside the wall time.
 
 Two tables are printed:
 
-1. scaling: wall time per stage and peak traced memory (tracemalloc) of phenoskel at each
-   cloud size, with the quality metrics;
+1. scaling: wall time per stage, process CPU time and peak traced memory (tracemalloc, in a
+   second run: tracing slows the code 2-3x) of phenoskel at each cloud size, with the
+   quality metrics;
 2. quality: the metrics of every method, phenoskel (improved and thesis modes) and both
    baselines, on each vine at the comparison size, in the same run.
 
@@ -76,13 +77,15 @@ def scaling_table(args) -> list[dict]:
     for n in args.sizes:
         points, lines, radii = vine_cloud(args.seeds[0], n, one_sided=not args.all_around, noise=args.noise, gap_fraction=args.gaps)
         for name in ("phenoskel", "phenoskel-thesis"):
-            skeleton, seconds, peak = run_method(name, points, trace_memory=True)
+            # tracemalloc slows numpy-heavy code 2-3x: time one run, trace memory in another.
+            skeleton, seconds, _ = run_method(name, points, trace_memory=False)
+            peak = run_method(name, points, trace_memory=True)[2]
             scores = score_skeleton(skeleton, lines, radii).as_row()
             rows.append({"method": name, "points": n, "seconds": seconds, "peak_mb": peak,
                          **{f"t_{k}": v for k, v in skeleton.stage_seconds.items()},
-                         **{k: scores[k] for k in METRICS}})
-            print(f"  {name:<17s} {n:>7d} pts  {seconds:6.2f} s  {peak:7.1f} MB  F1@5mm {scores['f1@5mm']:.3f}"
-                  f"  (load average {os.getloadavg()[0]:.1f})", flush=True)
+                         **{k: scores[k] for k in METRICS}, "load": os.getloadavg()[0]})
+            print(f"  {name:<17s} {n:>7d} pts  {seconds:6.2f} s  CPU {skeleton.stage_seconds['cpu_total']:6.2f} s"
+                  f"  {peak:7.1f} MB  F1@5mm {scores['f1@5mm']:.3f}  (load average {os.getloadavg()[0]:.1f})", flush=True)
     return rows
 
 
@@ -95,7 +98,8 @@ def quality_table(args) -> list[dict]:
             skeleton, seconds, _ = run_method(name, points, trace_memory=False)
             scores = score_skeleton(skeleton, lines, radii).as_row()
             rows.append({"method": name, "seed": seed, "canes": len(lines), "seconds": seconds,
-                         "cpu_seconds": skeleton.stage_seconds["cpu_total"], **{k: scores[k] for k in METRICS}})
+                         "cpu_seconds": skeleton.stage_seconds["cpu_total"], **{k: scores[k] for k in METRICS},
+                         "load": os.getloadavg()[0]})
             print(f"  vine {seed} {name:<17s} {seconds:6.2f} s  F1@5mm {scores['f1@5mm']:.3f}  components {scores['components']}", flush=True)
     return rows
 
@@ -133,14 +137,14 @@ def main() -> None:
         stages = sorted({k for r in results["scaling"] for k in r if k.startswith("t_")},
                         key=lambda k: list(results["scaling"][0]).index(k) if k in results["scaling"][0] else 99)
         print()
-        print_table(results["scaling"], ["method", "points", "seconds", "peak_mb", *stages])
+        print_table(results["scaling"], ["method", "points", "seconds", "peak_mb", "load", *stages])
         print()
         print_table(results["scaling"], ["method", "points", *METRICS])
         print()
     print(f"## Quality at {args.compare_size} points, vines {args.seeds}", flush=True)
     results["quality"] = quality_table(args)
     print()
-    print_table(results["quality"], ["method", "seed", "canes", "seconds", "cpu_seconds", *METRICS])
+    print_table(results["quality"], ["method", "seed", "canes", "seconds", "cpu_seconds", "load", *METRICS])
     print()
     print("Mean over vines:")
     means = []
