@@ -9,9 +9,10 @@ All radiometric quantities are *linear* image values: 1.0 saturates the sensor.
 
 Examples
 --------
->>> night = Lighting.night()
->>> [round(float(e), 3) for e in night.flash_irradiance(np.array([1.0, 2.0]), np.array([1.0, 1.0]))]
-[0.6, 0.15]
+>>> Lighting.day().sun_intensity, Lighting.night().sun_intensity
+(0.35, 0.0)
+>>> SensorNoise.noiseless().expose(np.array([0.0, 0.25, 1.0, 2.0])).tolist()
+[0, 136, 255, 255]
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from phenoskel.render import shading
 
 BACKGROUNDS = ("night", "day")
 
@@ -84,19 +87,6 @@ class Lighting:
         sun = np.asarray(self.sun_direction, dtype=np.float32)
         return sun / np.linalg.norm(sun)
 
-    def flash_irradiance(self, distance: np.ndarray, cos_incidence: np.ndarray) -> np.ndarray:
-        """Irradiance from the flash: ``flash_power * cos / d^2`` (d in metres, cos clipped at 0)."""
-        distance = np.asarray(distance, dtype=np.float32)
-        cos_incidence = np.clip(np.asarray(cos_incidence, dtype=np.float32), 0.0, None)
-        return np.float32(self.flash_power) * cos_incidence / np.maximum(distance * distance, np.float32(1e-6))
-
-    def daylight_irradiance(self, normals_world: np.ndarray) -> np.ndarray:
-        """Sun (Lambertian, no shadows) plus sky irradiance for (N, 3) unit normals."""
-        if self.sun_intensity == 0 and self.sky_ambient == 0:
-            return np.zeros(len(normals_world), dtype=np.float32)
-        cos_sun = np.clip(np.einsum("ij,j->i", normals_world, self.sun_unit), 0.0, None)
-        return np.float32(self.sun_intensity) * cos_sun + np.float32(self.sky_ambient)
-
 
 @dataclass(frozen=True)
 class SensorNoise:
@@ -135,15 +125,24 @@ class SensorNoise:
 
     def expose(self, linear: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Turn linear values (any shape, float) into uint8 image values."""
-        value = np.asarray(linear, dtype=np.float32)
-        if self.full_well is not None or self.read_sigma > 0:
-            rng = np.random.default_rng(self.seed) if rng is None else rng
-            value = value + self._noise_sigma(value) * rng.standard_normal(value.shape, dtype=np.float32)
-        value = np.clip(value, 0.0, 1.0) ** np.float32(1.0 / self.gamma)
-        return np.rint(value * 255.0).astype(np.uint8)
+        value = np.ascontiguousarray(linear, dtype=np.float32)
+        draws = self.normal_draws(value.shape, rng).reshape(-1)
+        return shading.expose_values(value.reshape(-1), draws, **self.kernel_parameters()).reshape(value.shape)
 
-    def _noise_sigma(self, value: np.ndarray) -> np.ndarray:
-        variance = np.full(value.shape, np.float32(self.read_sigma) ** 2, dtype=np.float32)
-        if self.full_well is not None:
-            variance += np.clip(value, 0.0, None) / np.float32(self.full_well)
-        return np.sqrt(variance)
+    def normal_draws(self, shape: tuple[int, ...], rng: np.random.Generator | None = None) -> np.ndarray:
+        """Standard normal float32 draws of ``shape`` for the noise, or an empty (0, ...) array
+        when the sensor is noiseless (then nothing is drawn from ``rng``)."""
+        if self.full_well is None and self.read_sigma == 0:
+            return np.zeros((0, *shape[1:]), dtype=np.float32)
+        rng = np.random.default_rng(self.seed) if rng is None else rng
+        return rng.standard_normal(shape, dtype=np.float32)
+
+    def kernel_parameters(self) -> dict[str, np.float32]:
+        """``read_variance``, ``full_well`` (0: no shot noise) and ``inverse_gamma`` for the
+        compiled ``shading.expose_value``."""
+        full_well = 0.0 if self.full_well is None else self.full_well
+        return dict(
+            read_variance=np.float32(self.read_sigma) ** 2,
+            full_well=np.float32(full_well),
+            inverse_gamma=np.float32(1.0 / self.gamma),
+        )

@@ -30,14 +30,11 @@ import numpy as np
 import open3d as o3d
 
 from phenoskel.geometry import PinholeCamera, StereoRig, check_pose
+from phenoskel.render import shading
 from phenoskel.render.lighting import Lighting, SensorNoise
-from phenoskel.render.scene import Appearance, Scene
-from phenoskel.render.textures import surface_albedo, texture_pattern, value_noise
+from phenoskel.render.scene import TEXTURES, Appearance, Mesh, Scene
 
 GROUND_RANGE = 200.0  # metres; the ground plane ends here (towards the horizon it is sky)
-_GROUND = -1  # mesh index of the analytic ground plane in per-hit arrays
-_SKY_TINT = np.array([0.80, 0.90, 1.00], dtype=np.float32)
-_GRASS_TINT = np.array([0.55, 0.80, 0.35], dtype=np.float32)
 
 
 @dataclass
@@ -74,20 +71,6 @@ class StereoPair:
     right: RenderResult
 
 
-@dataclass
-class _Hits:
-    """Per-hit arrays of one view (only pixels whose ray hit something)."""
-
-    pixel: np.ndarray  # (N,) flat pixel index
-    depth: np.ndarray  # (N,) z-depth, metres
-    points: np.ndarray  # (N, 3) world frame, metres
-    normals: np.ndarray  # (N, 3) world frame, unit, facing the camera
-    footprint: np.ndarray  # (N,) size of the pixel on the surface, metres
-    mesh: np.ndarray  # (N,) index into the scene's meshes, _GROUND for the ground plane
-    primitive: np.ndarray  # (N,) merged triangle index (undefined for the ground)
-    barycentric: np.ndarray  # (N, 2) Open3D primitive_uvs
-
-
 class Renderer:
     """A scene prepared for ray casting: build once, render many views.
 
@@ -106,34 +89,17 @@ class Renderer:
                 raise ValueError(f"Renderer: mesh {k} has class_id {mesh.class_id}; class ids must be 0..255")
             if not np.isfinite(mesh.vertices).all():
                 raise ValueError(f"Renderer: mesh {k} has NaN or infinite vertices")
-        self.ground_height = scene.ground_height
-        self.ground_appearance = scene.ground_appearance
-        counts = np.array([len(m.triangles) for m in meshes], dtype=np.int64)
-        offsets = np.concatenate([[0], np.cumsum([len(m.vertices) for m in meshes])]).astype(np.int64)
-        self.vertices = _concat([m.vertices for m in meshes], (0, 3), np.float32)
-        self.triangles = _concat([m.triangles + o for m, o in zip(meshes, offsets)], (0, 3), np.int64)
-        self.triangle_mesh = np.repeat(np.arange(len(meshes), dtype=np.int32), counts)
-        # Each triangle's three vertex normals side by side: one gather per hit, not four.
-        self.corner_normals = _vertex_normals(self.vertices, self.triangles)[self.triangles]
-        self.uv = _concat([_uv_or_zeros(m) for m in meshes], (0, 2), np.float32)
-        self.mesh_class = np.array([m.class_id for m in meshes], dtype=np.uint8)
-        self.mesh_instance = np.array([m.instance_id for m in meshes], dtype=np.int32)
-        self.mesh_albedo = _concat([np.asarray(m.appearance.albedo, dtype=np.float32)[None] for m in meshes], (0, 3), np.float32)
-        # Meshes whose texture pattern is the same (same texture, scale, strength, uv or not)
-        # are shaded together; the albedo multiplies in per mesh.
-        keys = [_pattern_key(m.appearance, m.uv is not None) for m in meshes]
-        self._patterns = sorted(set(keys))
-        self.mesh_pattern = np.array([self._patterns.index(k) for k in keys], dtype=np.int32)
+        self._tables = _surface_tables(scene)
         self._raycaster = o3d.t.geometry.RaycastingScene()
-        if len(self.triangles):
+        if self.triangle_count:
             self._raycaster.add_triangles(
-                o3d.core.Tensor(self.vertices), o3d.core.Tensor(self.triangles.astype(np.uint32))
+                o3d.core.Tensor(self._tables.vertices), o3d.core.Tensor(self._tables.triangles.astype(np.uint32))
             )
         self._rays_cache: dict[tuple, np.ndarray] = {}
 
     @property
     def triangle_count(self) -> int:
-        return len(self.triangles)
+        return len(self._tables.triangles)
 
     def render(
         self,
@@ -156,17 +122,39 @@ class Renderer:
         T = _single_pose(T_world_cam, "T_world_cam")
         T_flash = T if T_world_flash is None else _single_pose(T_world_flash, "T_world_flash")
         flash_position = T_flash[:3, :3] @ np.asarray(lighting.flash_offset, dtype=float) + T_flash[:3, 3]
-        rays_cam = self._camera_rays(camera)
-        # einsum, not @: BLAS threads stall when the cores are shared (10x slower here).
-        directions = np.einsum("ij,kj->ik", rays_cam, T[:3, :3].astype(np.float32))
-        hits = self._intersect(T[:3, 3], directions, focal=min(camera.fx, camera.fy))
-        radiance = np.zeros((len(directions), 3), dtype=np.float32)
-        radiance[hits.pixel] = self._shade(hits, lighting, flash_position)
-        if lighting.background == "day":
-            missed = np.ones(len(directions), dtype=bool)
-            missed[hits.pixel] = False
-            radiance[missed] = _day_backdrop(directions[missed], lighting)
-        return self._result(camera, T, hits, noise.expose(radiance, rng))
+        rays = self._rays(camera, T)
+        t_hit, primitive, barycentric = self._cast(rays)
+        n = len(rays)
+        rgb = np.empty((n, 3), dtype=np.uint8)
+        depth = np.empty(n, dtype=np.float32)
+        class_map = np.empty(n, dtype=np.uint8)
+        instance_map = np.empty(n, dtype=np.int32)
+        normals = np.empty((n, 3), dtype=np.float32)
+        f32 = np.float32
+        view = shading.Exposure(
+            focal=f32(min(camera.fx, camera.fy)),
+            R_world_cam=T[:3, :3].astype(np.float32),
+            flash_position=flash_position.astype(np.float32),
+            flash_power=f32(lighting.flash_power),
+            sun=lighting.sun_unit,
+            sun_intensity=f32(lighting.sun_intensity),
+            sky_ambient=f32(lighting.sky_ambient),
+            day_backdrop=lighting.background == "day",
+            sky_brightness=f32(lighting.sky_brightness),
+            grass_brightness=f32(lighting.grass_brightness),
+            normal_draws=noise.normal_draws((n, 3), rng),
+            **noise.kernel_parameters(),
+        )
+        shading.shade_frame(rays, t_hit, primitive, barycentric, self._tables, view,
+                            rgb, depth, class_map, instance_map, normals)
+        h, w = camera.height, camera.width
+        return RenderResult(
+            rgb=rgb.reshape(h, w, 3),
+            depth=depth.reshape(h, w),
+            class_map=class_map.reshape(h, w),
+            instance_map=instance_map.reshape(h, w),
+            normals=normals.reshape(h, w, 3),
+        )
 
     def render_stereo(
         self,
@@ -200,99 +188,21 @@ class Renderer:
             self._rays_cache[key] = camera.backproject(uv, np.ones(len(uv))).astype(np.float32)
         return self._rays_cache[key]
 
-    def _intersect(self, origin: np.ndarray, directions: np.ndarray, *, focal: float) -> _Hits:
-        rays = np.empty((len(directions), 6), dtype=np.float32)
-        rays[:, :3] = origin
-        rays[:, 3:] = directions
-        if self.triangle_count:
-            cast = self._raycaster.cast_rays(o3d.core.Tensor(rays))
-            t = cast["t_hit"].numpy()
-            primitive = cast["primitive_ids"].numpy()
-            barycentric = cast["primitive_uvs"].numpy()
-        else:
-            t = np.full(len(rays), np.inf, dtype=np.float32)
-            primitive = np.zeros(len(rays), dtype=np.uint32)
-            barycentric = np.zeros((len(rays), 2), dtype=np.float32)
-        on_ground = np.zeros(len(rays), dtype=bool)
-        if self.ground_height is not None:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_ground = (np.float32(self.ground_height) - np.float32(origin[2])) / directions[:, 2]
-            # Past GROUND_RANGE the flash adds nothing and texture lattice indices overflow.
-            on_ground = (t_ground > 0) & (t_ground < t) & (t_ground < GROUND_RANGE)
-            t = np.where(on_ground, t_ground, t)
-        pixel = np.flatnonzero(np.isfinite(t))
-        t_hit, ground = t[pixel], on_ground[pixel]
-        d = directions[pixel]
-        primitive = primitive[pixel].astype(np.int64)
-        primitive[ground] = 0
-        mesh = np.where(ground, _GROUND, self.triangle_mesh[primitive] if self.triangle_count else _GROUND)
-        barycentric = barycentric[pixel]
-        points = origin.astype(np.float32) + t_hit[:, None] * d
-        normals = self._hit_normals(primitive, barycentric, ground)
-        cos_view = np.einsum("ij,ij->i", normals, d) / np.linalg.norm(d, axis=1)
-        normals[cos_view > 0] *= -1.0
-        # A pixel covers depth / f metres across the ray, stretched on surfaces seen edge-on.
-        footprint = t_hit / np.float32(focal) / np.maximum(np.abs(cos_view), np.float32(0.25))
-        return _Hits(pixel, t_hit, points, normals, footprint, mesh.astype(np.int32), primitive, barycentric)
+    def _rays(self, camera: PinholeCamera, T: np.ndarray) -> np.ndarray:
+        """(H * W, 6) float32 rays [origin, direction] in the world frame, row-major pixels."""
+        rays_cam = self._camera_rays(camera)
+        rays = np.empty((len(rays_cam), 6), dtype=np.float32)
+        rays[:, :3] = T[:3, 3]
+        # einsum, not @: BLAS threads stall when the cores are shared (10x slower here).
+        np.einsum("ij,kj->ik", rays_cam, T[:3, :3].astype(np.float32), out=rays[:, 3:])
+        return rays
 
-    def _hit_normals(self, primitive: np.ndarray, barycentric: np.ndarray, ground: np.ndarray) -> np.ndarray:
-        normals = np.zeros((len(primitive), 3), dtype=np.float32)
-        normals[ground] = (0.0, 0.0, 1.0)
-        on_mesh = ~ground
-        if on_mesh.any():
-            corners = self.corner_normals[primitive[on_mesh]]
-            u, v = barycentric[on_mesh, :1], barycentric[on_mesh, 1:]
-            normals[on_mesh] = corners[:, 0] * (1.0 - u - v) + corners[:, 1] * u + corners[:, 2] * v
-        length = np.linalg.norm(normals, axis=1, keepdims=True)
-        degenerate = length[:, 0] < 1e-6
-        if degenerate.any():  # vertex normals cancelled out: use the flat face normal
-            tri = self.vertices[self.triangles[primitive[degenerate]]]
-            normals[degenerate] = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-            length[degenerate] = np.maximum(np.linalg.norm(normals[degenerate], axis=1, keepdims=True), 1e-12)
-        return normals / length
-
-    def _shade(self, hits: _Hits, lighting: Lighting, flash_position: np.ndarray) -> np.ndarray:
-        to_flash = flash_position.astype(np.float32) - hits.points
-        distance = np.linalg.norm(to_flash, axis=1)
-        cos_flash = np.einsum("ij,ij->i", hits.normals, to_flash) / np.maximum(distance, 1e-9)
-        irradiance = lighting.flash_irradiance(distance, cos_flash) + lighting.daylight_irradiance(hits.normals)
-        return self._albedo(hits) * irradiance[:, None]
-
-    def _albedo(self, hits: _Hits) -> np.ndarray:
-        albedo = np.empty((len(hits.pixel), 3), dtype=np.float32)
-        ground = hits.mesh == _GROUND
-        if ground.any():
-            albedo[ground] = surface_albedo(self.ground_appearance, hits.points[ground], footprint=hits.footprint[ground])
-        on_mesh = np.flatnonzero(~ground)
-        pattern = self.mesh_pattern[hits.mesh[on_mesh]]
-        for key_index in np.unique(pattern):
-            sel = on_mesh[pattern == key_index]
-            appearance, has_uv = _appearance_from_key(self._patterns[key_index])
-            uv = None
-            if has_uv:
-                uv = _interpolate(self.uv, self.triangles[hits.primitive[sel]], hits.barycentric[sel])
-            pattern_sel = texture_pattern(appearance, hits.points[sel], uv, footprint=hits.footprint[sel])
-            albedo[sel] = pattern_sel * self.mesh_albedo[hits.mesh[sel]]
-        return np.clip(albedo, 0.0, 1.0)
-
-    def _result(self, camera: PinholeCamera, T: np.ndarray, hits: _Hits, rgb_flat: np.ndarray) -> RenderResult:
-        h, w = camera.height, camera.width
-        depth = np.zeros(h * w, dtype=np.float32)
-        depth[hits.pixel] = hits.depth
-        on_mesh = hits.mesh != _GROUND
-        class_map = np.zeros(h * w, dtype=np.uint8)
-        class_map[hits.pixel[on_mesh]] = self.mesh_class[hits.mesh[on_mesh]]
-        instance_map = np.zeros(h * w, dtype=np.int32)
-        instance_map[hits.pixel[on_mesh]] = self.mesh_instance[hits.mesh[on_mesh]]
-        normals = np.zeros((h * w, 3), dtype=np.float32)
-        normals[hits.pixel] = np.einsum("ij,jk->ik", hits.normals, T[:3, :3].astype(np.float32))  # R^T n
-        return RenderResult(
-            rgb=rgb_flat.reshape(h, w, 3),
-            depth=depth.reshape(h, w),
-            class_map=class_map.reshape(h, w),
-            instance_map=instance_map.reshape(h, w),
-            normals=normals.reshape(h, w, 3),
-        )
+    def _cast(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Open3D's first hits: distance t (inf for none), merged triangle index, barycentrics."""
+        if not self.triangle_count:
+            return np.full(len(rays), np.inf, np.float32), np.zeros(len(rays), np.uint32), np.zeros((len(rays), 2), np.float32)
+        cast = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays))
+        return cast["t_hit"].numpy(), cast["primitive_ids"].numpy(), cast["primitive_uvs"].numpy()
 
 
 def render_view(
@@ -355,26 +265,33 @@ def _vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return (normals / np.maximum(length, 1e-20)).astype(np.float32)
 
 
-def _interpolate(values: np.ndarray, triangles: np.ndarray, barycentric: np.ndarray) -> np.ndarray:
-    # Open3D's primitive_uvs (u, v) weight the triangle's 2nd and 3rd vertices.
-    u, v = barycentric[:, :1], barycentric[:, 1:]
-    return values[triangles[:, 0]] * (1.0 - u - v) + values[triangles[:, 1]] * u + values[triangles[:, 2]] * v
-
-
-def _pattern_key(appearance: Appearance, has_uv: bool) -> tuple:
-    return (appearance.texture, float(appearance.texture_scale), float(appearance.texture_strength), has_uv)
-
-
-def _appearance_from_key(key: tuple) -> tuple[Appearance, bool]:
-    texture, scale, strength, has_uv = key
-    return Appearance(albedo=(1.0, 1.0, 1.0), texture=texture, texture_scale=scale, texture_strength=strength), has_uv
-
-
-def _day_backdrop(directions: np.ndarray, lighting: Lighting) -> np.ndarray:
-    """Far-field backdrop for rays that hit nothing: sky above the horizon, grass below."""
-    unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
-    elevation = unit[:, 2:3]
-    sky = np.float32(lighting.sky_brightness) * (0.75 + 0.25 * elevation) * _SKY_TINT
-    grass_texture = 1.0 + 0.4 * value_noise(unit * 300.0, octaves=2, seed=9)[:, None]
-    grass = np.float32(lighting.grass_brightness) * grass_texture * _GRASS_TINT
-    return np.where(elevation > 0, sky, grass).astype(np.float32)
+def _surface_tables(scene: Scene) -> shading.SurfaceTables:
+    """What the shading kernel reads about the scene: all meshes merged into one triangle
+    soup, and per surface (the meshes, then the ground plane: class 0, no instance, a checker
+    on it laid out in 3D) the look and the labels."""
+    meshes = scene.meshes
+    counts = np.array([len(m.triangles) for m in meshes], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum([len(m.vertices) for m in meshes])]).astype(np.int64)
+    vertices = _concat([m.vertices for m in meshes], (0, 3), np.float32)
+    triangles = _concat([m.triangles + o for m, o in zip(meshes, offsets)], (0, 3), np.int64)
+    looks = [m.appearance for m in meshes] + [scene.ground_appearance]
+    return shading.SurfaceTables(
+        vertices=vertices,
+        triangles=triangles,
+        # Each triangle's three vertex normals side by side: one gather per hit, not four.
+        corner_normals=np.ascontiguousarray(_vertex_normals(vertices, triangles)[triangles]),
+        uv=_concat([_uv_or_zeros(m) for m in meshes], (0, 2), np.float32),
+        triangle_surface=np.repeat(np.arange(len(meshes), dtype=np.int32), counts),
+        albedo=np.array([a.albedo for a in looks], dtype=np.float32).reshape(-1, 3),
+        texture=np.array([TEXTURES.index(a.texture) for a in looks], dtype=np.int32),
+        scale=np.array([a.texture_scale for a in looks], dtype=np.float32),
+        strength=np.array([a.texture_strength for a in looks], dtype=np.float32),
+        has_uv=np.array([m.uv is not None and m.appearance.texture == "checker" for m in meshes] + [False]),
+        class_id=np.array([m.class_id for m in meshes] + [0], dtype=np.uint8),
+        instance_id=np.array([m.instance_id for m in meshes] + [0], dtype=np.int32),
+        has_ground=scene.ground_height is not None,
+        ground_height=np.float32(0.0 if scene.ground_height is None else scene.ground_height),
+        ground_range=np.float32(GROUND_RANGE),
+        grid=shading.lattice(),
+        rotation=shading.rotation(),
+    )

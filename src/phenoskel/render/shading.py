@@ -1,0 +1,368 @@
+"""Compiled per-pixel work of the renderer: hit geometry, solid textures, lighting, sensor.
+
+After Open3D has cast the rays, :func:`shade_frame` makes one pass over the pixels, in
+parallel on all cores, and does everything else for each of them: the ground plane, the
+smooth normal, the pixel's footprint, the textured albedo, the flash and daylight, the sensor
+noise, gamma and 8-bit quantisation, and the label, depth and normal maps. Nothing is
+gathered into per-hit arrays or built as whole-image temporaries.
+
+All compiled code of ``phenoskel.render`` is in this one module: numba's on-disk cache
+(``cache=True``, so the JIT cost is paid once per machine) is invalidated only when the file
+of the cached function changes, and the kernels inline each other.
+
+Value noise: slice ``k`` of the 3D lattice is the 2D lattice of random values shifted by a
+pseudo-random whole number of cells; a point's value is the bilinear look-up in the two
+slices around it, blended along z by a smoothstep (which hides the slice seams).
+
+Texture codes are the indices of ``phenoskel.render.scene.TEXTURES``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+PLAIN, BARK, SEED_COAT, METAL, LEAF, CHECKER = range(6)  # order of scene.TEXTURES
+LATTICE_SIZE = 256  # lattice cells; noise repeats every 256 feature sizes
+_MASK = LATTICE_SIZE - 1
+_SKY_TINT = (np.float32(0.80), np.float32(0.90), np.float32(1.00))
+_GRASS_TINT = (np.float32(0.55), np.float32(0.80), np.float32(0.35))
+_F0, _F1 = np.float32(0.0), np.float32(1.0)
+
+# numba's threading layer: OpenMP before TBB (a TBB older than numba accepts only warns and
+# falls back). This sets numba's process-wide choice before the first parallel kernel runs.
+nb.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+_jit = nb.njit(cache=True, error_model="numpy")
+_parallel = nb.njit(cache=True, parallel=True, error_model="numpy")
+
+
+def lattice() -> np.ndarray:
+    """The 2D lattice of random values in [-1, 1], (256, 256) float32."""
+    rng = np.random.default_rng(20120)
+    return rng.uniform(-1.0, 1.0, (LATTICE_SIZE, LATTICE_SIZE)).astype(np.float32)
+
+
+def rotation() -> np.ndarray:
+    """A fixed rotation (3, 3) float32 that keeps the noise lattice from lining up with the scene."""
+    q, r = np.linalg.qr(np.random.default_rng(7).normal(size=(3, 3)))
+    return (q * np.sign(np.diag(r))).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------- noise
+
+
+@_jit
+def _bilinear(grid, x, y):
+    """Bilinear look-up in the lattice at (x, y) cells; it wraps at the edges."""
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = x - x0, y - y0
+    ix, iy = np.int64(x0), np.int64(y0)
+    xa, xb, ya, yb = ix & _MASK, (ix + 1) & _MASK, iy & _MASK, (iy + 1) & _MASK
+    top = grid[ya, xa] * (_F1 - fx) + grid[ya, xb] * fx
+    bottom = grid[yb, xa] * (_F1 - fx) + grid[yb, xb] * fx
+    return top * (_F1 - fy) + bottom * fy
+
+
+@_jit
+def _noise3(grid, x, y, z):
+    """Single-octave value noise at a point in lattice units, about [-1, 1]."""
+    z0 = np.floor(z)
+    fz = z - z0
+    fz = fz * fz * (np.float32(3.0) - np.float32(2.0) * fz)
+    s = np.int64(z0)
+    lower = _bilinear(grid, x + np.float32((s * 57) & _MASK), y + np.float32((s * 113) & _MASK))
+    upper = _bilinear(grid, x + np.float32(((s + 1) * 57) & _MASK), y + np.float32(((s + 1) * 113) & _MASK))
+    return lower + fz * (upper - lower)
+
+
+@_jit
+def value_noise_at(grid, x, y, z, octaves, seed, footprint):
+    """Fractal value noise at one point (feature-size units); ``footprint < 0`` means none.
+
+    Octave ``k`` has features ``2**-k`` wide and weight ``2**-k``, faded out where a lattice
+    cell spans fewer than two pixels (gone at one); the weights are not renormalised.
+    """
+    sx = np.float32(LATTICE_SIZE * ((0.6180 * (seed + 1)) % 1.0))
+    sy = np.float32(LATTICE_SIZE * ((0.4142 * (seed + 1)) % 1.0))
+    sz = np.float32(LATTICE_SIZE * ((0.7321 * (seed + 1)) % 1.0))
+    total = _F0
+    weight_sum = _F0
+    for k in range(octaves):
+        base = np.float32(0.5**k)
+        weight_sum += base
+        weight = base
+        if footprint >= 0:
+            weight = base * min(max(base / footprint - _F1, _F0), _F1)
+        if weight == 0:
+            continue
+        f = np.float32(2.0**k)
+        offset = np.float32(17.3 * k)
+        total += weight * _noise3(grid, x * f + (sx + offset), y * f + (sy + offset), z * f + (sz + offset))
+    return total / weight_sum
+
+
+@_jit
+def _noise(grid, x, y, z, footprint, frequency, octaves, seed):
+    f = np.float32(frequency)
+    scaled = footprint * f if footprint >= 0 else footprint
+    return value_noise_at(grid, x * f, y * f, z * f, octaves, seed, scaled)
+
+
+# ------------------------------------------------------------------------------- textures
+
+
+@_jit
+def pattern_at(grid, rot, code, scale, strength, px, py, pz, u, v, has_uv, footprint):
+    """The texture's (r, g, b) multiplier of the albedo at world point ``p`` (metres).
+
+    ``footprint`` is the pixel's size on the surface in metres (< 0: none); ``u, v`` the
+    interpolated mesh uv, used by the checker when ``has_uv``.
+    """
+    if code == PLAIN:
+        return _F1, _F1, _F1
+    if code == CHECKER:
+        if has_uv:
+            parity = (math.floor(u / scale) + math.floor(v / scale)) % 2
+        else:
+            parity = (math.floor(px / scale) + math.floor(py / scale) + math.floor(pz / scale)) % 2
+        shade = np.float32(1.0 - strength * parity)
+        return shade, shade, shade
+    # Solid textures: rotate the point (in feature-size units) off the lattice axes.
+    ax, ay, az = px / scale, py / scale, pz / scale
+    x = ax * rot[0, 0] + ay * rot[0, 1] + az * rot[0, 2]
+    y = ax * rot[1, 0] + ay * rot[1, 1] + az * rot[1, 2]
+    z = ax * rot[2, 0] + ay * rot[2, 1] + az * rot[2, 2]
+    fp = footprint / scale if footprint >= 0 else footprint
+    s = np.float32(strength)
+    if code == BARK:  # brown mottling plus fine dark flecks
+        mottle = _noise(grid, x, y, z, fp, 1.0, 3, 1)
+        flecks = max(_noise(grid, x, y, z, fp, 3.0, 1, 2) - np.float32(0.4), _F0) * np.float32(2.0)
+        luminance = _F1 + s * (mottle - np.float32(0.6) * flecks)
+        hue = _F1 + np.float32(0.3) * s * mottle  # darker bark is greyer, lighter bark redder
+        return luminance * hue, luminance, luminance / hue
+    if code == SEED_COAT:  # smooth mottling with a fine speckle, as on sorghum seed coats
+        mottle = _noise(grid, x, y, z, fp, 1.0, 2, 4)
+        speckle = _noise(grid, x, y, z, fp, 4.0, 1, 5)
+        shade = _F1 + s * (np.float32(0.7) * mottle + np.float32(0.3) * speckle)
+        return shade, shade, shade
+    if code == METAL:  # galvanised steel: faint large blotches and a fine grain
+        blotch = _noise(grid, x, y, z, fp, 0.25, 2, 6)
+        grain = _noise(grid, x, y, z, fp, 2.0, 1, 7)
+        shade = _F1 + s * (np.float32(0.6) * blotch + np.float32(0.4) * grain)
+        return shade, shade, shade
+    # LEAF: large darker blotches; green fades towards brown where it is darker
+    blotch = _noise(grid, x, y, z, fp, 1.0, 3, 8)
+    luminance = _F1 + s * blotch
+    return luminance * (_F1 + np.float32(0.2) * s * blotch), luminance, luminance
+
+
+@_parallel
+def pattern_points(grid, rot, code, scale, strength, points, uv, footprint):
+    """:func:`pattern_at` for (N, 3) float32 points; ``uv`` (N, 2) or (0, 2), ``footprint`` (N,) or (0,)."""
+    out = np.empty((len(points), 3), dtype=np.float32)
+    has_uv = len(uv) > 0
+    for i in nb.prange(len(points)):
+        u = uv[i, 0] if has_uv else _F0
+        v = uv[i, 1] if has_uv else _F0
+        fp = footprint[i] if len(footprint) > 0 else np.float32(-1.0)
+        r, g, b = pattern_at(grid, rot, code, scale, strength, points[i, 0], points[i, 1], points[i, 2], u, v, has_uv, fp)
+        out[i, 0], out[i, 1], out[i, 2] = r, g, b
+    return out
+
+
+@_parallel
+def value_noise_points(grid, points, octaves, seed, footprint):
+    """:func:`value_noise_at` for (N, 3) float32 points; ``footprint`` (N,) or (0,)."""
+    out = np.empty(len(points), dtype=np.float32)
+    for i in nb.prange(len(points)):
+        fp = footprint[i] if len(footprint) > 0 else np.float32(-1.0)
+        out[i] = value_noise_at(grid, points[i, 0], points[i, 1], points[i, 2], octaves, seed, fp)
+    return out
+
+
+# --------------------------------------------------------------------------------- sensor
+
+
+@_jit
+def expose_value(value, normal_draw, read_variance, full_well, inverse_gamma):
+    """Shot and read noise on a linear value (``full_well <= 0``: no shot noise), then
+    clip to [0, 1], gamma and 8-bit quantisation."""
+    variance = read_variance
+    if full_well > 0:
+        variance += max(value, _F0) / full_well
+    value = value + np.sqrt(variance) * normal_draw
+    value = min(max(value, _F0), _F1) ** inverse_gamma
+    return np.uint8(np.rint(value * np.float32(255.0)))
+
+
+@_parallel
+def expose_values(values, normal_draws, read_variance, full_well, inverse_gamma):
+    """:func:`expose_value` over flat float32 arrays (``normal_draws`` empty: no noise)."""
+    out = np.empty(len(values), dtype=np.uint8)
+    noisy = len(normal_draws) > 0
+    for i in nb.prange(len(values)):
+        draw = normal_draws[i] if noisy else _F0
+        out[i] = expose_value(values[i], draw, read_variance, full_well, inverse_gamma)
+    return out
+
+
+# ---------------------------------------------------------------------------------- frame
+
+
+class SurfaceTables(NamedTuple):
+    """The merged meshes and per-surface look-up tables of a scene (index: surface; the
+    meshes, then the analytic ground plane as the last one)."""
+
+    vertices: np.ndarray  # (V, 3) float32, world frame, metres
+    triangles: np.ndarray  # (T, 3) int64
+    corner_normals: np.ndarray  # (T, 3, 3) float32, each triangle's three vertex normals
+    uv: np.ndarray  # (V, 2) float32
+    triangle_surface: np.ndarray  # (T,) int32
+    albedo: np.ndarray  # (S, 3) float32, linear
+    texture: np.ndarray  # (S,) int32 texture code
+    scale: np.ndarray  # (S,) float32, metres (uv units for a checker on uv)
+    strength: np.ndarray  # (S,) float32
+    has_uv: np.ndarray  # (S,) bool, checker laid out on the mesh uv
+    class_id: np.ndarray  # (S,) uint8
+    instance_id: np.ndarray  # (S,) int32
+    has_ground: bool
+    ground_height: np.float32  # world z, metres
+    ground_range: np.float32  # metres; the ground ends here
+    grid: np.ndarray  # (256, 256) float32 noise lattice
+    rotation: np.ndarray  # (3, 3) float32, turns texture space off the lattice axes
+
+
+class Exposure(NamedTuple):
+    """One view's camera, light and sensor parameters (world frame, metres, linear values)."""
+
+    focal: np.float32  # pixels
+    R_world_cam: np.ndarray  # (3, 3) float32
+    flash_position: np.ndarray  # (3,) float32
+    flash_power: np.float32
+    sun: np.ndarray  # (3,) float32 unit vector towards the sun
+    sun_intensity: np.float32
+    sky_ambient: np.float32
+    day_backdrop: bool
+    sky_brightness: np.float32
+    grass_brightness: np.float32
+    normal_draws: np.ndarray  # (N, 3) float32 sensor noise draws, or (0, 3) for none
+    read_variance: np.float32
+    full_well: np.float32  # 0: no shot noise
+    inverse_gamma: np.float32
+
+
+@_parallel
+def shade_frame(rays, t_hit, primitive, barycentric, scene, view, rgb, depth, class_map, instance_map, normals):
+    """Shade every pixel of one view after its ray cast and write the output maps in place.
+
+    ``rays`` (N, 6) and Open3D's ``t_hit`` (N,), ``primitive`` (N,) and ``barycentric``
+    (N, 2) are per pixel; so are the outputs ``rgb`` (N, 3) uint8, ``depth`` (N,) float32,
+    ``class_map`` (N,) uint8, ``instance_map`` (N,) int32 and ``normals`` (N, 3) float32.
+    """
+    ground = len(scene.albedo) - 1
+    noisy = len(view.normal_draws) > 0
+    for i in nb.prange(len(t_hit)):
+        ox, oy, oz = rays[i, 0], rays[i, 1], rays[i, 2]
+        dx, dy, dz = rays[i, 3], rays[i, 4], rays[i, 5]
+        t = t_hit[i]
+        surface = scene.triangle_surface[primitive[i]] if np.isfinite(t) else -1
+        if scene.has_ground and dz != 0:
+            t_ground = (scene.ground_height - oz) / dz
+            # Past ground_range the flash adds nothing and the texture lattice would overflow.
+            if t_ground > 0 and t_ground < t and t_ground < scene.ground_range:
+                t, surface = t_ground, ground
+        radiance = (_F0, _F0, _F0)
+        if surface < 0:
+            depth[i] = 0
+            class_map[i], instance_map[i] = 0, 0
+            normals[i, 0], normals[i, 1], normals[i, 2] = _F0, _F0, _F0
+            if view.day_backdrop:
+                radiance = _backdrop(scene.grid, dx, dy, dz, view.sky_brightness, view.grass_brightness)
+        else:
+            px, py, pz = ox + t * dx, oy + t * dy, oz + t * dz
+            u = v = _F0
+            if surface == ground:
+                nx, ny, nz = _F0, _F0, _F1
+            else:
+                tri = primitive[i]
+                bu, bv = barycentric[i, 0], barycentric[i, 1]
+                nx, ny, nz = _blend(scene.corner_normals, tri, bu, bv)
+                if nx * nx + ny * ny + nz * nz < np.float32(1e-12):  # vertex normals cancelled: flat face
+                    nx, ny, nz = _face_normal(scene.vertices, scene.triangles, tri)
+                if scene.has_uv[surface]:
+                    u, v = _blend_uv(scene.uv, scene.triangles, tri, bu, bv)
+            length = max(np.sqrt(nx * nx + ny * ny + nz * nz), np.float32(1e-20))
+            nx, ny, nz = nx / length, ny / length, nz / length
+            cos_view = (nx * dx + ny * dy + nz * dz) / np.sqrt(dx * dx + dy * dy + dz * dz)
+            if cos_view > 0:  # turn the normal to face the camera
+                nx, ny, nz = -nx, -ny, -nz
+            # A pixel covers depth / f metres across the ray, stretched on surfaces seen edge-on.
+            footprint = t / view.focal / max(abs(cos_view), np.float32(0.25))
+            r, g, b = pattern_at(scene.grid, scene.rotation, scene.texture[surface], scene.scale[surface],
+                                 scene.strength[surface], px, py, pz, u, v, scene.has_uv[surface], footprint)
+            fx = view.flash_position[0] - px
+            fy = view.flash_position[1] - py
+            fz = view.flash_position[2] - pz
+            distance_sq = fx * fx + fy * fy + fz * fz
+            cos_flash = (nx * fx + ny * fy + nz * fz) / max(np.sqrt(distance_sq), np.float32(1e-9))
+            # Flash: power * cos / d^2; sun: Lambertian, no shadows; sky: the same from everywhere.
+            irradiance = view.flash_power * max(cos_flash, _F0) / max(distance_sq, np.float32(1e-6))
+            cos_sun = nx * view.sun[0] + ny * view.sun[1] + nz * view.sun[2]
+            irradiance += view.sun_intensity * max(cos_sun, _F0) + view.sky_ambient
+            albedo = scene.albedo[surface]
+            radiance = (
+                min(max(r * albedo[0], _F0), _F1) * irradiance,
+                min(max(g * albedo[1], _F0), _F1) * irradiance,
+                min(max(b * albedo[2], _F0), _F1) * irradiance,
+            )
+            depth[i] = t
+            class_map[i], instance_map[i] = scene.class_id[surface], scene.instance_id[surface]
+            R = view.R_world_cam
+            for k in range(3):  # camera frame: R^T n
+                normals[i, k] = nx * R[0, k] + ny * R[1, k] + nz * R[2, k]
+        for k in range(3):
+            draw = view.normal_draws[i, k] if noisy else _F0
+            rgb[i, k] = expose_value(radiance[k], draw, view.read_variance, view.full_well, view.inverse_gamma)
+
+
+@_jit
+def _blend(corner_normals, tri, bu, bv):
+    # Open3D's primitive_uvs (u, v) weight the triangle's 2nd and 3rd vertices.
+    w = _F1 - bu - bv
+    c = corner_normals[tri]
+    return (
+        c[0, 0] * w + c[1, 0] * bu + c[2, 0] * bv,
+        c[0, 1] * w + c[1, 1] * bu + c[2, 1] * bv,
+        c[0, 2] * w + c[1, 2] * bu + c[2, 2] * bv,
+    )
+
+
+@_jit
+def _blend_uv(uv, triangles, tri, bu, bv):
+    a, b, c = triangles[tri, 0], triangles[tri, 1], triangles[tri, 2]
+    w = _F1 - bu - bv
+    return uv[a, 0] * w + uv[b, 0] * bu + uv[c, 0] * bv, uv[a, 1] * w + uv[b, 1] * bu + uv[c, 1] * bv
+
+
+@_jit
+def _face_normal(vertices, triangles, tri):
+    a, b, c = vertices[triangles[tri, 0]], vertices[triangles[tri, 1]], vertices[triangles[tri, 2]]
+    e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    return e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+
+
+@_jit
+def _backdrop(grid, dx, dy, dz, sky_brightness, grass_brightness):
+    """Far-field backdrop for a ray that hits nothing: sky above the horizon, grass below."""
+    norm = np.sqrt(dx * dx + dy * dy + dz * dz)
+    ux, uy, uz = dx / norm, dy / norm, dz / norm
+    if uz > 0:
+        sky = sky_brightness * (np.float32(0.75) + np.float32(0.25) * uz)
+        return sky * _SKY_TINT[0], sky * _SKY_TINT[1], sky * _SKY_TINT[2]
+    f = np.float32(300.0)
+    grass = grass_brightness * (_F1 + np.float32(0.4) * value_noise_at(grid, ux * f, uy * f, uz * f, 2, 9, np.float32(-1.0)))
+    return grass * _GRASS_TINT[0], grass * _GRASS_TINT[1], grass * _GRASS_TINT[2]
