@@ -8,12 +8,12 @@ travels as an attribute of the same name (``class``, ``instance``, ``view`` ...)
 from __future__ import annotations
 
 import os
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from phenoskel.atomic import atomic_path
 from phenoskel.pointcloud.cloud import PointCloud
 
 SUFFIXES = (".ply", ".pcd", ".xyz", ".txt", ".npz", ".las", ".laz")
@@ -69,22 +69,8 @@ def write_cloud(path: str | os.PathLike, cloud: PointCloud, *, ascii: bool = Fal
     writer = _WRITERS.get(path.suffix.lower())
     if writer is None:
         raise ValueError(f"{path}: cannot write format {path.suffix!r}; use .ply, .pcd, .xyz or .npz")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        writer(Path(tmp), cloud, ascii)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file ordinary permissions
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    with atomic_path(path) as tmp:
+        writer(tmp, cloud, ascii)
 
 
 # --- PLY ---------------------------------------------------------------------------------
