@@ -18,11 +18,11 @@ If ``baseline_m`` is absent the baseline is ``|T|``. YAML files are read with
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from phenoskel import atomic
 from phenoskel.geometry import PinholeCamera, StereoRig, check_pose
 
 
@@ -56,12 +56,12 @@ def write_png(path: str | Path, image: np.ndarray) -> None:
     ok, data = cv2.imencode(".png", np.ascontiguousarray(image))
     if not ok:
         raise ValueError(f"{path}: could not encode a {image.dtype} image of shape {image.shape} as PNG")
-    _write_bytes(path, data.tobytes())
+    atomic.write_bytes(path, data.tobytes())
 
 
 def write_json(path: str | Path, value) -> None:
     """Write JSON atomically."""
-    _write_bytes(path, (json.dumps(value, indent=1) + "\n").encode())
+    atomic.write_json(path, value, indent=1)
 
 
 def read_json(path: str | Path):
@@ -180,9 +180,3 @@ def _decode(path: str | Path) -> np.ndarray:
         raise ValueError(f"{path}: not a readable image (truncated or corrupt)")
     return image
 
-
-def _write_bytes(path: str | Path, data: bytes) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from phenoskel import atomic
 from phenoskel.datasets.io import (
     calibration_dict,
     read_calibration,
@@ -172,10 +173,7 @@ def write_dataset_table(rows: list[dict], path: str | Path) -> None:
     writer = csv.DictWriter(buffer, fieldnames=DATASET_COLUMNS, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(buffer.getvalue())
-    os.replace(tmp, path)
+    atomic.write_text(path, buffer.getvalue())
 
 
 def read_dataset_table(root: str | Path) -> list[dict]:
@@ -281,9 +279,8 @@ def _write_ground_truth(truth: VineGroundTruth, path: Path) -> None:
     arrays["pruning_weight_kg"] = np.float64(truth.pruning_weight)
     arrays["pruning_weight_true_kg"] = np.float64(truth.pruning_weight_true)
     arrays["metadata_json"] = np.array(json.dumps(truth.metadata))
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    with atomic.atomic_path(path) as tmp:
+        np.savez_compressed(tmp, **arrays)
 
 
 def _pack_branches(branches: list[Branch], prefix: str) -> dict[str, np.ndarray]:
