@@ -12,8 +12,9 @@ Two tables are printed:
 1. scaling: wall time per stage, process CPU time and peak traced memory (tracemalloc, in a
    second run: tracing slows the code 2-3x) of phenoskel at each cloud size, with the
    quality metrics;
-2. quality: the metrics of every method, phenoskel (improved and thesis modes) and both
-   baselines, on each vine at the comparison size, in the same run.
+2. quality: the metrics of every method, phenoskel (improved mode, improved mode told the
+   camera's viewing direction, thesis mode) and both baselines, on each vine at the
+   comparison size, in the same run.
 
 Usage::
 
@@ -57,6 +58,8 @@ def run_method(name: str, points: np.ndarray, trace_memory: bool):
     methods = {
         "phenoskel": lambda p: skeletonize(p, SkeletonConfig()),
         "phenoskel-thesis": lambda p: skeletonize(p, SkeletonConfig.thesis()),
+        # The camera of the one-sided clouds looks along +y (see vine_cloud).
+        "phenoskel-view": lambda p: skeletonize(p, SkeletonConfig(view_direction=(0.0, 1.0, 0.0))),
         "adtree-style": adtree_skeleton,
         "laplacian": laplacian_skeleton,
     }
@@ -90,7 +93,8 @@ def scaling_table(args) -> list[dict]:
 
 
 def quality_table(args) -> list[dict]:
-    methods = ["phenoskel", "phenoskel-thesis", "adtree-style"] + ([] if args.no_laplacian else ["laplacian"])
+    methods = ["phenoskel", *([] if args.all_around else ["phenoskel-view"]), "phenoskel-thesis", "adtree-style"]
+    methods += [] if args.no_laplacian else ["laplacian"]
     rows = []
     for seed in args.seeds:
         points, lines, radii = vine_cloud(seed, args.compare_size, one_sided=not args.all_around, noise=args.noise, gap_fraction=args.gaps)

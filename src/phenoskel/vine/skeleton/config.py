@@ -22,6 +22,7 @@ Improvements over the thesis are on by default and switched off by
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -75,6 +76,10 @@ class SkeletonConfig:
     min_radius: float = 0.001  # radii are clipped to [min_radius, max_radius] (ours)
     max_radius: float = 0.05
 
+    # One-sided view (not in the thesis): the direction the stereo camera looks along, in the
+    # cloud's frame; thin canes' lines are moved 2r/pi along it (ours). None = unknown, no move.
+    view_direction: tuple[float, float, float] | None = None
+
     # Gap bridging (not in the thesis; Sec. 5.3.2 notes gaps > r_s split clusters)
     bridge_gaps: bool = True
     bridge_max_gap: float = 0.08  # longest gap bridged (ours)
@@ -96,6 +101,13 @@ class SkeletonConfig:
                 "SkeletonConfig.line_objective must be 'point_to_line' or 'cylinder', "
                 f"got {self.line_objective!r}"
             )
+        if self.view_direction is not None:
+            view = tuple(float(v) for v in self.view_direction)
+            if len(view) != 3 or not all(math.isfinite(v) for v in view) or not any(view):
+                raise ValueError(
+                    f"SkeletonConfig.view_direction must be 3 finite numbers, not all 0, got {self.view_direction!r}"
+                )
+            object.__setattr__(self, "view_direction", view)  # JSON/YAML give lists
         if self.min_radius >= self.max_radius:
             raise ValueError("SkeletonConfig.min_radius must be below max_radius")
         for name in ("fit_rounds", "min_cluster_nodes", "max_batch_endpoints", "max_iterations", "max_fit_points"):

@@ -2,7 +2,7 @@
 
     points -> downsample -> locally connected graph -> MST per cluster -> close MST cycles
            -> detect loop points -> remove barbs -> get topology -> get lines along topology
-           -> radius estimation -> [bridge gaps] -> Skeleton
+           -> radius estimation -> [one-sided view offset] -> [bridge gaps] -> Skeleton
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from phenoskel.vine.skeleton import barbs, bridge, cycles, graph, lines, radius, topology
+from phenoskel.vine.skeleton import barbs, bridge, cycles, graph, lines, radius, topology, view
 from phenoskel.vine.skeleton.config import SkeletonConfig
 from phenoskel.vine.skeleton.skeleton import Skeleton, skeleton_from_segments
 
@@ -75,8 +75,13 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
         paths = topology.get_topology(smooth, len(nodes))
     with timer("get_lines_along_topology"):
         fitted = _fit_lines(points, nodes, paths, node_cluster, config)
+    # Segments the fit left without a cylinder radius were fitted point-to-line.
+    point_to_line = ~np.isfinite(fitted.radius)
     with timer("radius_estimation"):
         fitted = _estimate_radii(points, fitted, config)
+    if config.view_direction is not None:
+        with timer("one_sided_view"):
+            fitted = view.offset_one_sided_view(fitted, point_to_line, view_direction=config.view_direction)
     if config.bridge_gaps:
         with timer("bridge_gaps"):
             fitted = bridge.bridge_gaps(
