@@ -30,7 +30,8 @@ from phenoskel.segmentation.augment import AugmentConfig
 from phenoskel.segmentation.data import find_labelled_images, split_by_vine
 from phenoskel.segmentation.dilation import dilation_sweep, plot_dilation_sweep, rows_to_dicts
 from phenoskel.segmentation.infer import predict_labelled
-from phenoskel.segmentation.metrics import save_figure, segmentation_scores, write_json, write_scores
+from phenoskel.atomic import write_json
+from phenoskel.segmentation.metrics import save_figure, segmentation_scores, write_scores
 from phenoskel.segmentation.train import TrainConfig, load_checkpoint, train
 
 MODEL_WIDTHS = {"unet": 8, "fcn": 8, "bisenet": 8, "segformer": 16}  # ~0.3-0.5 M parameters each
@@ -64,7 +65,7 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int) -> None:
         for frame in scan.frames:
             cv2.imwrite(str(out / "images" / f"{name}_{frame.name}.png"), cv2.cvtColor(frame.left, cv2.COLOR_RGB2BGR))
             cv2.imwrite(str(out / "labels" / f"{name}_{frame.name}.png"), frame.class_map)
-    write_json({"vines": vines, "positions": positions, "seed": seed, "rig": dataclasses.asdict(rig)}, out / "generation.json")
+    write_json(out / "generation.json", {"vines": vines, "positions": positions, "seed": seed, "rig": dataclasses.asdict(rig)})
 
 
 def run(
@@ -101,7 +102,7 @@ def run(
         for name in ("fcn", "bisenet", "segformer"):
             results_by_name[name] = train_and_test(name, dataclasses.replace(base, model=name, width=MODEL_WIDTHS[name]))
         results = [results_by_name[n] for n in ("unet", "fcn", "bisenet", "segformer")]
-        write_json({"epochs": epochs, "crops_per_epoch": crops_per_epoch, "results": results}, out / "fig4_5_models.json")
+        write_json(out / "fig4_5_models.json", {"epochs": epochs, "crops_per_epoch": crops_per_epoch, "results": results})
         _bar_chart(results, out / "fig4_5_models.png", title=f"Fig. 4.5: the four models, {epochs} epochs (test split)")
     if "augment" in parts:
         results = []
@@ -111,7 +112,7 @@ def run(
                 results.append({**results_by_name["unet"], "name": name})
                 continue
             results.append({**train_and_test(f"augment_{name}", dataclasses.replace(ablation_base, augment=augment)), "name": name})
-            write_json({"epochs": epochs, "crops_per_epoch": augment_crops_per_epoch, "results": results}, out / "fig4_7_augmentations.json")
+            write_json(out / "fig4_7_augmentations.json", {"epochs": epochs, "crops_per_epoch": augment_crops_per_epoch, "results": results})
         _bar_chart(results, out / "fig4_7_augmentations.png", title=f"Fig. 4.7: UNet augmentations, {epochs} epochs of {augment_crops_per_epoch} crops (test split)")
     if final_run is not None:
         results_by_name["final"] = test_scores("final", final_run)
@@ -120,13 +121,13 @@ def run(
     best_name = "final" if final_run is not None else max(results_by_name, key=lambda n: results_by_name[n]["test"]["macro_f1"])
     best = results_by_name[best_name]
     table = {"run": best_name, "class_names": list(CLASS_NAMES), **{k: best["test"][k] for k in ("f1", "precision", "recall", "macro_f1")}}
-    write_json(table, out / "table4_1_per_class_f1.json")
+    write_json(out / "table4_1_per_class_f1.json", table)
     print(f"Table 4.1 ({best_name}):")
     print("  ".join(f"{n:>10}" for n in CLASS_NAMES))
     print("  ".join(f"{f:>10.3f}" for f in best["test"]["f1"]))
     if "dilation" in parts:
         rows = dilation_sweep(cache[best_name]["truths"], cache[best_name]["predictions"])
-        write_json({"run": best_name, "rows": rows_to_dicts(rows)}, out / "fig4_8_dilation.json")
+        write_json(out / "fig4_8_dilation.json", {"run": best_name, "rows": rows_to_dicts(rows)})
         plot_dilation_sweep(rows, out / "fig4_8_dilation.png")
         for row in rows:
             label = f"{row.k} px" if row.k is not None else "original"

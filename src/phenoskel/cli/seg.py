@@ -146,7 +146,8 @@ def _evaluate_and_report(checkpoint, samples, *, split, split_seed, out, tile, o
     from phenoskel.segmentation.data import split_by_vine
     from phenoskel.segmentation.dilation import dilation_sweep, plot_dilation_sweep, rows_to_dicts
     from phenoskel.segmentation.infer import predict_labelled
-    from phenoskel.segmentation.metrics import segmentation_scores, write_json, write_scores
+    from phenoskel.atomic import write_json
+    from phenoskel.segmentation.metrics import segmentation_scores, write_scores
     from phenoskel.segmentation.train import load_checkpoint
 
     model, meta = load_checkpoint(checkpoint)
@@ -166,7 +167,7 @@ def _evaluate_and_report(checkpoint, samples, *, split, split_seed, out, tile, o
     typer.echo(f"wrote {json_path} and {png_path}")
     if dilation:
         rows = dilation_sweep(truths, predictions)
-        write_json({"split": split, "rows": rows_to_dicts(rows)}, Path(out) / f"dilation_{split}.json")
+        write_json(Path(out) / f"dilation_{split}.json", {"split": split, "rows": rows_to_dicts(rows)})
         plot_dilation_sweep(rows, Path(out) / f"dilation_{split}.png")
         typer.echo("dilation for precision (cane precision, kept fraction):")
         for row in rows:

@@ -10,7 +10,6 @@ image, so tiled and whole-image inference agree away from seams and image border
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import cv2
 import numpy as np
 import torch
 
+from phenoskel import atomic
 from phenoskel.segmentation.data import IMAGE_SUFFIXES, LabelledImage, read_image, read_pair
 
 # Display colours of the six classes (background, cane, cordon, post, leaf, sign), RGB.
@@ -202,15 +202,13 @@ def predict_folder(
         written.append(_write_png(stem.with_name(f"{stem.name}.png"), prediction.labels))
         _write_png(stem.with_name(f"{stem.name}_color.png"), cv2.cvtColor(colorize(prediction.labels), cv2.COLOR_RGB2BGR))
         if save_probabilities:
-            tmp = stem.with_name(f".{stem.name}_prob.tmp.npy")
-            np.save(tmp, prediction.probabilities.astype(np.float16))
-            os.replace(tmp, stem.with_name(f"{stem.name}_prob.npy"))
+            with atomic.atomic_path(stem.with_name(f"{stem.name}_prob.npy")) as tmp:
+                np.save(tmp, prediction.probabilities.astype(np.float16))
     return written
 
 
 def _write_png(path: Path, array: np.ndarray) -> Path:
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    if not cv2.imwrite(str(tmp), array):
-        raise OSError(f"could not write {path}")
-    os.replace(tmp, path)
-    return path
+    ok, data = cv2.imencode(".png", array)
+    if not ok:
+        raise OSError(f"could not encode {path} as PNG")
+    return atomic.write_bytes(path, data.tobytes())

@@ -7,12 +7,12 @@ prediction (a class absent from both has no F1 and is left out, reported as NaN)
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from phenoskel import atomic
 from phenoskel.segmentation import CLASS_NAMES, IGNORE_INDEX
 
 
@@ -111,11 +111,21 @@ def segmentation_scores(
     return scores_from_confusion(total, class_names=class_names)
 
 
+def save_figure(fig, path: str | Path) -> Path:
+    """Save a matplotlib figure as PNG atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        return atomic.save_figure(fig, path, dpi=120)
+    finally:
+        plt.close(fig)
+
+
 def write_scores(scores: SegmentationScores, out_dir: str | Path, *, stem: str = "scores") -> tuple[Path, Path]:
     """Write ``<stem>.json`` and a confusion-matrix figure ``<stem>_confusion.png`` atomically."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    json_path = write_json(scores.to_dict(), out_dir / f"{stem}.json")
+    json_path = atomic.write_json(out_dir / f"{stem}.json", scores.to_dict())
     png_path = out_dir / f"{stem}_confusion.png"
     plot_confusion(scores, png_path)
     return json_path, png_path
@@ -145,28 +155,3 @@ def plot_confusion(scores: SegmentationScores, path: str | Path) -> Path:
     ax.set_title(f"macro-F1 {scores.macro_f1:.3f}")
     fig.tight_layout()
     return save_figure(fig, path)
-
-
-def write_json(data: dict, path: str | Path) -> Path:
-    """Write ``data`` as indented JSON through a temporary file and ``os.replace``."""
-    import os
-
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n")
-    os.replace(tmp, path)
-    return path
-
-
-def save_figure(fig, path: str | Path) -> Path:
-    """Save a matplotlib figure as PNG atomically and close it."""
-    import os
-
-    import matplotlib.pyplot as plt
-
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path

@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -28,11 +27,12 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from phenoskel import atomic
 from phenoskel.segmentation import CLASS_NAMES, IGNORE_INDEX
 from phenoskel.segmentation.augment import AugmentConfig
 from phenoskel.segmentation.data import CropDataset, LabelledImage, read_pair, split_by_vine
 from phenoskel.segmentation.infer import predict_image, to_tensor
-from phenoskel.segmentation.metrics import segmentation_scores, write_json
+from phenoskel.segmentation.metrics import segmentation_scores
 from phenoskel.segmentation.models import build_model
 
 
@@ -195,7 +195,7 @@ def train(
             )
         bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{val.macro_f1:.3f}")
         _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best)
-        write_json({"config": config.to_dict(), "history": history, "best": best}, out_dir / "history.json")
+        atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best})
     bar.close()
     return TrainResult(out_dir / "model.pt", best["macro_f1"], best["epoch"], history, time.time() - start_time)
 
@@ -258,9 +258,8 @@ def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainCo
     """
     path = Path(path)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with atomic.atomic_path(path) as tmp:
+        torch.save(state, tmp)
     meta = {
         "model": config.model,
         "num_classes": config.num_classes,
@@ -269,7 +268,7 @@ def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainCo
         "train_config": config.to_dict(),
         "metrics": metrics or {},
     }
-    write_json(meta, path.with_suffix(".json"))
+    atomic.write_json(path.with_suffix(".json"), meta)
     return path
 
 
@@ -305,9 +304,8 @@ def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch:
         "history": json.dumps(history),
         "best": json.dumps(best),
     }
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    with atomic.atomic_path(path) as tmp:
+        torch.save(state, tmp)
 
 
 def _load_resume_state(path: Path, model, optimizer, config: TrainConfig, device) -> tuple[int, list, dict]:
