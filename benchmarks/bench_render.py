@@ -81,11 +81,8 @@ def main() -> None:
         start = time.perf_counter()
         renderer = Renderer(scene)
         prepare = time.perf_counter() - start
-        # The baseline: Open3D alone on the same rays and BVH.
-        rays = np.empty((WIDTH * HEIGHT, 6), dtype=np.float32)
-        rays[:, :3] = T[:3, 3]
-        rays[:, 3:] = renderer._camera_rays(camera) @ T[:3, :3].T.astype(np.float32)
-        rays_tensor = o3d.core.Tensor(rays)
+        # The baseline: Open3D alone on the renderer's rays and BVH.
+        rays_tensor = o3d.core.Tensor(renderer._rays(camera, T)[0])
         renderer._raycaster.cast_rays(rays_tensor)  # warm-up: Open3D builds the BVH lazily
         cast, cast_cpu = median_seconds(lambda: renderer._raycaster.cast_rays(rays_tensor), args.repeat)
         view = renderer.render(camera, T, lighting=Lighting.night())

@@ -255,16 +255,18 @@ class Exposure(NamedTuple):
 
 
 @_parallel
-def shade_frame(rays, t_hit, primitive, barycentric, scene, view, rgb, depth, class_map, instance_map, normals):
+def shade_frame(rays, pixel, t_hit, primitive, barycentric, scene, view, rgb, depth, class_map, instance_map, normals):
     """Shade every pixel of one view after its ray cast and write the output maps in place.
 
     ``rays`` (N, 6) and Open3D's ``t_hit`` (N,), ``primitive`` (N,) and ``barycentric``
-    (N, 2) are per pixel; so are the outputs ``rgb`` (N, 3) uint8, ``depth`` (N,) float32,
-    ``class_map`` (N,) uint8, ``instance_map`` (N,) int32 and ``normals`` (N, 3) float32.
+    (N, 2) are per ray; ray ``i`` is flat pixel ``pixel[i]`` of the outputs ``rgb`` (N, 3)
+    uint8, ``depth`` (N,) float32, ``class_map`` (N,) uint8, ``instance_map`` (N,) int32 and
+    ``normals`` (N, 3) float32, and of the sensor's ``view.normal_draws``.
     """
     ground = len(scene.albedo) - 1
     noisy = len(view.normal_draws) > 0
     for i in nb.prange(len(t_hit)):
+        p = pixel[i]
         ox, oy, oz = rays[i, 0], rays[i, 1], rays[i, 2]
         dx, dy, dz = rays[i, 3], rays[i, 4], rays[i, 5]
         t = t_hit[i]
@@ -276,9 +278,9 @@ def shade_frame(rays, t_hit, primitive, barycentric, scene, view, rgb, depth, cl
                 t, surface = t_ground, ground
         radiance = (_F0, _F0, _F0)
         if surface < 0:
-            depth[i] = 0
-            class_map[i], instance_map[i] = 0, 0
-            normals[i, 0], normals[i, 1], normals[i, 2] = _F0, _F0, _F0
+            depth[p] = 0
+            class_map[p], instance_map[p] = 0, 0
+            normals[p, 0], normals[p, 1], normals[p, 2] = _F0, _F0, _F0
             if view.day_backdrop:
                 radiance = _backdrop(scene.grid, dx, dy, dz, view.sky_brightness, view.grass_brightness)
         else:
@@ -318,14 +320,14 @@ def shade_frame(rays, t_hit, primitive, barycentric, scene, view, rgb, depth, cl
                 min(max(g * albedo[1], _F0), _F1) * irradiance,
                 min(max(b * albedo[2], _F0), _F1) * irradiance,
             )
-            depth[i] = t
-            class_map[i], instance_map[i] = scene.class_id[surface], scene.instance_id[surface]
+            depth[p] = t
+            class_map[p], instance_map[p] = scene.class_id[surface], scene.instance_id[surface]
             R = view.R_world_cam
             for k in range(3):  # camera frame: R^T n
-                normals[i, k] = nx * R[0, k] + ny * R[1, k] + nz * R[2, k]
+                normals[p, k] = nx * R[0, k] + ny * R[1, k] + nz * R[2, k]
         for k in range(3):
-            draw = view.normal_draws[i, k] if noisy else _F0
-            rgb[i, k] = expose_value(radiance[k], draw, view.read_variance, view.full_well, view.inverse_gamma)
+            draw = view.normal_draws[p, k] if noisy else _F0
+            rgb[p, k] = expose_value(radiance[k], draw, view.read_variance, view.full_well, view.inverse_gamma)
 
 
 @_jit
