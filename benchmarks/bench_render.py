@@ -5,7 +5,9 @@ surfaces (a post, a cordon, a sign, the row behind, the ground plane), seen from
 camera with the slider rig's 70 degree field of view under the night flash. For each size it
 prints the time to prepare the scene (merge + BVH), the raw Open3D ``cast_rays`` time for the
 same 1.56 M rays (the floor any renderer on it pays), the full ``Renderer.render`` time
-(rays, shading, textures, noise) and their ratio. Medians of ``--repeat`` runs.
+(rays, shading, textures, noise) and the ratio of their CPU seconds. Medians of ``--repeat``
+runs. The first line times the first render in the process, which loads numba's cached
+kernels (or compiles them, once per checkout).
 
     .venv/bin/python benchmarks/bench_render.py [--repeat 3] [--sizes 100000 500000 1000000]
 """
@@ -75,7 +77,11 @@ def main() -> None:
     T = look_at([0.0, -1.1, 1.6], [0.0, 0.0, 1.6])
     print(f"{WIDTH}x{HEIGHT}, {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f}, Open3D {o3d.__version__}")
     print("wall-clock seconds (CPU seconds of all threads in brackets); other jobs share the cores")
-    print(f"{'triangles':>10} {'prepare s':>9} {'cast_rays s':>16} {'render s':>16} {'render/cast':>11} {'hit %':>6}")
+    small = PinholeCamera.from_fov(width=64, height=48, hfov_deg=HFOV_DEG)
+    first, first_cpu = median_seconds(lambda: Renderer(cane_scene(1000)).render(small, T), 1)
+    print(f"first render in this process (loads the compiled kernels; compiles them in a new checkout): "
+          f"{first:.2f} ({first_cpu:.2f})")
+    print(f"{'triangles':>10} {'prepare s':>9} {'cast_rays s':>16} {'render s':>16} {'render/cast CPU':>15} {'hit %':>6}")
     for size in args.sizes:
         scene = cane_scene(size)
         start = time.perf_counter()
@@ -89,7 +95,7 @@ def main() -> None:
         render, render_cpu = median_seconds(lambda: renderer.render(camera, T, lighting=Lighting.night()), args.repeat)
         hit = 100.0 * float((view.depth > 0).mean())
         print(f"{renderer.triangle_count:10d} {prepare:9.2f} {cast:7.3f} ({cast_cpu:6.3f}) {render:7.3f} ({render_cpu:6.3f}) "
-              f"{render / cast:11.2f} {hit:6.1f}")
+              f"{render_cpu / cast_cpu:15.2f} {hit:6.1f}")
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 
 

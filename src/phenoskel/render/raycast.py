@@ -199,11 +199,7 @@ class Renderer:
     def _rays(self, camera: PinholeCamera, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(H * W, 6) float32 rays [origin, direction] in the world frame and their pixels."""
         rays_cam, pixel = self._camera_rays(camera)
-        rays = np.empty((len(rays_cam), 6), dtype=np.float32)
-        rays[:, :3] = T[:3, 3]
-        # einsum, not @: BLAS threads stall when the cores are shared (10x slower here).
-        np.einsum("ij,kj->ik", rays_cam, T[:3, :3].astype(np.float32), out=rays[:, 3:])
-        return rays, pixel
+        return shading.world_rays(rays_cam, T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)), pixel
 
     def _cast(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Open3D's first hits: distance t (inf for none), merged triangle index, barycentrics."""

@@ -212,6 +212,18 @@ def expose_values(values, normal_draws, read_variance, full_well, inverse_gamma)
 # ---------------------------------------------------------------------------------- frame
 
 
+@_parallel
+def world_rays(rays_cam, R_world_cam, origin):
+    """(N, 6) float32 rays [origin, R @ direction] from (N, 3) camera-frame directions."""
+    rays = np.empty((len(rays_cam), 6), dtype=np.float32)
+    for i in nb.prange(len(rays_cam)):
+        x, y, z = rays_cam[i, 0], rays_cam[i, 1], rays_cam[i, 2]
+        for k in range(3):
+            rays[i, k] = origin[k]
+            rays[i, 3 + k] = R_world_cam[k, 0] * x + R_world_cam[k, 1] * y + R_world_cam[k, 2] * z
+    return rays
+
+
 class SurfaceTables(NamedTuple):
     """The merged meshes and per-surface look-up tables of a scene (index: surface; the
     meshes, then the analytic ground plane as the last one)."""
