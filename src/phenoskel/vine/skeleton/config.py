@@ -66,7 +66,7 @@ class SkeletonConfig:
     line_tension: float = 1e-3  # spring term keeping segment chains taut; 0 = bare thesis (ours)
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
     max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
-    max_iterations: int = 30  # L-BFGS-B iterations per batch and round (ours; 3 rounds x 30 beat 2 x 50)
+    max_iterations: int = 40  # L-BFGS-B iterations per batch and round (ours; 3 x 30 beat 2 x 50; the trunk axis needs ~40)
     max_fit_points: int = 120_000  # random subset of points used by the fit (ours)
 
     # Radius estimation
