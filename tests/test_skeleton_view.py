@@ -46,3 +46,8 @@ def test_config_view_direction_from_a_list():
     config = SkeletonConfig.from_dict({"view_direction": [0, 1, 0]})
     assert config.view_direction == (0.0, 1.0, 0.0)
     assert SkeletonConfig().view_direction is None and SkeletonConfig.thesis().view_direction is None
+
+
+def test_config_rejects_a_scalar_view_direction():
+    with pytest.raises(ValueError, match="view_direction"):
+        SkeletonConfig(view_direction=5)

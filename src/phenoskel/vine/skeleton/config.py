@@ -44,7 +44,7 @@ class SkeletonConfig:
     # Locally connected graph and MST path
     voxel_size: float = 0.01  # downsampling before the graph; the thesis gives no value (ours)
     contraction_iterations: int = 20  # steps pulling nodes onto the axis (ours; thesis(): 10; 3 left trunks hollow)
-    contraction_min_spread: float = 0.003  # a node stops once its neighbours' RMS spread across the axis is below this; thesis(): 0 (ours)
+    contraction_min_spread: float = 0.003  # stop a node below this RMS spread across its axis; thesis(): 0 (ours)
     contraction_radius: float = 0.025  # neighbourhood of those steps (ours, = r_s)
     radius_search: float = 0.025  # r_s, Sec. 5.3.2 "Connect components"
     min_cluster_nodes: int = 3  # clusters with fewer downsampled nodes are noise (ours)
@@ -66,7 +66,7 @@ class SkeletonConfig:
     line_tension: float = 1e-3  # spring term keeping segment chains taut; 0 = bare thesis (ours)
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
     max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
-    max_iterations: int = 40  # L-BFGS-B iterations per batch and round (ours; 3 x 30 beat 2 x 50; the trunk axis needs ~40)
+    max_iterations: int = 40  # L-BFGS-B iterations per batch and round (ours; thesis(): 50, one round)
     max_fit_points: int = 120_000  # random subset of points used by the fit (ours)
 
     # Radius estimation
@@ -102,7 +102,10 @@ class SkeletonConfig:
                 f"got {self.line_objective!r}"
             )
         if self.view_direction is not None:
-            view = tuple(float(v) for v in self.view_direction)
+            try:
+                view = tuple(float(v) for v in self.view_direction)
+            except (TypeError, ValueError):
+                view = ()
             if len(view) != 3 or not all(math.isfinite(v) for v in view) or not any(view):
                 raise ValueError(
                     f"SkeletonConfig.view_direction must be 3 finite numbers, not all 0, got {self.view_direction!r}"
@@ -116,7 +119,12 @@ class SkeletonConfig:
 
     @classmethod
     def thesis(cls, **overrides: Any) -> "SkeletonConfig":
-        """Sec. 5.3.2 as published: point-to-line fit, no gap bridging, gamma_p = k."""
+        """Sec. 5.3.2 as published: point-to-line fit, no gap bridging, gamma_p = k.
+
+        Our choices where the thesis is silent keep their earlier values here (10 contraction
+        steps without stopping, one fit round of 50 iterations), so thesis-mode figures stay
+        comparable across versions.
+        """
         thesis = {
             "line_objective": "point_to_line", "bridge_gaps": False, "prior_weight": 1.0,
             "close_leaf_to_any": False, "contraction_iterations": 10, "contraction_min_spread": 0.0,
