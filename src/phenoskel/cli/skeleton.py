@@ -18,8 +18,8 @@ def skeletonize(
 ) -> None:
     """Skeletonize a plant point cloud (thesis Sec. 5.3.2) and write the skeleton exports."""
     with user_errors():
-        import json
 
+        from phenoskel.atomic import write_json
         from phenoskel.pointcloud import read_cloud
         from phenoskel.vine.skeleton import SkeletonConfig, skeletonize as run, write_skeleton
 
@@ -29,7 +29,7 @@ def skeletonize(
         points = read_cloud(cloud).points
         skeleton = run(points, settings)
         paths = write_skeleton(skeleton, out, png=png)
-        _write_json(out / "skeleton_config.json", json.dumps(settings.to_dict(), indent=2))
+        write_json(out / "skeleton_config.json", settings.to_dict())
 
         summary = skeleton.summary()
         typer.echo(f"{cloud}: {len(points)} points")
@@ -64,14 +64,3 @@ def _read_config(path: Path) -> dict:
     if not isinstance(values, dict):
         raise ValueError(f"{path}: the config must be a mapping of SkeletonConfig fields")
     return values
-
-
-def _write_json(path: Path, text: str) -> None:
-    import os
-    import tempfile
-
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text + "\n")
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)

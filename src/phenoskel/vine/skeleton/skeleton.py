@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from phenoskel.atomic import atomic_path, save_figure, write_text
 
 
 @dataclass
@@ -108,7 +108,9 @@ def write_ply(skeleton: Skeleton, path: str | Path) -> Path:
     edge = np.empty(len(skeleton.edges), dtype=[("vertex1", "i4"), ("vertex2", "i4")])
     edge["vertex1"], edge["vertex2"] = skeleton.edges[:, 0], skeleton.edges[:, 1]
     data = PlyData([PlyElement.describe(vertex, "vertex"), PlyElement.describe(edge, "edge")])
-    return _atomic(path, lambda tmp: data.write(tmp))
+    with atomic_path(path) as tmp:
+        data.write(str(tmp))
+    return Path(path)
 
 
 def read_ply(path: str | Path) -> Skeleton:
@@ -139,7 +141,9 @@ def write_segments_csv(skeleton: Skeleton, path: str | Path) -> Path:
     table = np.column_stack([start, end, skeleton.edge_radius, skeleton.edge_length, skeleton.edge_cluster])
     header = "start_x,start_y,start_z,end_x,end_y,end_z,radius,length,cluster"
     fmt = ["%.6f"] * 8 + ["%d"]
-    return _atomic(path, lambda tmp: np.savetxt(tmp, table, fmt=fmt, delimiter=",", header=header, comments=""))
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, table, fmt=fmt, delimiter=",", header=header, comments="")
+    return Path(path)
 
 
 def write_swc(skeleton: Skeleton, path: str | Path) -> Path:
@@ -173,7 +177,7 @@ def write_swc(skeleton: Skeleton, path: str | Path) -> Path:
         parent_id = swc_id[parent[node]] if parent[node] >= 0 else -1
         lines.append(f"{swc_id[node]} 0 {x:.6f} {y:.6f} {z:.6f} {skeleton.radius[node]:.6f} {parent_id}")
     text = "\n".join(lines) + "\n"
-    return _atomic(path, lambda tmp: Path(tmp).write_text(text))
+    return write_text(path, text)
 
 
 def save_three_views(skeleton: Skeleton, path: str | Path, *, points: np.ndarray | None = None) -> Path:
@@ -197,7 +201,7 @@ def save_three_views(skeleton: Skeleton, path: str | Path, *, points: np.ndarray
         ax.autoscale()
     fig.suptitle(f"{len(skeleton.edges)} segments, {skeleton.n_clusters} clusters, {skeleton.total_length:.2f} m")
     fig.tight_layout()
-    result = _atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    result = save_figure(fig, path, dpi=120, format="png")
     plt.close(fig)
     return result
 
@@ -212,18 +216,3 @@ def _lowest_node_per_component(skeleton: Skeleton) -> np.ndarray:
     order = np.lexsort((skeleton.nodes[:, 2], labels))
     first = np.r_[True, labels[order][1:] != labels[order][:-1]]
     return order[first]
-
-
-def _atomic(path: str | Path, write) -> Path:
-    """Write through a temporary file in the same folder, then rename over ``path``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
