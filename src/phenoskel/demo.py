@@ -1,8 +1,11 @@
-"""The demo: a small synthetic vine seen by the flash stereo camera, turned into a point cloud.
+"""The demo: the main job of phenoskel on generated data, in two parts.
 
-Each step is one call into the package, in the order of the thesis's pipeline (Fig. 5.2):
-render a stereo pair under the night flash (Fig. 4.3b), SGBM disparity (Sec. 5.3.1),
-points in the camera frame carrying the pixel labels, and a check against the true depth.
+1. ``stereo/``: a small synthetic vine seen by the flash stereo camera (Fig. 4.3b), SGBM
+   disparity (Sec. 5.3.1), points carrying the pixel labels, and a check against true depth.
+2. ``vine/``: one procedural Concord vine scanned by the slider rig (Fig. 4.2, 14 stereo
+   pairs), run through the whole vine pipeline of Fig. 5.2: segmentation with the shipped
+   UNet (Ch. 4), stereo, registration, fusion, skeleton (Sec. 5.3.2), reprojection IoU
+   (Sec. 5.4.1) and the pruning-weight features (Sec. 5.5.1), checked against the truth.
 
     phenoskel demo --out results/demo
 """
@@ -16,7 +19,18 @@ import numpy as np
 DEMO_SEED = 0
 
 
-def run_demo(out: Path) -> None:
+def run_demo(out: Path, *, vine_rig=None) -> None:
+    """Run both parts of the demo into ``out/stereo`` and ``out/vine`` and say where they are.
+
+    ``vine_rig`` (a ``SliderRigConfig``) overrides the slider rig, e.g. a tiny one in tests.
+    """
+    out = Path(out)
+    stereo_demo(out / "stereo")
+    vine_demo(out / "vine", rig=vine_rig)
+    print(f"demo results: {out.resolve()}")
+
+
+def stereo_demo(out: Path) -> None:
     """Render, match and lift one stereo pair; write pictures and a PLY to ``out``."""
     import cv2
 
@@ -66,6 +80,44 @@ def run_demo(out: Path) -> None:
         )
     print(f"cloud: {len(cloud)} points with colour, class and instance")
     print(f"wrote left.png right.png disparity.png labels.png cloud.ply to {out.resolve()}")
+
+
+def vine_demo(out: Path, *, rig=None) -> None:
+    """Generate one vine scan and run the vine pipeline on it; print where the results are."""
+    import json
+
+    from phenoskel.datasets import write_scan
+    from phenoskel.synth.rig import SliderRigConfig, scan_vine
+    from phenoskel.synth.vines import generate_vine
+    from phenoskel.vine.pipeline import VinePipelineConfig, run_scan
+
+    out = Path(out)
+    print("generating one vine and scanning it with the slider rig (14 stereo pairs) ...", flush=True)
+    scan = scan_vine(generate_vine(seed=DEMO_SEED), rig or SliderRigConfig(), seed=DEMO_SEED, name="demo_vine")
+    scan_folder = write_scan(scan, out / "scan")
+    print("running the vine pipeline (segmentation, stereo, registration, fusion, skeleton, IoU) ...", flush=True)
+    result = run_scan(scan_folder, out / "result", VinePipelineConfig(labels="model"))
+
+    phenotypes = json.loads((out / "result" / "phenotypes.json").read_text())
+    truth = phenotypes.get("truth", {})
+    skeleton = truth.get("skeleton", {})
+    print(f"skeleton: {phenotypes['skeleton']['segments']} segments in {phenotypes['clusters']} clusters, "
+          f"{phenotypes['skeleton_length']:.1f} m of cane")
+    print(f"reprojection IoU (Sec. 5.4.1): mean {phenotypes['iou_mean']:.3f} over {len(phenotypes['iou_per_image'])} images")
+    if skeleton:
+        print("against the true centrelines: "
+              + ", ".join(f"F1@{tau} {skeleton[f'f1@{tau}']:.3f}" for tau in ("5mm", "1cm", "2cm")))
+    if "pruning_weight_kg" in truth:
+        print(f"true pruning weight {truth['pruning_weight_kg']:.2f} kg; features: cane voxels "
+              f"{phenotypes['cane_voxels']}, cordon voxels {phenotypes['cordon_voxels']}, "
+              f"cane pixels {phenotypes['cane_pixels']}")
+    print(f"pipeline time {result.timings['total']:.1f} s: "
+          + ", ".join(f"{k} {v:.1f}" for k, v in result.timings.items() if k != "total"))
+    result_dir = (out / "result").resolve()
+    print(f"scan (images, labels, calibration, poses, truth): {scan_folder.resolve()}")
+    print(f"overlays (Fig. 5.9): {result_dir / 'figures'}")
+    print(f"skeleton (PLY, CSV, SWC, PNG): {result_dir / 'skeleton'}")
+    print(f"phenotypes: {result_dir / 'phenotypes.json'}")
 
 
 def demo_scene(rng: np.random.Generator):
