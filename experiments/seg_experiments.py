@@ -45,8 +45,14 @@ ABLATIONS = {  # Fig. 4.7: none, one augmentation at a time, all geometric (the 
 }
 
 
-def make_data(out: Path, *, vines: int, positions: int, seed: int) -> None:
-    """Render ``vines`` generated vines and write images/ + labels/ (left camera of each frame)."""
+def make_data(out: Path, *, vines: int, positions: int, seed: int, scale: int = 1, vine_seeds: list[int] | None = None) -> None:
+    """Render ``vines`` generated vines and write images/ + labels/ (left camera of each frame).
+
+    ``scale`` multiplies the default 612 x 512 image size (2: 1224 x 1024, 4: the sensor's
+    2448 x 2048). ``vine_seeds`` renders exactly those vines instead of seeds ``seed`` ..
+    ``seed + vines - 1``; each keeps the lighting it has in the full set, so a test split can be
+    rendered again at a higher resolution.
+    """
     import cv2
     from tqdm import tqdm
 
@@ -55,8 +61,10 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int) -> None:
 
     (out / "images").mkdir(parents=True, exist_ok=True)
     (out / "labels").mkdir(parents=True, exist_ok=True)
-    rig = SliderRigConfig(positions=positions)
-    for i in tqdm(range(vines), desc="rendering vines"):
+    base = SliderRigConfig()
+    rig = SliderRigConfig(positions=positions, width=base.width * scale, height=base.height * scale)
+    offsets = range(vines) if vine_seeds is None else [v - seed for v in vine_seeds]
+    for i in tqdm(offsets, desc="rendering vines"):
         name = f"vine{seed + i:04d}"
         if len(list((out / "labels").glob(f"{name}_*.png"))) == 2 * positions:
             continue  # already rendered by an earlier, interrupted call
@@ -65,7 +73,7 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int) -> None:
         for frame in scan.frames:
             cv2.imwrite(str(out / "images" / f"{name}_{frame.name}.png"), cv2.cvtColor(frame.left, cv2.COLOR_RGB2BGR))
             cv2.imwrite(str(out / "labels" / f"{name}_{frame.name}.png"), frame.class_map)
-    write_json(out / "generation.json", {"vines": vines, "positions": positions, "seed": seed, "rig": dataclasses.asdict(rig)})
+    write_json(out / "generation.json", {"vines": vines, "vine_seeds": vine_seeds, "positions": positions, "seed": seed, "scale": scale, "rig": dataclasses.asdict(rig)})
 
 
 def run(
@@ -167,6 +175,8 @@ def main() -> None:
     make.add_argument("--vines", type=int, default=36)
     make.add_argument("--positions", type=int, default=3, help="slider stops per vine (2 pairs each)")
     make.add_argument("--seed", type=int, default=1000)
+    make.add_argument("--scale", type=int, default=1, help="image size factor: 1 = 612x512, 2 = 1224x1024, 4 = 2448x2048")
+    make.add_argument("--vine-seeds", type=int, nargs="+", default=None, help="render only these vines (e.g. the test split's), same lighting as in the full set")
     go = sub.add_parser("run", help="train and evaluate; writes Fig. 4.5, 4.7, 4.8 and Table 4.1")
     go.add_argument("--data", type=Path, default=Path("data/generated/seg_vines"))
     go.add_argument("--out", type=Path, default=Path("results/seg"))
@@ -178,7 +188,7 @@ def main() -> None:
     go.add_argument("--parts", default="models,augment,dilation", help="comma list of models, augment, dilation")
     args = parser.parse_args()
     if args.command == "make-data":
-        make_data(args.out, vines=args.vines, positions=args.positions, seed=args.seed)
+        make_data(args.out, vines=args.vines, positions=args.positions, seed=args.seed, scale=args.scale, vine_seeds=args.vine_seeds)
     else:
         import torch
 

@@ -13,6 +13,7 @@ from phenoskel.segmentation.models import build_model
 from phenoskel.segmentation.train import (
     TrainConfig,
     gpu_config,
+    learning_rate,
     load_checkpoint,
     save_checkpoint,
     segmentation_loss,
@@ -133,3 +134,50 @@ def test_unweighted_cross_entropy_and_ce_only_train(samples, tmp_path):
     assert len(result.history) == 1 and np.isfinite(result.history[0]["loss"])
     with pytest.raises(ValueError, match="class_weighting"):
         train(samples, tmp_path / "bad", config=TrainConfig(**{**TINY.__dict__, "class_weighting": "median"}), progress=False)
+
+
+def test_learning_rate_schedules():
+    cosine = TrainConfig(learning_rate=1e-3, lr_schedule="cosine")
+    assert learning_rate(cosine, 0.0) == pytest.approx(1e-3)
+    assert learning_rate(cosine, 0.5) == pytest.approx(5e-4)
+    assert learning_rate(cosine, 1.0) == pytest.approx(0.0, abs=1e-12)
+    poly = TrainConfig(learning_rate=1e-3)
+    assert learning_rate(poly, 0.5) == pytest.approx(1e-3 * 0.5**0.9)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        learning_rate(TrainConfig(lr_schedule="step"), 0.5)
+
+
+def test_fine_tune_starts_from_init_checkpoint_and_ema_run_resumes(samples, tmp_path, monkeypatch):
+    import phenoskel.segmentation.train as train_module
+
+    first = train(samples, tmp_path / "first", config=TINY, progress=False)
+    # lr 0: the fine-tuned weights stay exactly the initial ones (EMA of constant weights too)
+    frozen = TrainConfig(**{**TINY.__dict__, "epochs": 1, "learning_rate": 0.0, "init_checkpoint": str(first.checkpoint), "ema_decay": 0.9})
+    train(samples, tmp_path / "frozen", config=frozen, progress=False)
+    start = torch.load(first.checkpoint, weights_only=True)
+    after = torch.load(tmp_path / "frozen" / "model.pt", weights_only=True)
+    for name, value in start.items():
+        if value.is_floating_point() and "running" not in name:
+            torch.testing.assert_close(after[name], value)
+
+    tune = TrainConfig(**{**TINY.__dict__, "init_checkpoint": str(first.checkpoint), "ema_decay": 0.9, "lr_schedule": "cosine"})
+    full = train(samples, tmp_path / "full", config=tune, progress=False)
+    validate, calls = train_module._validate, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return validate(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "_validate", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(samples, tmp_path / "resumed", config=tune, progress=False)
+    monkeypatch.setattr(train_module, "_validate", validate)
+    resumed = train(samples, tmp_path / "resumed", config=tune, progress=False)
+    assert [h["val_macro_f1"] for h in resumed.history] == pytest.approx([h["val_macro_f1"] for h in full.history])
+
+    with pytest.raises(FileNotFoundError, match="init_checkpoint"):
+        train(samples, tmp_path / "missing", config=TrainConfig(**{**TINY.__dict__, "init_checkpoint": str(tmp_path / "nope.pt")}), progress=False)
+    with pytest.raises(ValueError, match="does not fit"):
+        train(samples, tmp_path / "wide", config=TrainConfig(**{**TINY.__dict__, "width": 6, "init_checkpoint": str(first.checkpoint)}), progress=False)

@@ -36,7 +36,10 @@ def train_command(
     crops_per_epoch: Optional[int] = typer.Option(None, help="Random training crops per epoch."),
     batch_size: Optional[int] = typer.Option(None, help="Crops per optimisation step."),
     crop_size: Optional[int] = typer.Option(None, help="Side of the square training crops, pixels."),
-    lr: Optional[float] = typer.Option(None, help="Initial AdamW learning rate (poly decay)."),
+    lr: Optional[float] = typer.Option(None, help="Initial AdamW learning rate."),
+    lr_schedule: Optional[str] = typer.Option(None, help="Learning-rate decay: 'poly' (power 0.9) or 'cosine'."),
+    ema_decay: Optional[float] = typer.Option(None, help="> 0: validate and save a moving average of the weights with this decay per step (e.g. 0.99); 0 = off."),
+    init_checkpoint: Optional[Path] = typer.Option(None, help="Fine-tune: start from this model.pt (same model and width) instead of random weights."),
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the 70/20/10 train/val/test split by vine."),
     dice_weight: Optional[float] = typer.Option(None, help="Weight of the Dice term next to weighted cross-entropy; 0 = CE only."),
@@ -70,7 +73,8 @@ def train_command(
             raise ValueError(f"--preset must be 'cpu' or 'gpu', got {preset!r}")
         overrides = {
             "model": model, "width": width, "epochs": epochs, "crops_per_epoch": crops_per_epoch,
-            "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr, "seed": seed,
+            "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr, "lr_schedule": lr_schedule, "ema_decay": ema_decay,
+            "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint), "seed": seed,
             "split_seed": split_seed, "dice_weight": dice_weight, "class_weighting": class_weighting,
             "device": device,
         }  # fmt: skip

@@ -51,7 +51,10 @@ class TrainConfig:
     crops_per_epoch: int = 256
     batch_size: int = 8
     crop_size: int = 128  # pixels
-    learning_rate: float = 2e-3  # AdamW, decayed by the poly(0.9) rule of MMSeg
+    learning_rate: float = 2e-3  # AdamW, decayed by lr_schedule
+    lr_schedule: str = "poly"  # "poly" (power 0.9, MMSeg's rule) or "cosine" (to 0 at the last step)
+    ema_decay: float = 0.0  # > 0: validate/save an exponential moving average of the weights (steadier val)
+    init_checkpoint: str | None = None  # fine-tune: start from these weights (a model.pt of the same model)
     weight_decay: float = 1e-4
     dice_weight: float = 1.0  # loss = weighted CE + dice_weight * Dice; 0 disables Dice
     class_weighting: str = "sqrt_inverse"  # "sqrt_inverse" frequency or "none"
@@ -156,8 +159,11 @@ def train(
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     first_epoch, history, best = 0, [], {"macro_f1": -1.0, "epoch": -1}
     state_path = out_dir / "resume.pt"
+    if config.init_checkpoint is not None:
+        _load_initial_weights(model, config)
+    ema = _copy_model(model) if config.ema_decay > 0 else None
     if resume and state_path.is_file():
-        first_epoch, history, best = _load_resume_state(state_path, model, optimizer, config, device)
+        first_epoch, history, best = _load_resume_state(state_path, model, optimizer, config, device, ema)
 
     steps_per_epoch = math.ceil(config.crops_per_epoch / config.batch_size)
     total_steps = steps_per_epoch * config.epochs
@@ -170,7 +176,7 @@ def train(
         for step in range(steps_per_epoch):
             global_step = epoch * steps_per_epoch + step
             for group in optimizer.param_groups:
-                group["lr"] = config.learning_rate * (1 - global_step / total_steps) ** 0.9
+                group["lr"] = learning_rate(config, global_step / total_steps)
             indices = range(step * config.batch_size, min((step + 1) * config.batch_size, len(dataset)))
             images, labels = dataset.batch(indices)
             logits = model(to_tensor(images).to(device))
@@ -180,24 +186,69 @@ def train(
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            if ema is not None:
+                _update_ema(ema, model, config.ema_decay)
             losses.append(loss.item())
             bar.update(1)
             bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{best['macro_f1']:.3f}")
-        val = _validate(model, val_pairs, config)
+        scored = model if ema is None else ema
+        val = _validate(scored, val_pairs, config)
         history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": val.macro_f1, "val_f1": val.f1})
         if val.macro_f1 > best["macro_f1"]:
             best = {"macro_f1": val.macro_f1, "epoch": epoch + 1}
             save_checkpoint(
-                model,
+                scored,
                 out_dir / "model.pt",
                 config=config,
                 metrics={"val_macro_f1": val.macro_f1, "val_f1": val.f1, "epoch": epoch + 1},
             )
         bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{val.macro_f1:.3f}")
-        _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best)
+        _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
         atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best})
     bar.close()
     return TrainResult(out_dir / "model.pt", best["macro_f1"], best["epoch"], history, time.time() - start_time)
+
+
+def learning_rate(config: TrainConfig, progress: float) -> float:
+    """The learning rate at ``progress`` (0 at the first step, 1 after the last) of a run."""
+    if config.lr_schedule == "poly":
+        return config.learning_rate * (1 - progress) ** 0.9
+    if config.lr_schedule == "cosine":
+        return config.learning_rate * 0.5 * (1 + math.cos(math.pi * progress))
+    raise ValueError(f"lr_schedule must be 'poly' or 'cosine', got {config.lr_schedule!r}")
+
+
+def _load_initial_weights(model: torch.nn.Module, config: TrainConfig) -> None:
+    path = Path(config.init_checkpoint)
+    if not path.is_file():
+        raise FileNotFoundError(f"init_checkpoint {path} does not exist")
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise ValueError(f"init_checkpoint {path} does not fit a {config.model} of width {config.width}: {exc}") from None
+
+
+def _copy_model(model: torch.nn.Module) -> torch.nn.Module:
+    import copy
+
+    ema = copy.deepcopy(model)
+    for p in ema.parameters():
+        p.requires_grad_(False)
+    return ema
+
+
+@torch.no_grad()
+def _update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> None:
+    for e, p in zip(ema.parameters(), model.parameters()):
+        e.lerp_(p, 1 - decay)
+    # batch-norm statistics from the last few crops swing the predictions (Sec. 4.3 notes on
+    # validation): average them over the same horizon as the weights
+    for e, b in zip(ema.buffers(), model.buffers()):
+        if e.is_floating_point():
+            e.lerp_(b, 1 - decay)
+        else:
+            e.copy_(b)
 
 
 def segmentation_loss(
@@ -295,9 +346,10 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torch.nn.
     return model.to(resolve_device(device)).eval(), meta
 
 
-def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch: int, history: list, best: dict) -> None:
+def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch: int, history: list, best: dict, ema=None) -> None:
     state = {
         "model": model.state_dict(),
+        **({"ema": ema.state_dict()} if ema is not None else {}),
         "optimizer": optimizer.state_dict(),
         "epoch": epoch,
         "config": json.dumps(config.to_dict()),
@@ -308,11 +360,13 @@ def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch:
         torch.save(state, tmp)
 
 
-def _load_resume_state(path: Path, model, optimizer, config: TrainConfig, device) -> tuple[int, list, dict]:
+def _load_resume_state(path: Path, model, optimizer, config: TrainConfig, device, ema=None) -> tuple[int, list, dict]:
     state = torch.load(path, map_location=device, weights_only=True)
     if json.loads(state["config"]) != json.loads(json.dumps(config.to_dict())):
         raise ValueError(f"{path} was written with a different training config; use another output folder or resume=False")
     model.load_state_dict(state["model"])
+    if ema is not None:
+        ema.load_state_dict(state["ema"])
     optimizer.load_state_dict(state["optimizer"])
     return int(state["epoch"]), json.loads(state["history"]), json.loads(state["best"])
 
