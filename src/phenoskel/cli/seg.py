@@ -44,6 +44,7 @@ def train_command(
     split_seed: Optional[int] = typer.Option(None, help="Seed of the 70/20/10 train/val/test split by vine."),
     dice_weight: Optional[float] = typer.Option(None, help="Weight of the Dice term next to weighted cross-entropy; 0 = CE only."),
     class_weighting: Optional[str] = typer.Option(None, help="Cross-entropy class weights: 'sqrt_inverse' (1/sqrt(frequency)) or 'none'."),
+    rare_class_prob: Optional[float] = typer.Option(None, help="Chance that a training crop is centred on a non-background pixel (0-1)."),
     rotation: Optional[bool] = typer.Option(None, "--rotation/--no-rotation", help="Random rotation augmentation (Sec. 4.3.2)."),
     resize: Optional[bool] = typer.Option(None, "--resize/--no-resize", help="Random resize augmentation, scale 0.5-2 (Sec. 4.3.2)."),
     cutout: Optional[bool] = typer.Option(None, "--cutout/--no-cutout", help="Random cutout augmentation (Sec. 4.3.2)."),
@@ -75,7 +76,7 @@ def train_command(
             "model": model, "width": width, "epochs": epochs, "crops_per_epoch": crops_per_epoch,
             "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr, "lr_schedule": lr_schedule, "ema_decay": ema_decay,
             "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint), "seed": seed,
-            "split_seed": split_seed, "dice_weight": dice_weight, "class_weighting": class_weighting,
+            "split_seed": split_seed, "dice_weight": dice_weight, "class_weighting": class_weighting, "rare_class_prob": rare_class_prob,
             "device": device,
         }  # fmt: skip
         augment = {"rotation": rotation, "resize": resize, "cutout": cutout, "photometric": photometric}
