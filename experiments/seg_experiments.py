@@ -4,6 +4,9 @@ Two steps::
 
     # 1. a labelled set: left images + class maps of generated, rendered vines
     python experiments/seg_experiments.py make-data --out data/generated/seg_vines --vines 36
+    #    (the test vines again at the sensor's full size, for Fig. 4.8 with multi-pixel canes:
+    #    make-data --out data/generated/seg_vines_test4x --scale 4 --vine-seeds 1033, then
+    #    phenoskel seg eval data/generated/seg_vines_test4x --split all)
 
     # 2. Fig. 4.5 (four models), Fig. 4.7 (augmentation ablation), Table 4.1 (per-class F1 of
     #    the best model) and Fig. 4.8 (dilation for precision); JSON + PNG under --out
