@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import json
 import os
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
+from phenoskel.atomic import atomic_path
 from phenoskel.vine.pipeline import RESULT_FILE, VinePipelineConfig, run_scan
 
 TABLE_NAME = "phenotypes"
@@ -117,7 +119,8 @@ def _run_all(todo, out, config, workers, pruning_model):
         for scan in todo:
             yield scan.name, _run_one(scan, out / scan.name, config, model)
         return
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # Workers start fresh ("spawn"): the numba renderer's OpenMP runtime is not fork-safe.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         futures = {pool.submit(_run_one, scan, out / scan.name, config, model): scan.name for scan in todo}
         for future in as_completed(futures):
             try:
@@ -192,9 +195,8 @@ def _measured_weights(dataset: Path) -> dict[str, float]:
 def _write_table(table, out: Path) -> None:
     for suffix, write in ((".csv", lambda t, p: t.to_csv(p, index=False)), (".parquet", lambda t, p: t.to_parquet(p, index=False))):
         path = out / f"{TABLE_NAME}{suffix}"
-        tmp = out / f".{TABLE_NAME}{suffix}.tmp"
-        write(table, tmp)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            write(table, tmp)
 
 
 class _progress_bar:
