@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from phenoskel.baselines import AdTreeConfig, LaplacianConfig, adtree_skeleton, laplacian_skeleton
+from phenoskel.baselines import LaplacianConfig, adtree_skeleton, laplacian_skeleton
 from phenoskel.synth.cane_sampling import sample_cane_surfaces
 from phenoskel.vine.skeleton import Skeleton
 from phenoskel.vine.skeleton_metrics import score_skeleton

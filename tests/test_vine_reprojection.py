@@ -15,8 +15,8 @@ from phenoskel.vine.reprojection import (
     overlay_image,
     render_segments,
     reprojection_iou,
-    write_png,
 )
+from phenoskel.datasets.io import write_png
 
 CAMERA = PinholeCamera.from_fov(width=160, height=120, hfov_deg=45)
 POSE = look_at([0.0, -0.6, 0.0], [0.0, 0.0, 0.0])

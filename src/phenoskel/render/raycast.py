@@ -32,7 +32,7 @@ import open3d as o3d
 from phenoskel.geometry import PinholeCamera, StereoRig, check_pose
 from phenoskel.render import shading
 from phenoskel.render.lighting import Lighting, SensorNoise
-from phenoskel.render.scene import TEXTURES, Appearance, Mesh, Scene
+from phenoskel.render.scene import TEXTURES, Scene
 
 GROUND_RANGE = 200.0  # metres; the ground plane ends here (towards the horizon it is sky)
 TILE = 16  # pixels; rays are cast in TILE x TILE blocks

@@ -36,7 +36,9 @@ from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, w
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
 from phenoskel.stereo import SGBMConfig, compute_disparity, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
-from phenoskel.vine.reprojection import ReprojectionConfig, overlay_image, reprojection_iou, segments_of, write_png
+from phenoskel import atomic
+from phenoskel.datasets.io import write_png
+from phenoskel.vine.reprojection import ReprojectionConfig, overlay_image, reprojection_iou, segments_of
 from phenoskel.vine.skeleton import SkeletonConfig, skeletonize, write_skeleton
 
 BACKGROUND, CANE, CORDON, POST = 0, 1, 2, 3  # class ids, Sec. 4.1
@@ -386,7 +388,7 @@ def _write_folder(result: VineResult, folder: Path) -> None:
     for sub in ("clouds", "skeleton", "figures", "masks"):
         (folder / sub).mkdir(parents=True, exist_ok=True)
     for fd in result.frames:  # the class maps the IoU was measured against (model or given)
-        _write_label_png(folder / "masks" / f"{fd.name}.png", fd.class_map)
+        write_png(folder / "masks" / f"{fd.name}.png", np.asarray(fd.class_map, dtype=np.uint8))
     _write_json(folder / "config.json", result.config.to_dict())
     write_cloud(folder / "clouds" / "cane.ply", result.cane)
     write_cloud(folder / "clouds" / "cordon.ply", result.cordon)
@@ -406,21 +408,8 @@ def _write_folder(result: VineResult, folder: Path) -> None:
     _write_json(folder / RESULT_FILE, result.phenotypes)
 
 
-def _write_label_png(path: Path, labels: np.ndarray) -> None:
-    import cv2
-
-    ok, data = cv2.imencode(".png", np.asarray(labels, dtype=np.uint8))
-    if not ok:
-        raise ValueError(f"could not encode the class map for {path}")
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data.tobytes())
-    os.replace(tmp, path)
-
-
 def _write_json(path: Path, value) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(value, indent=2, default=_json_default))
-    os.replace(tmp, path)
+    atomic.write_text(path, json.dumps(value, indent=2, default=_json_default))
 
 
 def _json_default(value):

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from phenoskel import atomic
 from phenoskel.vine.features import ALL_FEATURES, THESIS_FEATURES
 
 BASELINES = {  # Table 5.1
@@ -87,7 +88,7 @@ class PruningModel:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the model as JSON, atomically."""
-        _write_text(Path(path), json.dumps(self.to_dict(), indent=2))
+        atomic.write_text(Path(path), json.dumps(self.to_dict(), indent=2))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PruningModel:
@@ -256,7 +257,7 @@ def plot_residuals(truth: np.ndarray, predicted: np.ndarray, path: str | os.Path
     ax2.axhline(0, color="k", lw=1)
     ax2.set(xlabel="measured pruning weight (kg)", ylabel="residual (kg)", title="Residuals")
     fig.tight_layout()
-    _save_figure(fig, Path(path))
+    atomic.save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -276,7 +277,7 @@ def plot_drop_one(full: FoldScores, dropped: dict[str, FoldScores], path: str | 
         ax.set_xticks(range(len(names)), names, rotation=30, ha="right")
         ax.set(ylabel=label, title=f"{label}, one variable dropped")
     fig.tight_layout()
-    _save_figure(fig, Path(path))
+    atomic.save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
@@ -332,18 +333,6 @@ def _complete_rows(table, columns: Sequence[str]):
     return table[ok].reset_index(drop=True), list(names[~ok])
 
 
-def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _save_figure(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=120)
-    os.replace(tmp, path)
-
-
 def read_table(path: str | os.PathLike):
     """Read a phenotype table (CSV or Parquet) into a DataFrame."""
     import pandas as pd
@@ -369,8 +358,8 @@ def write_report(report: PruningReport, table, out: str | os.PathLike, *, config
     plot_residuals(table[config.target].to_numpy(float), predicted, out / "residuals.png",
                    title="Linear model, out-of-fold (5-fold)")
     plot_drop_one(report.methods["Ours"], report.drop_one, out / "drop_one.png")
-    _write_text(out / "table_5_1.txt", format_table_5_1(report.methods) + "\n")
-    _write_text(out / "drop_one.txt", format_drop_one(report.methods["Ours"], report.drop_one) + "\n")
+    atomic.write_text(out / "table_5_1.txt", format_table_5_1(report.methods) + "\n")
+    atomic.write_text(out / "drop_one.txt", format_drop_one(report.methods["Ours"], report.drop_one) + "\n")
     summary = {
         "protocol": {"folds": config.folds, "test_fraction": config.test_fraction, "seed": config.seed},
         "rows_used": report.rows_used,
@@ -380,5 +369,5 @@ def write_report(report: PruningReport, table, out: str | os.PathLike, *, config
         "lasso": report.lasso,
         "model": report.model.to_dict(),
     }
-    _write_text(out / "report.json", json.dumps(summary, indent=2))
+    atomic.write_text(out / "report.json", json.dumps(summary, indent=2))
     return summary

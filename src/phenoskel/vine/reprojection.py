@@ -13,9 +13,7 @@ shifts of the camera within a 5 mm disc of its image plane is searched and the b
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -246,19 +244,6 @@ def overlay_image(model_mask: np.ndarray, class_map: np.ndarray, image: np.ndarr
     out[cane & ~model_mask] = MISSED_COLOR
     out[model_mask & (class_map == BACKGROUND)] = FALSE_COLOR
     return np.clip(out, 0, 255).astype(np.uint8)
-
-
-def write_png(path: str | os.PathLike, rgb: np.ndarray) -> None:
-    """Write an (H, W, 3) uint8 RGB image as PNG, atomically (temp name, then rename)."""
-    import cv2
-
-    path = Path(path)
-    ok, data = cv2.imencode(".png", np.ascontiguousarray(np.asarray(rgb, dtype=np.uint8)[..., ::-1]))
-    if not ok:
-        raise ValueError(f"write_png: could not encode an image of shape {np.shape(rgb)} for {path}")
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data.tobytes())
-    os.replace(tmp, path)
 
 
 def _shift_grid(config: ReprojectionConfig) -> np.ndarray:
