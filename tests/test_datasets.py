@@ -229,3 +229,15 @@ def test_frame_rejects_mismatched_shapes():
         Frame("f", good.left, good.right, RIG, good.T_world_left, class_map=np.zeros((3, 3), np.uint8))
     with pytest.raises(ValueError, match="pose prior"):
         Frame("f", good.left, good.right, RIG, np.full((4, 4), np.nan))
+
+
+def test_frame_size_mismatch_names_the_calibration_file(tmp_path):
+    from phenoskel.datasets.scan import FrameSizeError, frame_from_files
+    from phenoskel.geometry import PinholeCamera, StereoRig
+
+    rig = StereoRig(PinholeCamera.from_fov(width=8, height=6, hfov_deg=60), baseline=0.1)
+    image = np.zeros((6, 9, 3), dtype=np.uint8)
+    with pytest.raises(FrameSizeError):
+        Frame("f", image, image, rig, np.eye(4))
+    with pytest.raises(ValueError, match=r"cal\.json: calibration image size 8x6 does not match frame 'f'"):
+        frame_from_files(tmp_path / "cal.json", name="f", left=image, right=image, rig=rig, T_world_left=np.eye(4))

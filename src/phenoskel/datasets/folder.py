@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from phenoskel.datasets.io import read_calibration, read_image, read_json, read_label, read_pose
-from phenoskel.datasets.scan import Frame, Scan
+from phenoskel.datasets.scan import Frame, Scan, frame_from_files
 
 LAB_PAIRS = (("cams01", 0, 1), ("cams23", 2, 3))
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -74,7 +74,8 @@ def _calibration_path(folder: Path) -> Path:
 
 
 def _generic_frames(folder: Path) -> list[Frame]:
-    rig = read_calibration(_calibration_path(folder))
+    calibration = _calibration_path(folder)
+    rig = read_calibration(calibration)
     poses_path = folder / "poses.json"
     poses = read_json(poses_path)
     if not (folder / "left").is_dir():
@@ -85,7 +86,8 @@ def _generic_frames(folder: Path) -> list[Frame]:
         if stem not in poses:
             raise ValueError(f"{poses_path}: no pose for frame {stem!r}")
         frames.append(
-            Frame(
+            frame_from_files(
+                calibration,
                 name=stem,
                 left=read_image(left_path),
                 right=read_image(_same_name(folder / "right", left_path)),
@@ -115,7 +117,8 @@ def _lab_frames(folder: Path) -> list[Frame]:
             if index not in poses[pair]:
                 raise ValueError(f"{poses_path}: no pose for {pair} image {index!r}")
             frames.append(
-                Frame(
+                frame_from_files(
+                    calibration,
                     name=f"{pair}_{index}",
                     left=read_image(left_path),
                     right=read_image(_same_name(folder / f"rectified_cam{right_cam}_images", left_path)),

@@ -11,12 +11,17 @@ Class ids of the label maps (Sec. 4.1): 0 background, 1 cane, 2 cordon, 3 post, 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from phenoskel.geometry import StereoRig, check_pose
 
 CLASS_NAMES = ("background", "cane", "cordon", "post", "leaf", "sign")
+
+
+class FrameSizeError(ValueError):
+    """An image or label map of a frame does not have the image size of the frame's rig."""
 
 
 @dataclass
@@ -61,13 +66,13 @@ class Frame:
         for label in ("left", "right"):
             image = getattr(self, label)
             if image.ndim != 3 or image.shape[:2] != shape or image.shape[2] != 3:
-                raise ValueError(
+                raise FrameSizeError(
                     f"Frame {self.name!r}: {label} image must be {shape + (3,)} to match the rig, got {image.shape}"
                 )
         for label in ("class_map", "instance_map", "depth", "disparity"):
             array = getattr(self, label)
             if array is not None and array.shape != shape:
-                raise ValueError(f"Frame {self.name!r}: {label} must be {shape}, got {array.shape}")
+                raise FrameSizeError(f"Frame {self.name!r}: {label} must be {shape}, got {array.shape}")
         self.T_world_left = check_pose(self.T_world_left, name=f"Frame {self.name!r} pose prior")
         if self.T_world_left_true is not None:
             self.T_world_left_true = check_pose(self.T_world_left_true, name=f"Frame {self.name!r} true pose")
@@ -76,6 +81,22 @@ class Frame:
     def T_world_right(self) -> np.ndarray:
         """Pose prior of the right camera."""
         return self.rig.right_pose(self.T_world_left)
+
+
+def frame_from_files(calibration: str | Path, **fields) -> Frame:
+    """Build a :class:`Frame` read from files; a size mismatch names the calibration file.
+
+    Loaders use this so that images of one size with a calibration of another fail with a
+    message that says which calibration to fix.
+    """
+    try:
+        return Frame(**fields)
+    except FrameSizeError as exc:
+        camera = fields["rig"].camera
+        raise ValueError(
+            f"{calibration}: calibration image size {camera.width}x{camera.height} does not match "
+            f"frame {fields.get('name')!r} ({exc})"
+        ) from None
 
 
 @dataclass

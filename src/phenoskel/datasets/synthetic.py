@@ -54,7 +54,7 @@ from phenoskel.datasets.io import (
     write_png,
     write_pose,
 )
-from phenoskel.datasets.scan import Branch, Frame, Scan, VineGroundTruth
+from phenoskel.datasets.scan import Branch, Frame, Scan, VineGroundTruth, frame_from_files
 
 FORMAT = "phenoskel.scan"
 VERSION = 1
@@ -247,7 +247,8 @@ def _read_frame(folder: Path, name: str, *, labels: bool) -> Frame:
         if (folder / "disparity.npy").is_file():
             optional["disparity"] = np.load(folder / "disparity.npy").astype(np.float32)
     true_pose = read_pose(folder / "pose_true.json") if (folder / "pose_true.json").is_file() else None
-    return Frame(
+    return frame_from_files(
+        folder / "calibration.json",
         name=name,
         left=read_image(folder / "left.png"),
         right=read_image(folder / "right.png"),

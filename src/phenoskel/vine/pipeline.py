@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import re
 import shutil
 import time
 from contextlib import contextmanager
@@ -316,20 +315,7 @@ def load_scan(path: str | os.PathLike):
     if not path.exists():
         raise FileNotFoundError(f"{path}: scan folder not found")
     reader = read_scan if (path / "scan.json").is_file() else read_folder
-    try:
-        return reader(path)
-    except ValueError as exc:
-        raise ValueError(_explain_size_mismatch(path, exc)) from None
-
-
-def _explain_size_mismatch(path: Path, exc: ValueError) -> str:
-    """Point at the calibration file when a frame's images do not match its calibration."""
-    match = re.search(r"Frame '([^']+)'.*to match the rig", str(exc))
-    if not match:
-        return str(exc)
-    frame_dir = path / "frames" / match.group(1)
-    calibration = frame_dir / "calibration.json" if frame_dir.is_dir() else path / "calibration.json"
-    return f"{calibration}: calibration image size does not match the images of frame {match.group(1)!r} ({exc})"
+    return reader(path)
 
 
 def _registration_points(fd: FrameData, config: VinePipelineConfig) -> np.ndarray:
