@@ -65,26 +65,14 @@ def test_checkpoint_errors(tmp_path):
 
 
 def test_runs_are_reproducible_and_resume_matches_uninterrupted(samples, tmp_path, monkeypatch):
-    import phenoskel.segmentation.train as train_module
 
     full = train(samples, tmp_path / "full", config=TINY, progress=False)
     again = train(samples, tmp_path / "again", config=TINY, progress=False)
     assert [h["loss"] for h in full.history] == [h["loss"] for h in again.history]
 
     # Interrupt the same run during its third epoch's validation, then resume it.
-    validate, calls = train_module._validate, []
-
-    def interrupted(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-        return validate(*args, **kwargs)
-
-    monkeypatch.setattr(train_module, "_validate", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        train(samples, tmp_path / "resumed", config=TINY, progress=False)
+    _train_interrupted_at_validation(3, monkeypatch, samples, tmp_path / "resumed", TINY)
     assert torch.load(tmp_path / "resumed" / "resume.pt", weights_only=True)["epoch"] == 2
-    monkeypatch.setattr(train_module, "_validate", validate)
     resumed = train(samples, tmp_path / "resumed", config=TINY, progress=False)
     np.testing.assert_allclose([h["loss"] for h in resumed.history], [h["loss"] for h in full.history], rtol=1e-6)
     assert resumed.best_val_macro_f1 == pytest.approx(full.best_val_macro_f1)
@@ -148,7 +136,6 @@ def test_learning_rate_schedules():
 
 
 def test_fine_tune_starts_from_init_checkpoint_and_ema_run_resumes(samples, tmp_path, monkeypatch):
-    import phenoskel.segmentation.train as train_module
 
     first = train(samples, tmp_path / "first", config=TINY, progress=False)
     # lr 0: the fine-tuned weights stay exactly the initial ones (EMA of constant weights too)
@@ -162,18 +149,7 @@ def test_fine_tune_starts_from_init_checkpoint_and_ema_run_resumes(samples, tmp_
 
     tune = TrainConfig(**{**TINY.__dict__, "init_checkpoint": str(first.checkpoint), "ema_decay": 0.9, "lr_schedule": "cosine"})
     full = train(samples, tmp_path / "full", config=tune, progress=False)
-    validate, calls = train_module._validate, []
-
-    def interrupted(*args, **kwargs):
-        calls.append(1)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        return validate(*args, **kwargs)
-
-    monkeypatch.setattr(train_module, "_validate", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        train(samples, tmp_path / "resumed", config=tune, progress=False)
-    monkeypatch.setattr(train_module, "_validate", validate)
+    _train_interrupted_at_validation(2, monkeypatch, samples, tmp_path / "resumed", tune)
     resumed = train(samples, tmp_path / "resumed", config=tune, progress=False)
     assert [h["val_macro_f1"] for h in resumed.history] == pytest.approx([h["val_macro_f1"] for h in full.history])
 
@@ -181,3 +157,21 @@ def test_fine_tune_starts_from_init_checkpoint_and_ema_run_resumes(samples, tmp_
         train(samples, tmp_path / "missing", config=TrainConfig(**{**TINY.__dict__, "init_checkpoint": str(tmp_path / "nope.pt")}), progress=False)
     with pytest.raises(ValueError, match="does not fit"):
         train(samples, tmp_path / "wide", config=TrainConfig(**{**TINY.__dict__, "width": 6, "init_checkpoint": str(first.checkpoint)}), progress=False)
+
+
+def _train_interrupted_at_validation(n, monkeypatch, samples, out, config):
+    """Run ``train`` and kill it (KeyboardInterrupt) at its ``n``-th validation."""
+    from phenoskel.segmentation import train as train_module
+
+    validate, calls = train_module._validate, []
+
+    def interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+        return validate(*args, **kwargs)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(train_module, "_validate", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            train(samples, out, config=config, progress=False)
