@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from phenoskel.geometry import PinholeCamera, StereoRig, look_at, make_pose
+from phenoskel.render import shading
 from phenoskel.render.lighting import Lighting, SensorNoise
 from phenoskel.render.raycast import Renderer, render_stereo, render_view
 from phenoskel.render.scene import Appearance, Mesh, Scene
@@ -175,3 +176,26 @@ def test_sensor_noise_is_zero_mean_and_gamma_encodes():
     assert values.mean() == pytest.approx(255 * 0.25 ** (1 / 2.2), abs=0.5)
     assert values.std() > 1.0
     np.testing.assert_array_equal(SensorNoise.noiseless().expose(np.array([0.0, 1.0, 2.0])), [0, 255, 255])
+
+
+@pytest.mark.parametrize("gamma", [1.0, 2.2, 3.0])
+def test_quantiser_tables_match_the_power_law(gamma):
+    rng = np.random.default_rng(3)
+    linear = np.concatenate([rng.uniform(0, 1, 200_000), rng.uniform(0, 1e-3, 100_000), [0.0, 1.0, 1.5, -0.2]])
+    got = SensorNoise.noiseless(gamma=gamma).expose(linear).astype(int)
+    expected = np.rint(np.clip(linear, 0, 1) ** (1 / gamma) * 255).astype(int)
+    # Only values within float32 rounding of a step may differ, and by one level.
+    assert np.abs(got - expected).max() <= 1
+    assert np.mean(got != expected) < 1e-4
+
+
+def test_sensor_draws_are_standard_normal_reproducible_and_per_pixel():
+    quantiles = shading.normal_quantiles()
+    draws = np.array([shading.pixel_normals(quantiles, np.uint64(11), p) for p in range(20_000)]).ravel()
+    assert abs(draws.mean()) < 0.03 and draws.std() == pytest.approx(1.0, abs=0.03)
+    assert np.mean(np.abs(draws) > 1.96) == pytest.approx(0.05, abs=0.006)
+    again = np.array([shading.pixel_normals(quantiles, np.uint64(11), p) for p in range(100)]).ravel()
+    other = np.array([shading.pixel_normals(quantiles, np.uint64(12), p) for p in range(20_000)]).ravel()
+    np.testing.assert_array_equal(again, draws[:300])
+    assert abs(np.corrcoef(draws, other)[0, 1]) < 0.03
+    assert abs(np.corrcoef(draws[:-1], draws[1:])[0, 1]) < 0.03

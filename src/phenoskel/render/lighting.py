@@ -17,6 +17,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,23 +127,31 @@ class SensorNoise:
     def expose(self, linear: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """Turn linear values (any shape, float) into uint8 image values."""
         value = np.ascontiguousarray(linear, dtype=np.float32)
-        draws = self.normal_draws(value.shape, rng).reshape(-1)
-        return shading.expose_values(value.reshape(-1), draws, **self.kernel_parameters()).reshape(value.shape)
+        flat = shading.expose_values(value.reshape(-1), **self.kernel_parameters(rng))
+        return flat.reshape(value.shape)
 
-    def normal_draws(self, shape: tuple[int, ...], rng: np.random.Generator | None = None) -> np.ndarray:
-        """Standard normal float32 draws of ``shape`` for the noise, or an empty (0, ...) array
-        when the sensor is noiseless (then nothing is drawn from ``rng``)."""
-        if self.full_well is None and self.read_sigma == 0:
-            return np.zeros((0, *shape[1:]), dtype=np.float32)
-        rng = np.random.default_rng(self.seed) if rng is None else rng
-        return rng.standard_normal(shape, dtype=np.float32)
+    @property
+    def noiseless_sensor(self) -> bool:
+        return self.full_well is None and self.read_sigma == 0
 
-    def kernel_parameters(self) -> dict[str, np.float32]:
-        """``read_variance``, ``full_well`` (0: no shot noise) and ``inverse_gamma`` for the
-        compiled ``shading.expose_value``."""
+    def kernel_parameters(self, rng: np.random.Generator | None = None) -> dict:
+        """The compiled sensor model's inputs: ``noisy``, ``noise_key`` (one 63-bit number
+        drawn from ``rng``, or from ``seed`` without one; nothing is drawn when noiseless),
+        ``quantiles``, ``read_variance``, ``full_well`` (0: no shot noise), ``thresholds`` and ``start``."""
+        key = 0
+        if not self.noiseless_sensor:
+            rng = np.random.default_rng(self.seed) if rng is None else rng
+            key = int(rng.integers(0, 2**63))
         full_well = 0.0 if self.full_well is None else self.full_well
         return dict(
+            noisy=not self.noiseless_sensor,
+            noise_key=np.uint64(key),
+            quantiles=_QUANTILES,
             read_variance=np.float32(self.read_sigma) ** 2,
             full_well=np.float32(full_well),
-            inverse_gamma=np.float32(1.0 / self.gamma),
+            **dict(zip(("thresholds", "start"), _gamma_tables(self.gamma))),
         )
+
+
+_QUANTILES = shading.normal_quantiles()
+_gamma_tables = functools.lru_cache(maxsize=8)(shading.gamma_tables)

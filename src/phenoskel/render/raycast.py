@@ -143,8 +143,7 @@ class Renderer:
             day_backdrop=lighting.background == "day",
             sky_brightness=f32(lighting.sky_brightness),
             grass_brightness=f32(lighting.grass_brightness),
-            normal_draws=noise.normal_draws((n, 3), rng),
-            **noise.kernel_parameters(),
+            **noise.kernel_parameters(rng),
         )
         shading.shade_frame(rays, pixel, t_hit, primitive, barycentric, self._tables, view,
                             rgb, depth, class_map, instance_map, normals)

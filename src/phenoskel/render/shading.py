@@ -35,8 +35,9 @@ _F0, _F1 = np.float32(0.0), np.float32(1.0)
 # numba's threading layer: OpenMP before TBB (a TBB older than numba accepts only warns and
 # falls back). This sets numba's process-wide choice before the first parallel kernel runs.
 nb.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
-_jit = nb.njit(cache=True, error_model="numpy")
-_parallel = nb.njit(cache=True, parallel=True, error_model="numpy")
+_FAST = {"nsz", "arcp", "contract", "afn", "reassoc"}  # fast maths, but inf and NaN keep their meaning
+_jit = nb.njit(cache=True, error_model="numpy", fastmath=_FAST)
+_parallel = nb.njit(cache=True, parallel=True, error_model="numpy", fastmath=_FAST)
 
 
 def lattice() -> np.ndarray:
@@ -185,27 +186,95 @@ def value_noise_points(grid, points, octaves, seed, footprint):
 
 # --------------------------------------------------------------------------------- sensor
 
+_U = np.uint64
+_BITS = _U(0x1FFFFF)  # 21 bits per draw: three draws from one 64-bit hash
+
+
+def normal_quantiles() -> np.ndarray:
+    """(QUANTILE_COUNT + 1,) float32 standard normal quantiles at evenly spaced probabilities.
+
+    The sensor noise draws a normal value by looking up (with linear interpolation) a
+    uniform 21-bit number in this table: inverse-CDF sampling, accurate to about 1e-4 and
+    bounded at +-4.3 sigma, ten times cheaper than drawing with numpy and, being a hash of the
+    pixel, drawn in parallel inside the shading pass.
+    """
+    from scipy.special import ndtri
+
+    return ndtri((np.arange(QUANTILE_COUNT + 1) + 0.5) / (QUANTILE_COUNT + 1)).astype(np.float32)
+
+
+QUANTILE_COUNT = 1 << 16
+
 
 @_jit
-def expose_value(value, normal_draw, read_variance, full_well, inverse_gamma):
+def _mix(x):
+    """splitmix64's finaliser: a 64-bit hash whose every output bit depends on every input bit."""
+    z = x + _U(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> _U(30))) * _U(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> _U(27))) * _U(0x94D049BB133111EB)
+    return z ^ (z >> _U(31))
+
+
+@_jit
+def _quantile(quantiles, bits):
+    i = bits >> _U(5)
+    f = np.float32(bits & _U(31)) * np.float32(1.0 / 32.0)
+    a = quantiles[i]
+    return a + f * (quantiles[i + _U(1)] - a)
+
+
+@_jit
+def pixel_normals(quantiles, key, pixel):
+    """Three independent standard normal draws for flat pixel ``pixel`` under noise ``key``
+    (a counter-based generator: the same key and pixel always give the same draws)."""
+    z = _mix(key ^ (_U(pixel) * _U(0xD1B54A32D192ED03)))
+    return (_quantile(quantiles, z & _BITS), _quantile(quantiles, (z >> _U(21)) & _BITS),
+            _quantile(quantiles, (z >> _U(42)) & _BITS))
+
+
+GAMMA_BINS = 4096  # bins of sqrt(linear value) in the quantiser's look-up table
+
+
+def gamma_tables(gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 8-bit quantiser of display ``gamma``, as two tables.
+
+    ``thresholds`` (256,) float32: linear values at which the output steps up; entry
+    ``k - 1`` is where ``round(255 * value ** (1 / gamma))`` reaches ``k``, the last is
+    infinite. ``start`` (GAMMA_BINS + 1,) uint8: for each bin of ``sqrt(value)``, how many
+    thresholds lie below the bin (a slight undercount, never over). Quantising is then one
+    look-up and a step or two up the thresholds, the same bytes as the power law without a
+    ``pow`` per channel (which was a third of the shading pass).
+    """
+    thresholds = np.append(((np.arange(1, 256) - 0.5) / 255.0) ** gamma, np.inf).astype(np.float32)
+    lower = (np.maximum(np.arange(GAMMA_BINS + 1) - 0.01, 0.0) / GAMMA_BINS) ** 2
+    start = np.searchsorted(thresholds.astype(float), lower, side="right")
+    return thresholds, np.minimum(start, 255).astype(np.uint8)
+
+
+@_jit
+def expose_value(value, normal_draw, read_variance, full_well, thresholds, start):
     """Shot and read noise on a linear value (``full_well <= 0``: no shot noise), then
-    clip to [0, 1], gamma and 8-bit quantisation."""
+    clip to [0, 1], gamma and 8-bit quantisation (the tables of :func:`gamma_tables`)."""
     variance = read_variance
     if full_well > 0:
         variance += max(value, _F0) / full_well
-    value = value + np.sqrt(variance) * normal_draw
-    value = min(max(value, _F0), _F1) ** inverse_gamma
-    return np.uint8(np.rint(value * np.float32(255.0)))
+    value = min(max(value + np.sqrt(variance) * normal_draw, _F0), _F1)
+    k = np.int64(start[np.int64(np.sqrt(value) * np.float32(GAMMA_BINS))])
+    while thresholds[k] <= value:
+        k += 1
+    return np.uint8(k)
 
 
 @_parallel
-def expose_values(values, normal_draws, read_variance, full_well, inverse_gamma):
-    """:func:`expose_value` over flat float32 arrays (``normal_draws`` empty: no noise)."""
+def expose_values(values, noisy, noise_key, quantiles, read_variance, full_well, thresholds, start):
+    """:func:`expose_value` over a flat float32 array; value ``i`` takes draw ``i % 3`` of
+    :func:`pixel_normals` of ``i // 3``, so an (H, W, 3) image gets the draws a render would."""
     out = np.empty(len(values), dtype=np.uint8)
-    noisy = len(normal_draws) > 0
     for i in nb.prange(len(values)):
-        draw = normal_draws[i] if noisy else _F0
-        out[i] = expose_value(values[i], draw, read_variance, full_well, inverse_gamma)
+        draw = _F0
+        if noisy:
+            draw = pixel_normals(quantiles, noise_key, i // 3)[i % 3]
+        out[i] = expose_value(values[i], draw, read_variance, full_well, thresholds, start)
     return out
 
 
@@ -260,10 +329,13 @@ class Exposure(NamedTuple):
     day_backdrop: bool
     sky_brightness: np.float32
     grass_brightness: np.float32
-    normal_draws: np.ndarray  # (N, 3) float32 sensor noise draws, or (0, 3) for none
+    noisy: bool  # False: no sensor noise
+    noise_key: np.uint64  # seeds this view's counter-based noise draws
+    quantiles: np.ndarray  # normal_quantiles()
     read_variance: np.float32
     full_well: np.float32  # 0: no shot noise
-    inverse_gamma: np.float32
+    thresholds: np.ndarray  # gamma_tables(gamma)
+    start: np.ndarray  # gamma_tables(gamma)
 
 
 @_parallel
@@ -273,10 +345,9 @@ def shade_frame(rays, pixel, t_hit, primitive, barycentric, scene, view, rgb, de
     ``rays`` (N, 6) and Open3D's ``t_hit`` (N,), ``primitive`` (N,) and ``barycentric``
     (N, 2) are per ray; ray ``i`` is flat pixel ``pixel[i]`` of the outputs ``rgb`` (N, 3)
     uint8, ``depth`` (N,) float32, ``class_map`` (N,) uint8, ``instance_map`` (N,) int32 and
-    ``normals`` (N, 3) float32, and of the sensor's ``view.normal_draws``.
+    ``normals`` (N, 3) float32; its sensor noise is :func:`pixel_normals` of that pixel.
     """
     ground = len(scene.albedo) - 1
-    noisy = len(view.normal_draws) > 0
     for i in nb.prange(len(t_hit)):
         p = pixel[i]
         ox, oy, oz = rays[i, 0], rays[i, 1], rays[i, 2]
@@ -337,9 +408,12 @@ def shade_frame(rays, pixel, t_hit, primitive, barycentric, scene, view, rgb, de
             R = view.R_world_cam
             for k in range(3):  # camera frame: R^T n
                 normals[p, k] = nx * R[0, k] + ny * R[1, k] + nz * R[2, k]
+        draws = (_F0, _F0, _F0)
+        if view.noisy:
+            draws = pixel_normals(view.quantiles, view.noise_key, p)
         for k in range(3):
-            draw = view.normal_draws[p, k] if noisy else _F0
-            rgb[p, k] = expose_value(radiance[k], draw, view.read_variance, view.full_well, view.inverse_gamma)
+            rgb[p, k] = expose_value(radiance[k], draws[k], view.read_variance, view.full_well,
+                                     view.thresholds, view.start)
 
 
 @_jit
