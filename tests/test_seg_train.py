@@ -175,3 +175,13 @@ def _train_interrupted_at_validation(n, monkeypatch, samples, out, config):
         patch.setattr(train_module, "_validate", interrupted)
         with pytest.raises(KeyboardInterrupt):
             train(samples, out, config=config, progress=False)
+
+
+def test_validation_every_n_epochs_keeps_the_best_validated_one(samples, tmp_path):
+    config = TrainConfig(**{**TINY.__dict__, "epochs": 5, "val_every": 2})
+    result = train(samples, tmp_path, config=config, progress=False)
+    validated = [h["epoch"] for h in result.history if h["val_macro_f1"] is not None]
+    assert validated == [2, 4, 5]  # every second epoch and the last
+    assert result.best_epoch in validated
+    with pytest.raises(ValueError, match="val_every"):
+        TrainConfig(val_every=0)

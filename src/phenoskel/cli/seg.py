@@ -38,6 +38,7 @@ def train_command(
     crop_size: Optional[int] = typer.Option(None, help="Side of the square training crops, pixels."),
     lr: Optional[float] = typer.Option(None, help="Initial AdamW learning rate."),
     lr_schedule: Optional[str] = typer.Option(None, help="Learning-rate decay: 'poly' (power 0.9) or 'cosine'."),
+    val_every: Optional[int] = typer.Option(None, help="Validate every N epochs (and after the last); the best validated epoch is kept. Raise it for large images."),
     ema_decay: Optional[float] = typer.Option(None, help="> 0: validate and save a moving average of the weights with this decay per step (e.g. 0.99); 0 = off."),
     init_checkpoint: Optional[Path] = typer.Option(None, help="Fine-tune: start from this model.pt (same model and width) instead of random weights."),
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
@@ -75,6 +76,7 @@ def train_command(
         overrides = {
             "model": model, "width": width, "epochs": epochs, "crops_per_epoch": crops_per_epoch,
             "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr, "lr_schedule": lr_schedule, "ema_decay": ema_decay,
+            "val_every": val_every,
             "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint), "seed": seed,
             "split_seed": split_seed, "dice_weight": dice_weight, "class_weighting": class_weighting, "rare_class_prob": rare_class_prob,
             "device": device,

@@ -63,9 +63,14 @@ class TrainConfig:
     split_fractions: tuple[float, float, float] = (0.7, 0.2, 0.1)  # train/val/test, Sec. 4.3.1
     split_seed: int = 0
     seed: int = 0
+    val_every: int = 1  # epochs between validations (the last epoch is always validated)
     val_tile: int = 640  # tile side for validation inference, pixels (612x512 frames: one tile)
     val_overlap: int = 64
     device: str = "auto"  # "auto" = CUDA when present, else CPU
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.val_every < 1:
+            raise ValueError(f"TrainConfig: epochs and val_every must be >= 1, got {self.epochs} and {self.val_every}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -192,6 +197,11 @@ def train(
             bar.update(1)
             bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{best['macro_f1']:.3f}")
         scored = model if ema is None else ema
+        if (epoch + 1) % config.val_every and epoch + 1 < config.epochs:
+            history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": None, "val_f1": None})
+            _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
+            atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best})
+            continue
         val = _validate(scored, val_pairs, config)
         history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": val.macro_f1, "val_f1": val.f1})
         if val.macro_f1 > best["macro_f1"]:

@@ -62,6 +62,11 @@ class SliderRigConfig:
     mount_translation_sigma: float = 0.01  # m
     slider_rotation_sigma: float = 0.1  # deg, repeatability at each stop
     slider_translation_sigma: float = 0.003  # m
+    # The base does not stop at the same place for every vine: its path wanders towards and
+    # away from the row (so a vine looks bigger or smaller, the reason for the thesis's pole
+    # distance variable, Sec. 5.5.1) and along it. Per scan; the robot's odometry knows it.
+    standoff_sigma: float = 0.06  # m, across the row
+    along_row_sigma: float = 0.05  # m
 
     def __post_init__(self) -> None:
         if self.width < 8 or self.height < 8:
@@ -111,7 +116,9 @@ def rig_views(config: SliderRigConfig = SliderRigConfig(), *, rng: np.random.Gen
         Draws the mount calibration errors and the slider repeatability.
     """
     views = []
-    stops = np.linspace(*config.slider_range, config.positions)
+    along, standoff = rng.normal(0.0, [config.along_row_sigma, config.standoff_sigma])
+    stops = np.linspace(*config.slider_range, config.positions) + along
+    base = np.array([0.0, standoff, 0.0])
     for pair, eye, target in (
         ("side", config.side_eye, config.side_target),
         ("down", config.down_eye, config.down_target),
@@ -123,7 +130,7 @@ def rig_views(config: SliderRigConfig = SliderRigConfig(), *, rng: np.random.Gen
             rng=rng,
         )
         for k, x in enumerate(stops):
-            prior = look_at([x, *eye], [x, *target])
+            prior = look_at(np.array([x, *eye]) + base, np.array([x, *target]) + base)
             true = perturb_pose(
                 prior @ mount_error,
                 rotation_sigma=np.radians(config.slider_rotation_sigma),

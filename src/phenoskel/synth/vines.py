@@ -63,6 +63,10 @@ class VineConfig:
     # Canes (vigour drives count and length).
     spur_spacing: float = 0.15  # spurs along each cordon arm
     cane_count: tuple[int, int] = (24, 72)  # one-year canes of the scanned vine
+    # Vines of one vigour still differ: the buds left at last winter's pruning set the cane
+    # count, and crop load, age and soil the cane girth. Sigmas of per-vine log-normal factors.
+    cane_count_spread: float = 0.25
+    cane_radius_spread: float = 0.12
     cane_length: tuple[float, float] = (0.55, 1.5)  # median cane length
     cane_length_spread: float = 0.35  # sigma of the log-normal length spread
     cane_base_radius: tuple[float, float] = (0.0028, 0.0042)  # "a few mm"
@@ -84,6 +88,7 @@ class VineConfig:
     sign_probability: float = 0.3
     sign_size: tuple[float, float] = (0.3, 0.3)  # width, height
     sign_height: float = 1.2  # centre height of the sign on the post
+    sign_margin: float = 0.03  # white board around the printed checker
     # Pruning weight (Sec. 5.5): mass of this vine's one-year canes.
     wood_density: float = 900.0  # kg/m^3, fresh dormant cane wood (green, about half water)
     weight_noise_relative: float = 0.03  # pruners' bundle and scale error, relative
@@ -301,9 +306,10 @@ def _grow_vine_canes(
     for branch in cordon:
         world.add(branch.centreline, branch.radii)
     spurs = _spurs(config, rng, arms)
-    count = int(round(_lerp(config.cane_count, vigour) * (len(arms) / 2)))
+    count_factor, radius_factor = np.exp(rng.normal(0.0, [config.cane_count_spread, config.cane_radius_spread]))
+    count = int(round(_lerp(config.cane_count, vigour) * count_factor * (len(arms) / 2)))
     median_length = _lerp(config.cane_length, vigour)
-    base_radius = _lerp(config.cane_base_radius, vigour)
+    base_radius = _lerp(config.cane_base_radius, vigour) * float(radius_factor)
     lateral_p = _lerp(config.lateral_probability, vigour)
     source = cordon[0].source_vine
     for _ in range(count):
@@ -531,12 +537,19 @@ def _build_scene(
         look = Appearance(albedo=(0.40, 0.30, 0.14), texture="leaf", texture_scale=0.01, texture_strength=0.3)
         meshes.append(Mesh(v, t, LEAF, LEAF_ID0 + i, look))
     if sign is not None:
-        # A 4 x 4 black-and-white board: one checker square is 0.25 uv units.
-        look = Appearance(albedo=(0.9, 0.9, 0.9), texture="checker", texture_scale=0.25, texture_strength=1.0)
+        # A 4 x 4 checker printed on a white board with a margin. One checker square is 0.25 uv
+        # units; printed black reflects about 6 % (not 0), so under the flash the black squares
+        # stay brighter than the night behind them.
+        look = Appearance(albedo=(0.9, 0.9, 0.9), texture="checker", texture_scale=0.25, texture_strength=0.93)
+        board = Appearance(albedo=(0.85, 0.85, 0.85), texture="plain")
         centre = sign.mean(axis=0)
-        meshes.append(
-            rectangle_mesh(centre, sign[1] - sign[0], sign[3] - sign[0], class_id=SIGN, instance_id=SIGN_ID, appearance=look)
-        )
+        across, up = sign[1] - sign[0], sign[3] - sign[0]
+        behind = _unit(np.cross(across, up)) * 0.003
+        behind *= np.sign(behind[1]) if behind[1] else 1.0  # the board sits on the far side (+y)
+        margin = 1.0 + 2 * config.sign_margin / np.linalg.norm(across)
+        meshes.append(rectangle_mesh(centre, across, up, class_id=SIGN, instance_id=SIGN_ID, appearance=look))
+        meshes.append(rectangle_mesh(centre + behind, across * margin, up * margin, class_id=SIGN, instance_id=SIGN_ID,
+                                     appearance=board))
     return Scene(meshes, ground_height=0.0 if config.ground else None)
 
 
