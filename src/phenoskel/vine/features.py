@@ -32,7 +32,10 @@ CANE, CORDON = 1, 2  # class ids, Sec. 4.1
 
 THESIS_FEATURES = ("cane_voxels", "cordon_voxels", "pole_distance", "skeleton_length", "cane_pixels")
 UNHELPFUL_FEATURES = ("brightness", "skeleton_2d_pixels")  # dropped by Lasso, Sec. 5.5.1
-ALL_FEATURES = THESIS_FEATURES + UNHELPFUL_FEATURES + ("cane_area",)
+OWN_SPACE_FEATURES = ("own_cane_voxels", "own_skeleton_length")
+# phenoskel's model: the thesis's five with cane voxels and skeleton length kept to the vine's own space.
+PHENOSKEL_FEATURES = ("own_cane_voxels", "cordon_voxels", "pole_distance", "own_skeleton_length", "cane_pixels")
+ALL_FEATURES = THESIS_FEATURES + UNHELPFUL_FEATURES + ("cane_area",) + OWN_SPACE_FEATURES
 
 
 @dataclass(frozen=True)
@@ -40,10 +43,13 @@ class FeatureConfig:
     """Options of :func:`pruning_features`."""
 
     voxel_size: float = 0.02  # cane and cordon voxels at 2 cm, Sec. 5.5.1
+    own_space_half_width: float = 1.22  # metres: half the 8 ft vine spacing of Sec. 4.2
 
     def __post_init__(self) -> None:
         if not self.voxel_size > 0:
             raise ValueError(f"FeatureConfig.voxel_size must be > 0, got {self.voxel_size!r}")
+        if not self.own_space_half_width > 0:
+            raise ValueError(f"FeatureConfig.own_space_half_width must be > 0, got {self.own_space_half_width!r}")
 
 
 def filled_voxels(points: np.ndarray, *, voxel_size: float = 0.02) -> int:
@@ -73,6 +79,49 @@ def pole_distance(post_ranges: Sequence[np.ndarray]) -> float:
     """
     medians = [float(np.median(r)) for r in map(np.asarray, post_ranges) if r.size and np.isfinite(r).any()]
     return float(np.mean(medians)) if medians else float("nan")
+
+
+def row_axis(camera_centres: np.ndarray) -> np.ndarray:
+    """Unit vector along the row: the main direction of the slider's camera centres, (N, 3)
+    metres; the world x axis when they do not spread (under 1 cm) or there is one frame.
+
+    Examples
+    --------
+    >>> row_axis(np.array([[0.0, 0, 1], [0.5, 0, 1], [1.0, 0.01, 1]])).round(2).tolist()
+    [1.0, 0.01, 0.0]
+    """
+    centres = np.asarray(camera_centres, dtype=float).reshape(-1, 3)
+    if len(centres) < 2 or np.ptp(centres, axis=0).max() < 0.01:
+        return np.array([1.0, 0.0, 0.0])
+    _, _, vt = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)
+    axis = vt[0]
+    return axis if axis[np.argmax(np.abs(axis))] > 0 else -axis
+
+
+def pole_position(post_points: np.ndarray, fallback_points: np.ndarray) -> np.ndarray:
+    """Where the vine's pole stands: the median of the points labelled post, else (no post
+    seen) the median of ``fallback_points`` (the cordon, centred on the trunk of a bilateral
+    cordon); NaNs when both are empty."""
+    for points in (post_points, fallback_points):
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        if len(points):
+            return np.median(points, axis=0)
+    return np.full(3, np.nan)
+
+
+def own_space_mask(points: np.ndarray, pole: np.ndarray, axis: np.ndarray, half_width: float) -> np.ndarray:
+    """True for points within ``half_width`` metres of ``pole`` along the row ``axis``
+    (all True when the pole is unknown).
+
+    Examples
+    --------
+    >>> own_space_mask(np.array([[0.0, 0, 0], [1.0, 5, 0], [1.5, 0, 0]]), np.zeros(3), np.array([1.0, 0, 0]), 1.22).tolist()
+    [True, True, False]
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    if not np.isfinite(pole).all():
+        return np.ones(len(points), dtype=bool)
+    return np.abs((points - pole) @ axis) <= half_width
 
 
 def image_features(class_maps: Sequence[np.ndarray], images: Sequence[np.ndarray]) -> dict[str, float]:
@@ -139,6 +188,9 @@ def pruning_features(
     depths: Sequence[np.ndarray],
     fx: float,
     fy: float,
+    post_points: np.ndarray | None = None,
+    camera_centres: np.ndarray | None = None,
+    skeleton_segments: tuple[np.ndarray, np.ndarray] | None = None,
     config: FeatureConfig | None = None,
 ) -> dict[str, float]:
     """Every feature of :data:`ALL_FEATURES` for one scan.
@@ -155,6 +207,12 @@ def pruning_features(
         Class ids, left images and depth maps (metres, NaN where unknown).
     fx, fy : float
         Focal lengths of the images, pixels.
+    post_points : (K, 3) array, optional
+        Fused points labelled post, world frame; locate the pole for the own-space features.
+    camera_centres : (F, 3) array, optional
+        Registered camera centres; their spread gives the row direction.
+    skeleton_segments : (start, end) pair of (S, 3) arrays, optional
+        The skeleton's segments; a segment counts to the own space by its midpoint.
     """
     config = config or FeatureConfig()
     features = {
@@ -165,4 +223,12 @@ def pruning_features(
     }
     features.update(image_features(class_maps, images))
     features["cane_area"] = cane_area(class_maps, depths, fx, fy)
+    pole = pole_position(np.empty((0, 3)) if post_points is None else post_points, cordon_points)
+    axis = row_axis(np.empty((0, 3)) if camera_centres is None else camera_centres)
+    own = own_space_mask(cane_points, pole, axis, config.own_space_half_width)
+    features["own_cane_voxels"] = float(filled_voxels(np.asarray(cane_points).reshape(-1, 3)[own], voxel_size=config.voxel_size))
+    start, end = skeleton_segments if skeleton_segments is not None else (np.empty((0, 3)), np.empty((0, 3)))
+    start, end = np.asarray(start, float).reshape(-1, 3), np.asarray(end, float).reshape(-1, 3)
+    inside = own_space_mask((start + end) / 2, pole, axis, config.own_space_half_width)
+    features["own_skeleton_length"] = float(np.linalg.norm(end - start, axis=1)[inside].sum())
     return features

@@ -146,7 +146,8 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
     with timer("reprojection"):
         ious, models = reproject(skeleton, scan.frames, frames, registration.poses, config)
     with timer("features"):
-        features = scan_features(scan, frames, cane, cordon, skeleton, config)
+        features = scan_features(scan, frames, cane, cordon, skeleton, config,
+                                 post=fused.select(fused.attributes["class"] == POST), poses=registration.poses)
     timings = dict(timer.seconds)
     phenotypes = _phenotypes(scan, features, ious, skeleton, registration, pruning_model)
     if _has_truth(scan):
@@ -227,10 +228,16 @@ def reproject(skeleton, scan_frames, frames: list[FrameData], poses: np.ndarray,
 
 
 def scan_features(scan, frames: list[FrameData], cane: PointCloud, cordon: PointCloud, skeleton,
-                  config: VinePipelineConfig) -> dict[str, float]:
-    """Sec. 5.5.1 features of the scan (see :mod:`phenoskel.vine.features`)."""
+                  config: VinePipelineConfig, *, post: PointCloud | None = None,
+                  poses: np.ndarray | None = None) -> dict[str, float]:
+    """Sec. 5.5.1 features of the scan (see :mod:`phenoskel.vine.features`); ``post`` (fused
+    post points) and ``poses`` (registered) place the vine's own space along the row."""
     camera = scan.frames[0].rig.camera
+    start, end, _ = segments_of(skeleton)
     return pruning_features(
+        post_points=None if post is None else post.points,
+        camera_centres=None if poses is None else np.asarray(poses)[:, :3, 3],
+        skeleton_segments=(start, end),
         cane_points=cane.points,
         cordon_points=cordon.points,
         post_ranges=[fd.cloud.attributes["range"][fd.cloud.attributes["class"] == POST] for fd in frames],

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from phenoskel import atomic
-from phenoskel.vine.features import ALL_FEATURES, THESIS_FEATURES
+from phenoskel.vine.features import ALL_FEATURES, PHENOSKEL_FEATURES, THESIS_FEATURES
 
 BASELINES = {  # Table 5.1
     "Cane pixel count": ("cane_pixels",),  # Millan et al. [33]
@@ -185,15 +185,29 @@ def drop_one(table, features: Sequence[str] = THESIS_FEATURES, *, config: Prunin
     return {name: evaluate(table, [f for f in features if f != name], config=config) for name in features}
 
 
-def pruning_report(table, features: Sequence[str] = THESIS_FEATURES, *, config: PruningConfig | None = None) -> PruningReport:
+def default_features(table) -> tuple[str, ...]:
+    """phenoskel's variables (:data:`PHENOSKEL_FEATURES`) when the table has them, else the
+    thesis's five (tables written before the own-space features existed)."""
+    columns = set(_column_names(table))
+    return PHENOSKEL_FEATURES if columns.issuperset(PHENOSKEL_FEATURES) else THESIS_FEATURES
+
+
+def pruning_report(table, features: Sequence[str] | None = None, *, config: PruningConfig | None = None) -> PruningReport:
     """Fit, Lasso selection, Table 5.1 comparison and drop-one analysis on one table.
 
-    Rows missing a value any method needs are left out (and listed in ``rows_dropped``).
+    ``features`` defaults to :func:`default_features`. When they are not the thesis's five,
+    the table also gets a row for the thesis's five ("Ours, thesis variables"). Rows missing a
+    value any method needs are left out (and listed in ``rows_dropped``).
     """
     config = config or PruningConfig()
-    needed = list(dict.fromkeys([*features, *sum(BASELINES.values(), ()), *_lasso_features(table, features)]))
+    features = tuple(features) if features is not None else default_features(table)
+    thesis_row = features != THESIS_FEATURES and set(_column_names(table)).issuperset(THESIS_FEATURES)
+    needed = list(dict.fromkeys([*features, *sum(BASELINES.values(), ()), *_lasso_features(table, features),
+                                 *(THESIS_FEATURES if thesis_row else ())]))
     table, dropped = _complete_rows(table, needed + [config.target])
     methods = {"Ours": evaluate(table, features, config=config)}
+    if thesis_row:
+        methods["Ours, thesis variables"] = evaluate(table, THESIS_FEATURES, config=config)
     methods.update({name: evaluate(table, cols, config=config) for name, cols in BASELINES.items()})
     return PruningReport(
         model=fit_pruning_model(table, features, target=config.target),
@@ -207,22 +221,22 @@ def pruning_report(table, features: Sequence[str] = THESIS_FEATURES, *, config: 
 
 def format_table_5_1(methods: dict[str, FoldScores]) -> str:
     """The comparison in the layout of Table 5.1 (R^2 and RMSE in kg, mean and std over folds)."""
-    lines = [f"{'':<20}{'R^2':^17}{'RMSE (kg)':^17}",
-             f"{'Method':<20}{'Avg.':>8}{'Std.Dev.':>9}{'Avg.':>8}{'Std.Dev.':>9}"]
+    lines = [f"{'':<24}{'R^2':^17}{'RMSE (kg)':^17}",
+             f"{'Method':<24}{'Avg.':>8}{'Std.Dev.':>9}{'Avg.':>8}{'Std.Dev.':>9}"]
     for name, scores in methods.items():
         s = scores.summary
-        lines.append(f"{name:<20}{s['r2_mean']:>8.2f}{s['r2_std']:>9.2f}{s['rmse_mean']:>8.2f}{s['rmse_std']:>9.2f}")
+        lines.append(f"{name:<24}{s['r2_mean']:>8.2f}{s['r2_std']:>9.2f}{s['rmse_mean']:>8.2f}{s['rmse_std']:>9.2f}")
     return "\n".join(lines)
 
 
 def format_drop_one(full: FoldScores, dropped: dict[str, FoldScores]) -> str:
     """Fig. 5.14 as text: test R^2 and RMSE with each variable dropped."""
-    lines = [f"{'Dropped variable':<20}{'R^2':>8}{'RMSE (kg)':>11}"]
+    lines = [f"{'Dropped variable':<24}{'R^2':>8}{'RMSE (kg)':>11}"]
     s = full.summary
-    lines.append(f"{'(none)':<20}{s['r2_mean']:>8.3f}{s['rmse_mean']:>11.3f}")
+    lines.append(f"{'(none)':<24}{s['r2_mean']:>8.3f}{s['rmse_mean']:>11.3f}")
     for name, scores in dropped.items():
         d = scores.summary
-        lines.append(f"{name:<20}{d['r2_mean']:>8.3f}{d['rmse_mean']:>11.3f}")
+        lines.append(f"{name:<24}{d['r2_mean']:>8.3f}{d['rmse_mean']:>11.3f}")
     return "\n".join(lines)
 
 
