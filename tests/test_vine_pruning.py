@@ -12,8 +12,11 @@ from phenoskel.vine.features import (
     cane_area,
     filled_voxels,
     image_features,
+    own_space_mask,
     pole_distance,
+    pole_position,
     pruning_features,
+    row_axis,
 )
 from phenoskel.vine.pruning import (
     PruningConfig,
@@ -103,6 +106,34 @@ def test_pruning_features_has_every_column():
     assert out["cane_voxels"] == 1 and out["cordon_voxels"] == 0
     assert out["pole_distance"] == 1.5 and out["skeleton_length"] == 2.5 and out["cane_pixels"] == 16
     assert out["cane_area"] == pytest.approx(16 / 100)
+
+
+def test_own_space_features_leave_out_the_neighbours_side():
+    # Canes along a row that runs along world y: 1 m of own cane beside the pole at y = 2,
+    # and a neighbour's cane 1.5-2.5 m further along the row.
+    own = np.c_[np.zeros(51), 2.0 + np.linspace(-0.5, 0.5, 51), np.full(51, 1.8)]
+    neighbour = np.c_[np.zeros(51), 3.5 + np.linspace(0.0, 1.0, 51), np.full(51, 1.8)]
+    cane = np.vstack([own, neighbour])
+    centres = np.c_[np.full(7, -1.1), np.linspace(1.0, 3.0, 7), np.full(7, 1.6)]
+    post = np.c_[np.zeros(5), np.full(5, 2.0), np.linspace(0.5, 1.5, 5)]
+    labels = np.zeros((8, 8), np.uint8)
+    out = pruning_features(
+        cane_points=cane, cordon_points=np.empty((0, 3)), post_ranges=[], skeleton_length=2.0,
+        class_maps=[labels], images=[np.zeros((8, 8, 3), np.uint8)], depths=[np.ones((8, 8))], fx=10.0, fy=10.0,
+        post_points=post, camera_centres=centres, skeleton_segments=(cane[[0, 51]], cane[[50, 101]]),
+    )
+    assert out["own_cane_voxels"] == filled_voxels(own) < out["cane_voxels"]
+    assert out["own_skeleton_length"] == pytest.approx(1.0)
+    np.testing.assert_allclose(row_axis(centres), [0, 1, 0], atol=1e-9)
+
+
+def test_own_space_edge_cases():
+    assert row_axis(np.zeros((1, 3))).tolist() == [1.0, 0.0, 0.0]  # one frame: world x
+    assert pole_position(np.empty((0, 3)), np.array([[1.0, 2, 3], [3.0, 2, 3]])).tolist() == [2.0, 2.0, 3.0]
+    assert np.isnan(pole_position(np.empty((0, 3)), np.empty((0, 3)))).all()
+    # Unknown pole: every point counts as the vine's own.
+    assert own_space_mask(np.ones((3, 3)), np.full(3, np.nan), np.array([1.0, 0, 0]), 1.22).all()
+    assert own_space_mask(np.empty((0, 3)), np.zeros(3), np.array([1.0, 0, 0]), 1.22).shape == (0,)
 
 
 def test_fit_recovers_a_linear_law(table):
@@ -201,3 +232,10 @@ def test_cli_fits_saves_and_applies(table, tmp_path):
     assert list(predictions.columns) == ["scan", "predicted_pruning_weight"] and len(predictions) == len(table)
     missing = runner.invoke(app, ["vine", "pruning-weight", str(tmp_path / "none.csv")])
     assert missing.exit_code == 2 and "none.csv" in missing.output
+
+
+def test_report_uses_own_space_variables_when_the_table_has_them(table):
+    with_own = table.assign(own_cane_voxels=table["cane_voxels"] * 0.8, own_skeleton_length=table["skeleton_length"] * 0.8)
+    report = pruning_report(with_own, config=FAST)
+    assert list(report.methods) == ["Ours", "Ours, thesis variables", "Cane pixel count", "Cane surface area"]
+    assert report.model.features[0] == "own_cane_voxels" and "own_skeleton_length" in report.model.features
