@@ -397,17 +397,17 @@ def shade_frame(rays, pixel, t_hit, primitive, barycentric, scene, view, rgb, de
             irradiance = view.flash_power * max(cos_flash, _F0) / max(distance_sq, np.float32(1e-6))
             cos_sun = nx * view.sun[0] + ny * view.sun[1] + nz * view.sun[2]
             irradiance += view.sun_intensity * max(cos_sun, _F0) + view.sky_ambient
-            albedo = scene.albedo[surface]
+            # Scalar look-ups only in this loop: an array view per pixel (``albedo[surface]``)
+            # costs a reference count update that the threads contend for.
             radiance = (
-                min(max(r * albedo[0], _F0), _F1) * irradiance,
-                min(max(g * albedo[1], _F0), _F1) * irradiance,
-                min(max(b * albedo[2], _F0), _F1) * irradiance,
+                min(max(r * scene.albedo[surface, 0], _F0), _F1) * irradiance,
+                min(max(g * scene.albedo[surface, 1], _F0), _F1) * irradiance,
+                min(max(b * scene.albedo[surface, 2], _F0), _F1) * irradiance,
             )
             depth[p] = t
             class_map[p], instance_map[p] = scene.class_id[surface], scene.instance_id[surface]
-            R = view.R_world_cam
             for k in range(3):  # camera frame: R^T n
-                normals[p, k] = nx * R[0, k] + ny * R[1, k] + nz * R[2, k]
+                normals[p, k] = nx * view.R_world_cam[0, k] + ny * view.R_world_cam[1, k] + nz * view.R_world_cam[2, k]
         draws = (_F0, _F0, _F0)
         if view.noisy:
             draws = pixel_normals(view.quantiles, view.noise_key, p)
@@ -420,11 +420,11 @@ def shade_frame(rays, pixel, t_hit, primitive, barycentric, scene, view, rgb, de
 def _blend(corner_normals, tri, bu, bv):
     # Open3D's primitive_uvs (u, v) weight the triangle's 2nd and 3rd vertices.
     w = _F1 - bu - bv
-    c = corner_normals[tri]
+    c = corner_normals
     return (
-        c[0, 0] * w + c[1, 0] * bu + c[2, 0] * bv,
-        c[0, 1] * w + c[1, 1] * bu + c[2, 1] * bv,
-        c[0, 2] * w + c[1, 2] * bu + c[2, 2] * bv,
+        c[tri, 0, 0] * w + c[tri, 1, 0] * bu + c[tri, 2, 0] * bv,
+        c[tri, 0, 1] * w + c[tri, 1, 1] * bu + c[tri, 2, 1] * bv,
+        c[tri, 0, 2] * w + c[tri, 1, 2] * bu + c[tri, 2, 2] * bv,
     )
 
 
@@ -437,9 +437,9 @@ def _blend_uv(uv, triangles, tri, bu, bv):
 
 @_jit
 def _face_normal(vertices, triangles, tri):
-    a, b, c = vertices[triangles[tri, 0]], vertices[triangles[tri, 1]], vertices[triangles[tri, 2]]
-    e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    a, b, c = triangles[tri, 0], triangles[tri, 1], triangles[tri, 2]
+    e1x, e1y, e1z = vertices[b, 0] - vertices[a, 0], vertices[b, 1] - vertices[a, 1], vertices[b, 2] - vertices[a, 2]
+    e2x, e2y, e2z = vertices[c, 0] - vertices[a, 0], vertices[c, 1] - vertices[a, 1], vertices[c, 2] - vertices[a, 2]
     return e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
 
 
