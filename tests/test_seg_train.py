@@ -185,3 +185,16 @@ def test_validation_every_n_epochs_keeps_the_best_validated_one(samples, tmp_pat
     assert result.best_epoch in validated
     with pytest.raises(ValueError, match="val_every"):
         TrainConfig(val_every=0)
+
+
+def test_deeper_unet_round_trips_through_its_checkpoint(tmp_path):
+    config = TrainConfig(width=4, unet_depth=5)
+    assert config.model_kwargs() == {"width": 4, "depth": 5}
+    assert TrainConfig(width=4).model_kwargs() == {"width": 4}  # older checkpoints' kwargs unchanged
+    torch.manual_seed(0)
+    model = build_model("unet", **config.model_kwargs()).eval()
+    loaded, meta = load_checkpoint(save_checkpoint(model, tmp_path / "m.pt", config=config))
+    x = torch.randn(1, 3, 37, 70)
+    with torch.no_grad():
+        assert loaded(x).shape == (1, 6, 37, 70) and torch.equal(model(x), loaded(x))
+    assert meta["train_config"]["unet_depth"] == 5

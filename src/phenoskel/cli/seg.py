@@ -32,6 +32,7 @@ def train_command(
     config: Optional[Path] = typer.Option(None, help="JSON training config (a model.json's 'train_config' or a plain dict); replaces --preset."),
     model: Optional[str] = typer.Option(None, help="Architecture: unet, fcn, bisenet or segformer (Sec. 4.3.1)."),
     width: Optional[int] = typer.Option(None, help="Channels of the network's first level."),
+    unet_depth: Optional[int] = typer.Option(None, help="UNet down-samplings (default 4); 5 doubles the context each pixel's label sees."),
     epochs: Optional[int] = typer.Option(None, help="Training epochs."),
     crops_per_epoch: Optional[int] = typer.Option(None, help="Random training crops per epoch."),
     batch_size: Optional[int] = typer.Option(None, help="Crops per optimisation step."),
@@ -74,7 +75,7 @@ def train_command(
         else:
             raise ValueError(f"--preset must be 'cpu' or 'gpu', got {preset!r}")
         overrides = {
-            "model": model, "width": width, "epochs": epochs, "crops_per_epoch": crops_per_epoch,
+            "model": model, "width": width, "unet_depth": unet_depth, "epochs": epochs, "crops_per_epoch": crops_per_epoch,
             "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr, "lr_schedule": lr_schedule, "ema_decay": ema_decay,
             "val_every": val_every,
             "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint), "seed": seed,

@@ -46,6 +46,7 @@ class TrainConfig:
 
     model: str = "unet"  # Sec. 4.3.1: the best of the four architectures
     width: int = 8  # channels of the first level; narrow so it trains on a CPU (~2 MB)
+    unet_depth: int = 4  # UNet down-samplings; one more doubles what a pixel's label sees (ours)
     num_classes: int = len(CLASS_NAMES)  # Sec. 4.1: background, cane, cordon, post, leaf, sign
     epochs: int = 40  # thesis: 125 (Sec. 4.3.1), here fewer, shorter epochs for the CPU budget
     crops_per_epoch: int = 256
@@ -91,6 +92,8 @@ class TrainConfig:
         return cls(**data)
 
     def model_kwargs(self) -> dict:
+        if self.model.lower() == "unet" and self.unet_depth != 4:
+            return {"width": self.width, "depth": self.unet_depth}
         return {"width": self.width}
 
 
