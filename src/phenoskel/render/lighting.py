@@ -143,13 +143,15 @@ class SensorNoise:
             rng = np.random.default_rng(self.seed) if rng is None else rng
             key = int(rng.integers(0, 2**63))
         full_well = 0.0 if self.full_well is None else self.full_well
+        thresholds, start = _gamma_tables(self.gamma)
         return dict(
             noisy=not self.noiseless_sensor,
             noise_key=np.uint64(key),
             quantiles=_QUANTILES,
             read_variance=np.float32(self.read_sigma) ** 2,
             full_well=np.float32(full_well),
-            **dict(zip(("thresholds", "start"), _gamma_tables(self.gamma))),
+            thresholds=thresholds,
+            start=start,
         )
 
 

@@ -188,6 +188,7 @@ def value_noise_points(grid, points, octaves, seed, footprint):
 
 _U = np.uint64
 _BITS = _U(0x1FFFFF)  # 21 bits per draw: three draws from one 64-bit hash
+QUANTILE_COUNT = 1 << 16  # intervals of the normal quantile table
 
 
 def normal_quantiles() -> np.ndarray:
@@ -201,9 +202,6 @@ def normal_quantiles() -> np.ndarray:
     from scipy.special import ndtri
 
     return ndtri((np.arange(QUANTILE_COUNT + 1) + 0.5) / (QUANTILE_COUNT + 1)).astype(np.float32)
-
-
-QUANTILE_COUNT = 1 << 16
 
 
 @_jit

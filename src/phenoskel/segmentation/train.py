@@ -200,22 +200,20 @@ def train(
             bar.update(1)
             bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{best['macro_f1']:.3f}")
         scored = model if ema is None else ema
-        if (epoch + 1) % config.val_every and epoch + 1 < config.epochs:
-            history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": None, "val_f1": None})
-            _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
-            atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best})
-            continue
-        val = _validate(scored, val_pairs, config)
-        history.append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": val.macro_f1, "val_f1": val.f1})
-        if val.macro_f1 > best["macro_f1"]:
-            best = {"macro_f1": val.macro_f1, "epoch": epoch + 1}
-            save_checkpoint(
-                scored,
-                out_dir / "model.pt",
-                config=config,
-                metrics={"val_macro_f1": val.macro_f1, "val_f1": val.f1, "epoch": epoch + 1},
-            )
-        bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{val.macro_f1:.3f}")
+        entry = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": None, "val_f1": None}
+        if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
+            val = _validate(scored, val_pairs, config)
+            entry.update(val_macro_f1=val.macro_f1, val_f1=val.f1)
+            if val.macro_f1 > best["macro_f1"]:
+                best = {"macro_f1": val.macro_f1, "epoch": epoch + 1}
+                save_checkpoint(
+                    scored,
+                    out_dir / "model.pt",
+                    config=config,
+                    metrics={"val_macro_f1": val.macro_f1, "val_f1": val.f1, "epoch": epoch + 1},
+                )
+            bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{val.macro_f1:.3f}")
+        history.append(entry)
         _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
         atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best})
     bar.close()

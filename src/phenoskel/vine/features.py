@@ -81,7 +81,12 @@ def pole_distance(post_ranges: Sequence[np.ndarray]) -> float:
     return float(np.mean(medians)) if medians else float("nan")
 
 
-def row_axis(camera_centres: np.ndarray) -> np.ndarray:
+def _points3(points: np.ndarray | None) -> np.ndarray:
+    """(N, 3) float array; None or empty input gives (0, 3)."""
+    return np.empty((0, 3)) if points is None else np.asarray(points, dtype=float).reshape(-1, 3)
+
+
+def row_axis(camera_centres: np.ndarray | None) -> np.ndarray:
     """Unit vector along the row: the main direction of the slider's camera centres, (N, 3)
     metres; the world x axis when they do not spread (under 1 cm) or there is one frame.
 
@@ -90,7 +95,7 @@ def row_axis(camera_centres: np.ndarray) -> np.ndarray:
     >>> row_axis(np.array([[0.0, 0, 1], [0.5, 0, 1], [1.0, 0.01, 1]])).round(2).tolist()
     [1.0, 0.01, 0.0]
     """
-    centres = np.asarray(camera_centres, dtype=float).reshape(-1, 3)
+    centres = _points3(camera_centres)
     if len(centres) < 2 or np.ptp(centres, axis=0).max() < 0.01:
         return np.array([1.0, 0.0, 0.0])
     _, _, vt = np.linalg.svd(centres - centres.mean(axis=0), full_matrices=False)
@@ -98,12 +103,11 @@ def row_axis(camera_centres: np.ndarray) -> np.ndarray:
     return axis if axis[np.argmax(np.abs(axis))] > 0 else -axis
 
 
-def pole_position(post_points: np.ndarray, fallback_points: np.ndarray) -> np.ndarray:
+def pole_position(post_points: np.ndarray | None, fallback_points: np.ndarray) -> np.ndarray:
     """Where the vine's pole stands: the median of the points labelled post, else (no post
     seen) the median of ``fallback_points`` (the cordon, centred on the trunk of a bilateral
     cordon); NaNs when both are empty."""
-    for points in (post_points, fallback_points):
-        points = np.asarray(points, dtype=float).reshape(-1, 3)
+    for points in map(_points3, (post_points, fallback_points)):
         if len(points):
             return np.median(points, axis=0)
     return np.full(3, np.nan)
@@ -118,7 +122,7 @@ def own_space_mask(points: np.ndarray, pole: np.ndarray, axis: np.ndarray, half_
     >>> own_space_mask(np.array([[0.0, 0, 0], [1.0, 5, 0], [1.5, 0, 0]]), np.zeros(3), np.array([1.0, 0, 0]), 1.22).tolist()
     [True, True, False]
     """
-    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    points = _points3(points)
     if not np.isfinite(pole).all():
         return np.ones(len(points), dtype=bool)
     return np.abs((points - pole) @ axis) <= half_width
@@ -223,12 +227,12 @@ def pruning_features(
     }
     features.update(image_features(class_maps, images))
     features["cane_area"] = cane_area(class_maps, depths, fx, fy)
-    pole = pole_position(np.empty((0, 3)) if post_points is None else post_points, cordon_points)
-    axis = row_axis(np.empty((0, 3)) if camera_centres is None else camera_centres)
-    own = own_space_mask(cane_points, pole, axis, config.own_space_half_width)
-    features["own_cane_voxels"] = float(filled_voxels(np.asarray(cane_points).reshape(-1, 3)[own], voxel_size=config.voxel_size))
-    start, end = skeleton_segments if skeleton_segments is not None else (np.empty((0, 3)), np.empty((0, 3)))
-    start, end = np.asarray(start, float).reshape(-1, 3), np.asarray(end, float).reshape(-1, 3)
+    pole = pole_position(post_points, cordon_points)
+    axis = row_axis(camera_centres)
+    cane = _points3(cane_points)
+    own = own_space_mask(cane, pole, axis, config.own_space_half_width)
+    features["own_cane_voxels"] = float(filled_voxels(cane[own], voxel_size=config.voxel_size))
+    start, end = map(_points3, skeleton_segments or (None, None))
     inside = own_space_mask((start + end) / 2, pole, axis, config.own_space_half_width)
     features["own_skeleton_length"] = float(np.linalg.norm(end - start, axis=1)[inside].sum())
     return features

@@ -228,15 +228,14 @@ def reproject(skeleton, scan_frames, frames: list[FrameData], poses: np.ndarray,
 
 
 def scan_features(scan, frames: list[FrameData], cane: PointCloud, cordon: PointCloud, skeleton,
-                  config: VinePipelineConfig, *, post: PointCloud | None = None,
-                  poses: np.ndarray | None = None) -> dict[str, float]:
+                  config: VinePipelineConfig, *, post: PointCloud, poses: np.ndarray) -> dict[str, float]:
     """Sec. 5.5.1 features of the scan (see :mod:`phenoskel.vine.features`); ``post`` (fused
     post points) and ``poses`` (registered) place the vine's own space along the row."""
     camera = scan.frames[0].rig.camera
     start, end, _ = segments_of(skeleton)
     return pruning_features(
-        post_points=None if post is None else post.points,
-        camera_centres=None if poses is None else np.asarray(poses)[:, :3, 3],
+        post_points=post.points,
+        camera_centres=np.asarray(poses)[:, :3, 3],
         skeleton_segments=(start, end),
         cane_points=cane.points,
         cordon_points=cordon.points,
