@@ -84,8 +84,6 @@ def stereo_demo(out: Path) -> None:
 
 def vine_demo(out: Path, *, rig=None) -> None:
     """Generate one vine scan and run the vine pipeline on it; print where the results are."""
-    import json
-
     from phenoskel.datasets import write_scan
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
     from phenoskel.synth.vines import generate_vine
@@ -98,7 +96,7 @@ def vine_demo(out: Path, *, rig=None) -> None:
     print("running the vine pipeline (segmentation, stereo, registration, fusion, skeleton, IoU) ...", flush=True)
     result = run_scan(scan_folder, out / "result", VinePipelineConfig(labels="model"))
 
-    phenotypes = json.loads((out / "result" / "phenotypes.json").read_text())
+    phenotypes = result.phenotypes
     truth = phenotypes.get("truth", {})
     skeleton = truth.get("skeleton", {})
     print(f"skeleton: {phenotypes['skeleton']['segments']} segments in {phenotypes['clusters']} clusters, "

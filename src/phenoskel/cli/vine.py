@@ -125,8 +125,9 @@ def _apply_model(model, data, out: Path | None) -> None:
     for name, value in zip(names, predicted):
         typer.echo(f"{name}\t{value:.3f} kg")
     if out is not None:
+        from phenoskel.atomic import atomic_path
+
         out.mkdir(parents=True, exist_ok=True)
-        tmp = out / ".predictions.csv.tmp"
-        table.to_csv(tmp, index=False)
-        tmp.replace(out / "predictions.csv")
+        with atomic_path(out / "predictions.csv") as tmp:
+            table.to_csv(tmp, index=False)
         typer.echo(f"predictions: {out / 'predictions.csv'}")

@@ -46,8 +46,9 @@ def read_label(path: str | Path, *, dtype=np.uint8) -> np.ndarray:
     return image.astype(dtype)
 
 
-def write_png(path: str | Path, image: np.ndarray) -> None:
-    """Write uint8 RGB (H, W, 3) or uint8/uint16 single-channel (H, W) as PNG, atomically."""
+def write_png(path: str | Path, image: np.ndarray) -> Path:
+    """Write uint8 RGB (H, W, 3) or uint8/uint16 single-channel (H, W) as PNG, atomically;
+    returns the path."""
     import cv2
 
     image = np.asarray(image)
@@ -56,7 +57,7 @@ def write_png(path: str | Path, image: np.ndarray) -> None:
     ok, data = cv2.imencode(".png", np.ascontiguousarray(image))
     if not ok:
         raise ValueError(f"{path}: could not encode a {image.dtype} image of shape {image.shape} as PNG")
-    atomic.write_bytes(path, data.tobytes())
+    return atomic.write_bytes(path, data.tobytes())
 
 
 def write_json(path: str | Path, value) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from phenoskel import atomic
+from phenoskel.datasets.io import write_png
 from phenoskel.segmentation.data import IMAGE_SUFFIXES, LabelledImage, read_image, read_pair
 
 # Display colours of the six classes (background, cane, cordon, post, leaf, sign), RGB.
@@ -199,16 +200,10 @@ def predict_folder(
         prediction = predict_image(model, read_image(path), tile=tile, overlap=overlap)
         stem = out_dir / name
         stem.parent.mkdir(parents=True, exist_ok=True)
-        written.append(_write_png(stem.with_name(f"{stem.name}.png"), prediction.labels))
-        _write_png(stem.with_name(f"{stem.name}_color.png"), cv2.cvtColor(colorize(prediction.labels), cv2.COLOR_RGB2BGR))
+        written.append(write_png(stem.with_name(f"{stem.name}.png"), prediction.labels))
+        write_png(stem.with_name(f"{stem.name}_color.png"), colorize(prediction.labels))
         if save_probabilities:
             with atomic.atomic_path(stem.with_name(f"{stem.name}_prob.npy")) as tmp:
                 np.save(tmp, prediction.probabilities.astype(np.float16))
     return written
 
-
-def _write_png(path: Path, array: np.ndarray) -> Path:
-    ok, data = cv2.imencode(".png", array)
-    if not ok:
-        raise OSError(f"could not encode {path} as PNG")
-    return atomic.write_bytes(path, data.tobytes())
