@@ -56,15 +56,22 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     return write_bytes(path, text.encode("utf-8"))
 
 
-def write_json(path: str | os.PathLike, value, *, indent: int = 2) -> Path:
-    """Write ``value`` as JSON (NaN allowed) atomically and return the path."""
-    return write_text(path, json.dumps(value, indent=indent) + "\n")
+def write_json(path: str | os.PathLike, value, *, indent: int = 2, default=None) -> Path:
+    """Write ``value`` as JSON (NaN allowed) atomically and return the path; ``default``
+    converts what json cannot (as in ``json.dumps``)."""
+    return write_text(path, json.dumps(value, indent=indent, default=default) + "\n")
 
 
 def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
-    """``fig.savefig`` atomically (the format follows the suffix) and return the path."""
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, **savefig_kwargs)
+    """``fig.savefig`` atomically (the format follows the suffix), close the figure (also
+    when saving fails) and return the path."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, **savefig_kwargs)
+    finally:
+        plt.close(fig)
     return Path(path)
 
 

@@ -112,13 +112,8 @@ def segmentation_scores(
 
 
 def save_figure(fig, path: str | Path) -> Path:
-    """Save a matplotlib figure as PNG atomically and close it."""
-    import matplotlib.pyplot as plt
-
-    try:
-        return atomic.save_figure(fig, path, dpi=120)
-    finally:
-        plt.close(fig)
+    """Save a matplotlib figure as PNG atomically (120 dpi) and close it."""
+    return atomic.save_figure(fig, path, dpi=120)
 
 
 def write_scores(scores: SegmentationScores, out_dir: str | Path, *, stem: str = "scores") -> tuple[Path, Path]:

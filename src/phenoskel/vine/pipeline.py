@@ -19,7 +19,6 @@ atomically; :func:`run_scan` does both for a scan on disk.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import shutil
 import time
@@ -401,7 +400,7 @@ def _write_folder(result: VineResult, folder: Path) -> None:
 
 
 def _write_json(path: Path, value) -> None:
-    atomic.write_text(path, json.dumps(value, indent=2, default=_json_default))
+    atomic.write_json(path, value, default=_json_default)
 
 
 def _json_default(value):

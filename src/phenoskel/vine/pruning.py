@@ -88,7 +88,7 @@ class PruningModel:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the model as JSON, atomically."""
-        atomic.write_text(Path(path), json.dumps(self.to_dict(), indent=2))
+        atomic.write_json(Path(path), self.to_dict())
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PruningModel:
@@ -272,7 +272,6 @@ def plot_residuals(truth: np.ndarray, predicted: np.ndarray, path: str | os.Path
     ax2.set(xlabel="measured pruning weight (kg)", ylabel="residual (kg)", title="Residuals")
     fig.tight_layout()
     atomic.save_figure(fig, path, dpi=120)
-    plt.close(fig)
 
 
 def plot_drop_one(full: FoldScores, dropped: dict[str, FoldScores], path: str | os.PathLike) -> None:
@@ -292,7 +291,6 @@ def plot_drop_one(full: FoldScores, dropped: dict[str, FoldScores], path: str | 
         ax.set(ylabel=label, title=f"{label}, one variable dropped")
     fig.tight_layout()
     atomic.save_figure(fig, path, dpi=120)
-    plt.close(fig)
 
 
 def _lasso_features(table, features) -> list[str]:
@@ -383,5 +381,5 @@ def write_report(report: PruningReport, table, out: str | os.PathLike, *, config
         "lasso": report.lasso,
         "model": report.model.to_dict(),
     }
-    atomic.write_text(out / "report.json", json.dumps(summary, indent=2))
+    atomic.write_json(out / "report.json", summary)
     return summary

@@ -201,9 +201,7 @@ def save_three_views(skeleton: Skeleton, path: str | Path, *, points: np.ndarray
         ax.autoscale()
     fig.suptitle(f"{len(skeleton.edges)} segments, {skeleton.n_clusters} clusters, {skeleton.total_length:.2f} m")
     fig.tight_layout()
-    result = save_figure(fig, path, dpi=120, format="png")
-    plt.close(fig)
-    return result
+    return save_figure(fig, path, dpi=120, format="png")
 
 
 def _lowest_node_per_component(skeleton: Skeleton) -> np.ndarray:
