@@ -179,8 +179,7 @@ class _Batch:
         self.origin = points.mean(axis=0)
         self.points = (points - self.origin) * _SCALE
         self.seg_local = point_segment - batch[0]  # batches are consecutive segment runs
-        self.a = local[segments[point_segment, 0]]
-        self.b = local[segments[point_segment, 1]]
+        a, b = local[segments[point_segment, 0]], local[segments[point_segment, 1]]
         self.a_tip = is_tip[segments[point_segment, 0]]
         self.b_tip = is_tip[segments[point_segment, 1]]
         self.as_cylinder = as_cylinder[point_segment]
@@ -190,7 +189,7 @@ class _Batch:
         # sparse product; six bincounts over strided columns cost twice as much.
         n = len(points)
         self.scatter = csr_matrix(
-            (np.ones(2 * n), (np.r_[self.a, self.b], np.arange(2 * n))), shape=(self.n_local, 2 * n)
+            (np.ones(2 * n), (np.r_[a, b], np.arange(2 * n))), shape=(self.n_local, 2 * n)
         )
         self.spring_scatter = csr_matrix(
             (np.r_[-np.ones(len(batch)), np.ones(len(batch))],
@@ -232,34 +231,32 @@ class _Batch:
         from_a = self.points - start[self.seg_local]
         ab = span[self.seg_local]
         t = np.clip(np.einsum("ij,ij->i", from_a, ab) * inverse_square[self.seg_local], 0, 1)
-        return t, from_a - t[:, None] * ab
+        return t, from_a - t[:, None] * ab, span
 
     def _endpoint_gradient(self, t, weighted_offset):
         # Envelope theorem: t is optimal for each point, so d(dist^2)/da = -2(1-t)(p-q).
         terms = np.concatenate([(1 - t)[:, None] * weighted_offset, t[:, None] * weighted_offset])
         return -(self.scatter @ terms)[: len(self.free)].ravel()
 
-    def _springs(self, x, fixed):
-        positions = np.concatenate([x[: 3 * len(self.free)].reshape(-1, 3), fixed])
-        span = positions[self.seg_b] - positions[self.seg_a]
+    def _springs(self, span):
         grad = 2.0 * self.spring * (self.spring_scatter @ span)
         return self.spring * np.einsum("ij,ij->", span, span), grad[: len(self.free)].ravel()
 
     def _point_to_line(self, x, fixed):
-        t, offset = self._geometry(x, fixed)
-        spring, spring_grad = self._springs(x, fixed)
+        t, offset, span = self._geometry(x, fixed)
+        spring, spring_grad = self._springs(span)
         value = np.einsum("ij,ij->", offset, offset) + spring
         return value, self._endpoint_gradient(t, 2.0 * offset) + spring_grad
 
     def _cylinder(self, x, fixed):
-        t, offset = self._geometry(x, fixed)
+        t, offset, span = self._geometry(x, fixed)
         # Points past a cane tip are fitted like point-to-line: the cane ends at its points,
         # otherwise sliding the tip outward would cost nothing and overshoot.
         beyond_tip = ((t <= 0) & self.a_tip) | ((t >= 1) & self.b_tip) | ~self.as_cylinder
         radius = np.where(beyond_tip, 0.0, x[3 * len(self.free):][self.seg_local])
         distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         residual = distance - radius
-        spring, spring_grad = self._springs(x, fixed)
+        spring, spring_grad = self._springs(span)
         if self.robust > 0:
             # Cauchy loss c^2 log(1 + e^2 / c^2): points of a neighbouring cane stop pulling.
             c2 = self.robust**2
