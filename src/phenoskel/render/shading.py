@@ -19,6 +19,7 @@ Texture codes are the indices of ``phenoskel.render.scene.TEXTURES``.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -40,14 +41,18 @@ _jit = nb.njit(cache=True, error_model="numpy", fastmath=_FAST)
 _parallel = nb.njit(cache=True, parallel=True, error_model="numpy", fastmath=_FAST)
 
 
+@functools.lru_cache(maxsize=1)
 def lattice() -> np.ndarray:
-    """The 2D lattice of random values in [-1, 1], (256, 256) float32."""
+    """The 2D lattice of random values in [-1, 1], (256, 256) float32 (one shared array: do
+    not modify)."""
     rng = np.random.default_rng(20120)
     return rng.uniform(-1.0, 1.0, (LATTICE_SIZE, LATTICE_SIZE)).astype(np.float32)
 
 
+@functools.lru_cache(maxsize=1)
 def rotation() -> np.ndarray:
-    """A fixed rotation (3, 3) float32 that keeps the noise lattice from lining up with the scene."""
+    """A fixed rotation (3, 3) float32 that keeps the noise lattice from lining up with the
+    scene (one shared array: do not modify)."""
     q, r = np.linalg.qr(np.random.default_rng(7).normal(size=(3, 3)))
     return (q * np.sign(np.diag(r))).astype(np.float32)
 

@@ -20,7 +20,6 @@ Examples
 
 from __future__ import annotations
 
-from functools import lru_cache
 
 import numpy as np
 
@@ -85,7 +84,7 @@ def texture_pattern(
         uv = np.asarray(uv, dtype=np.float32)
         if uv.shape != (len(points), 2):
             raise ValueError(f"texture_pattern: uv must be ({len(points)}, 2), got {uv.shape}")
-    grid, rotation = _tables()
+    grid, rotation = shading.lattice(), shading.rotation()
     return shading.pattern_points(
         grid, rotation, TEXTURES.index(appearance.texture), np.float32(appearance.texture_scale),
         np.float32(appearance.texture_strength), np.ascontiguousarray(points),
@@ -111,9 +110,5 @@ def value_noise(
     fp = np.zeros(0, np.float32) if footprint is None else np.ascontiguousarray(footprint, dtype=np.float32)
     if footprint is not None and fp.shape != (len(points),):
         raise ValueError(f"value_noise: footprint must be ({len(points)},), got {fp.shape}")
-    return shading.value_noise_points(_tables()[0], points, int(octaves), int(seed), fp)
+    return shading.value_noise_points(shading.lattice(), points, int(octaves), int(seed), fp)
 
-
-@lru_cache(maxsize=1)
-def _tables() -> tuple[np.ndarray, np.ndarray]:
-    return shading.lattice(), shading.rotation()
