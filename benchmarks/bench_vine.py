@@ -211,8 +211,8 @@ def registration_section(dataset: Path, names: list[str]) -> dict:
     """Pose error (aligned, see docs) of the priors and of slider ICP, point-to-plane vs point-to-point."""
     from dataclasses import replace
 
-    from phenoskel.registration import ICPConfig, SliderRegistrationConfig, register_slider
-    from phenoskel.vine.pipeline import VinePipelineConfig, _registration_points, load_scan, slider_layout, stereo_frame
+    from phenoskel.registration import ICPConfig, SliderRegistrationConfig
+    from phenoskel.vine.pipeline import VinePipelineConfig, load_scan, register_frames, stereo_frame
     from phenoskel.vine.truth import pose_errors
 
     config = VinePipelineConfig(labels="given")
@@ -221,15 +221,11 @@ def registration_section(dataset: Path, names: list[str]) -> dict:
     for name in names:
         scan = load_scan(dataset / name)
         frames = [stereo_frame(f, f.class_map, config) for f in scan.frames]
-        clouds = [_registration_points(fd, config) for fd in frames]
-        priors = np.stack([f.T_world_left for f in scan.frames])
         truth = np.stack([f.T_world_left_true for f in scan.frames])
-        pairs, stations = slider_layout([f.name for f in scan.frames])
-        rows["prior"].append(pose_errors(priors, truth))
         for method, icp in methods.items():
-            reg = replace(SliderRegistrationConfig(), icp=icp)
-            poses = register_slider(clouds, priors, pairs=pairs, stations=stations, config=reg).poses
-            rows[method].append(pose_errors(poses, truth))
+            priors, registration = register_frames(scan, frames, replace(config, registration=SliderRegistrationConfig(icp=icp)))
+            rows[method].append(pose_errors(registration.poses, truth))
+        rows["prior"].append(pose_errors(priors, truth))
     print(f"\nRegistration (Sec. 5.3.1), pose error after aligning the whole scan, mean over {len(names)} vines")
     print(f"{'poses':<18}{'rotation (deg)':>16}{'translation (mm)':>18}")
     result = {}

@@ -202,17 +202,15 @@ def test_slider_registration_on_a_rendered_vine_scene():
     """Rendered stereo pairs of a generated vine -> SGBM clouds -> ICP undoes the mount errors."""
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
     from phenoskel.synth.vines import generate_vine
-    from phenoskel.vine.pipeline import VinePipelineConfig, _registration_points, slider_layout, stereo_frame
+    from phenoskel.vine.pipeline import VinePipelineConfig, register_frames, stereo_frame
     from phenoskel.vine.truth import pose_errors
 
     rig = SliderRigConfig(width=306, height=256, positions=3, slider_range=(-0.35, 0.35))
     scan = scan_vine(generate_vine(seed=5), rig, seed=5)
     config = VinePipelineConfig(labels="given")
     frames = [stereo_frame(f, f.class_map, config) for f in scan.frames]
-    priors = np.stack([f.T_world_left for f in scan.frames])
     truth = np.stack([f.T_world_left_true for f in scan.frames])
-    pairs, stations = slider_layout([f.name for f in scan.frames])
-    result = register_slider([_registration_points(fd, config) for fd in frames], priors, pairs=pairs, stations=stations)
+    priors, result = register_frames(scan, frames, config)
     before, after = pose_errors(priors, truth), pose_errors(result.poses, truth)
     assert before["translation_mm_aligned"] > 10
     assert after["translation_mm_aligned"] < 0.5 * before["translation_mm_aligned"]

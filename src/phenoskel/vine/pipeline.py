@@ -132,10 +132,7 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
     with timer("stereo"):
         frames = [stereo_frame(f, labels, config) for f, labels in zip(scan.frames, class_maps)]
     with timer("registration"):
-        priors = np.stack([f.T_world_left for f in scan.frames])
-        pairs, stations = slider_layout([f.name for f in scan.frames])
-        registration = register_slider([_registration_points(fd, config) for fd in frames], priors,
-                                       pairs=pairs, stations=stations, config=config.registration)
+        priors, registration = register_frames(scan, frames, config)
     with timer("fusion"):
         fused = fuse_frames(frames, registration.poses, config)
         cane = _clean_cane(fused.select(fused.attributes["class"] == CANE), config)
@@ -203,6 +200,16 @@ def slider_layout(names: list[str]) -> tuple[list[str], list[float]]:
     if all(name.isdigit() for name in names):
         return ["all"] * len(names), [float(name) for name in names]
     return ["all"] * len(names), [float(i) for i in range(len(names))]
+
+
+def register_frames(scan, frames: list[FrameData], config: VinePipelineConfig):
+    """Sec. 5.3.1: the rig's pose priors, refined by slider ICP horizontally then vertically.
+    Returns the (F, 4, 4) priors and the ``register_slider`` result."""
+    priors = np.stack([f.T_world_left for f in scan.frames])
+    pairs, stations = slider_layout([f.name for f in scan.frames])
+    registration = register_slider([_registration_points(fd, config) for fd in frames], priors,
+                                   pairs=pairs, stations=stations, config=config.registration)
+    return priors, registration
 
 
 def fuse_frames(frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig) -> PointCloud:
