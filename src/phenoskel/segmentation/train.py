@@ -233,11 +233,7 @@ def _load_initial_weights(model: torch.nn.Module, config: TrainConfig) -> None:
     path = Path(config.init_checkpoint)
     if not path.is_file():
         raise FileNotFoundError(f"init_checkpoint {path} does not exist")
-    state = torch.load(path, map_location="cpu", weights_only=True)
-    try:
-        model.load_state_dict(state)
-    except RuntimeError as exc:
-        raise ValueError(f"init_checkpoint {path} does not fit a {config.model} of width {config.width}: {exc}") from None
+    _load_weights(model, path, mismatch=f"init_checkpoint {path} does not fit a {config.model} of width {config.width}")
 
 
 def _copy_model(model: torch.nn.Module) -> torch.nn.Module:
@@ -349,12 +345,18 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torch.nn.
         if key not in meta:
             raise ValueError(f"checkpoint metadata {meta_path} lacks {key!r}")
     model = build_model(meta["model"], meta["num_classes"], **meta["model_kwargs"])
+    _load_weights(model, path, mismatch=f"weights {path} do not match the model described in {meta_path}")
+    return model.to(resolve_device(device)).eval(), meta
+
+
+def _load_weights(model: torch.nn.Module, path: Path, *, mismatch: str) -> None:
+    """Load a plain state_dict (``weights_only``: no pickled code); ``mismatch`` leads the error
+    raised when it does not fit ``model``."""
     state = torch.load(path, map_location="cpu", weights_only=True)
     try:
         model.load_state_dict(state)
     except RuntimeError as exc:
-        raise ValueError(f"weights {path} do not match the model described in {meta_path}: {exc}") from None
-    return model.to(resolve_device(device)).eval(), meta
+        raise ValueError(f"{mismatch}: {exc}") from None
 
 
 def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch: int, history: list, best: dict, ema=None) -> None:
