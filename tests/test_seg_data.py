@@ -119,6 +119,25 @@ def test_centred_crop_contains_the_centre_pixel():
         assert (crop == 5).sum() == 1
 
 
+def test_class_centring_samples_a_class_seen_in_one_image_as_often_as_a_common_one():
+    # 9 images show only cane (1); one shows a small sign (5) as well
+    images = [np.zeros((64, 64, 3), np.uint8) for _ in range(10)]
+    labels = [np.zeros((64, 64), np.uint8) for _ in range(10)]
+    for label in labels:
+        label[:, 30:32] = 1
+    labels[0][2:6, 2:6] = 5
+    counts = {}
+    for centring in ("image", "class"):
+        ds = CropDataset(images, labels, crop_size=8, length=400, augment=AugmentConfig.none(), rare_class_prob=1.0, centring=centring)
+        counts[centring] = sum(int((ds[i][1] == 5).any()) for i in range(len(ds)))
+    # "image": the sign image is drawn 1 time in 10 and its sign half of those times (~20 of 400)
+    assert counts["image"] < 40
+    # "class": sign and cane each drawn half the time (~200 of 400)
+    assert 160 < counts["class"] < 240
+    with pytest.raises(ValueError, match="centring"):
+        CropDataset(images, labels, crop_size=8, length=4, augment=AugmentConfig.none(), centring="pixel")
+
+
 def test_crop_larger_than_image_is_padded_with_ignore():
     image, label = np.full((10, 12, 3), 7, np.uint8), np.ones((10, 12), np.uint8)
     out, lab = augment_crop(image, label, crop_size=20, config=AugmentConfig.none(), rng=np.random.default_rng(0))

@@ -47,6 +47,7 @@ def train_command(
     dice_weight: Optional[float] = typer.Option(None, help="Weight of the Dice term next to weighted cross-entropy; 0 = CE only."),
     class_weighting: Optional[str] = typer.Option(None, help="Cross-entropy class weights: 'sqrt_inverse' (1/sqrt(frequency)) or 'none'."),
     rare_class_prob: Optional[float] = typer.Option(None, help="Chance that a training crop is centred on a non-background pixel (0-1)."),
+    crop_centring: Optional[str] = typer.Option(None, help="How a centred crop's class is drawn: 'image' (a class of a random image) or 'class' (a random class of the set, then an image showing it: rare classes such as the sign get centred as often as canes)."),
     rotation: Optional[bool] = typer.Option(None, "--rotation/--no-rotation", help="Random rotation augmentation (Sec. 4.3.2)."),
     resize: Optional[bool] = typer.Option(None, "--resize/--no-resize", help="Random resize augmentation, scale 0.5-2 (Sec. 4.3.2)."),
     cutout: Optional[bool] = typer.Option(None, "--cutout/--no-cutout", help="Random cutout augmentation (Sec. 4.3.2)."),
@@ -80,7 +81,7 @@ def train_command(
             "val_every": val_every,
             "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint), "seed": seed,
             "split_seed": split_seed, "dice_weight": dice_weight, "class_weighting": class_weighting, "rare_class_prob": rare_class_prob,
-            "device": device,
+            "crop_centring": crop_centring, "device": device,
         }  # fmt: skip
         augment = {"rotation": rotation, "resize": resize, "cutout": cutout, "photometric": photometric}
         cfg = dataclasses.replace(

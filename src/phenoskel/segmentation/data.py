@@ -212,8 +212,11 @@ class CropDataset:
 
     Item ``i`` of epoch ``e`` is a pure function of ``(seed, e, i)``, so training is
     reproducible and a resumed run sees the same crops as an uninterrupted one. With
-    probability ``rare_class_prob`` a crop is centred on a pixel of a random non-background
-    class present in the image, which over-samples thin and rare classes (canes, signs).
+    probability ``rare_class_prob`` a crop is centred on a pixel of a non-background class,
+    which over-samples thin and rare classes (canes, signs). ``centring`` says how that class
+    is drawn: ``"image"`` picks a random image, then one of the classes it shows;
+    ``"class"`` picks one of the classes of the whole set first, then an image showing it, so
+    a class that only a few images show (the sign) is centred as often as the cane.
 
     Parameters
     ----------
@@ -229,6 +232,8 @@ class CropDataset:
         Seed of the crop sequence.
     rare_class_prob : float
         Chance of a class-centred crop.
+    centring : {"image", "class"}
+        How the class of a class-centred crop is drawn (see above).
     """
 
     def __init__(
@@ -241,13 +246,20 @@ class CropDataset:
         augment: AugmentConfig,
         seed: int = 0,
         rare_class_prob: float = 0.5,
+        centring: str = "image",
     ):
         if not images or len(images) != len(labels):
             raise ValueError(f"need as many labels as images and at least one, got {len(images)} and {len(labels)}")
+        if centring not in ("image", "class"):
+            raise ValueError(f"centring must be 'image' or 'class', got {centring!r}")
         self.images, self.labels = images, labels
         self.crop_size, self.length, self.augment = crop_size, length, augment
-        self.seed, self.rare_class_prob, self.epoch = seed, rare_class_prob, 0
+        self.seed, self.rare_class_prob, self.centring, self.epoch = seed, rare_class_prob, centring, 0
         self._class_pixels = [_class_pixels(label, seed) for label in labels]
+        self._images_of_class: dict[int, list[int]] = {}
+        for k, pixels in enumerate(self._class_pixels):
+            for c in pixels:
+                self._images_of_class.setdefault(c, []).append(k)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -260,7 +272,13 @@ class CropDataset:
         k = int(rng.integers(len(self.images)))
         center = None
         if rng.random() < self.rare_class_prob and self._class_pixels[k]:
-            pixels = self._class_pixels[k][int(rng.integers(len(self._class_pixels[k])))]
+            if self.centring == "class":
+                c = sorted(self._images_of_class)[int(rng.integers(len(self._images_of_class)))]
+                showing = self._images_of_class[c]
+                k = showing[int(rng.integers(len(showing)))]
+            else:
+                c = list(self._class_pixels[k])[int(rng.integers(len(self._class_pixels[k])))]
+            pixels = self._class_pixels[k][c]
             center = tuple(int(v) for v in pixels[int(rng.integers(len(pixels)))])
         return augment_crop(
             self.images[k], self.labels[k], crop_size=self.crop_size, center=center, config=self.augment, rng=rng
@@ -272,13 +290,13 @@ class CropDataset:
         return np.stack([i for i, _ in items]), np.stack([l for _, l in items])
 
 
-def _class_pixels(label: np.ndarray, seed: int, per_class: int = 4096) -> list[np.ndarray]:
-    """Up to ``per_class`` (row, col) pixels of each non-background class in ``label``."""
+def _class_pixels(label: np.ndarray, seed: int, per_class: int = 4096) -> dict[int, np.ndarray]:
+    """Up to ``per_class`` (row, col) pixels of each non-background class in ``label``, by class id."""
     rng = np.random.default_rng(seed)
-    out = []
+    out = {}
     for c in range(1, len(CLASS_NAMES)):
         rows, cols = np.nonzero(label == c)
         if rows.size:
             keep = rng.choice(rows.size, size=min(per_class, rows.size), replace=False)
-            out.append(np.stack([rows[keep], cols[keep]], axis=1))
+            out[c] = np.stack([rows[keep], cols[keep]], axis=1)
     return out
