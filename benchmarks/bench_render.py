@@ -4,8 +4,10 @@ The scene is a vine-like slab of many thin drooping tubes (canes, 8 facets) plus
 surfaces (a post, a cordon, a sign, the row behind, the ground plane), seen from 1.1 m by a
 camera with the slider rig's 70 degree field of view under the night flash. For each size it
 prints the time to prepare the scene (merge + BVH), the raw Open3D ``cast_rays`` time for the
-same 1.56 M rays (the floor any renderer on it pays), the full ``Renderer.render`` time
-(rays, shading, textures, noise) and the ratio of their CPU seconds. Medians of ``--repeat``
+same 1.56 M rays (the baseline: what a renderer built on Open3D's ray caster pays before any
+shading), the renderer's own first hits by rasterisation (``raster``, what ``render`` uses for
+a camera without distortion), the full ``Renderer.render`` time (hits, shading, textures,
+noise) and the ratio of the render's CPU seconds to the cast's. Medians of ``--repeat``
 runs. The first line times the first render in the process, which loads numba's cached
 kernels (or compiles them, once per checkout).
 
@@ -81,7 +83,7 @@ def main() -> None:
     first, first_cpu = median_seconds(lambda: Renderer(cane_scene(1000)).render(small, T), 1)
     print(f"first render in this process (loads the compiled kernels; compiles them in a new checkout): "
           f"{first:.2f} ({first_cpu:.2f})")
-    print(f"{'triangles':>10} {'prepare s':>9} {'cast_rays s':>16} {'render s':>16} {'render/cast CPU':>15} {'hit %':>6}")
+    print(f"{'triangles':>10} {'prepare s':>9} {'cast_rays s':>16} {'raster s':>16} {'render s':>16} {'render/cast CPU':>15} {'hit %':>6}")
     for size in args.sizes:
         scene = cane_scene(size)
         start = time.perf_counter()
@@ -91,10 +93,13 @@ def main() -> None:
         rays_tensor = o3d.core.Tensor(renderer._rays(camera, T)[0])
         renderer._raycaster.cast_rays(rays_tensor)  # warm-up: Open3D builds the BVH lazily
         cast, cast_cpu = median_seconds(lambda: renderer._raycaster.cast_rays(rays_tensor), args.repeat)
+        renderer.first_hits(camera, T, method="raster")
+        rast, rast_cpu = median_seconds(lambda: renderer.first_hits(camera, T, method="raster"), args.repeat)
         view = renderer.render(camera, T, lighting=Lighting.night())
         render, render_cpu = median_seconds(lambda: renderer.render(camera, T, lighting=Lighting.night()), args.repeat)
         hit = 100.0 * float((view.depth > 0).mean())
-        print(f"{renderer.triangle_count:10d} {prepare:9.2f} {cast:7.3f} ({cast_cpu:6.3f}) {render:7.3f} ({render_cpu:6.3f}) "
+        print(f"{renderer.triangle_count:10d} {prepare:9.2f} {cast:7.3f} ({cast_cpu:6.3f}) {rast:7.3f} ({rast_cpu:6.3f}) "
+              f"{render:7.3f} ({render_cpu:6.3f}) "
               f"{render_cpu / cast_cpu:15.2f} {hit:6.1f}")
     print(f"load average after: {os.getloadavg()[0]:.1f}")
 

@@ -1,7 +1,9 @@
 """Ray-cast renderer of synthetic scenes seen through the flash stereo camera.
 
-One ray per pixel centre is cast with Open3D's ``RaycastingScene`` against all meshes of the
-scene merged into one triangle soup (plus an analytic ground plane). Each hit is shaded with a
+One ray per pixel centre is traced against all meshes of the scene merged into one triangle
+soup (plus an analytic ground plane): for a camera without lens distortion by rasterising the
+triangles and testing each pixel's ray exactly (:mod:`phenoskel.render.raster`, 3-4 times
+faster), otherwise with Open3D's ``RaycastingScene``; both give the same first hits. Each hit is shaded with a
 solid texture, the flash (1/d^2 fall-off, Lambertian) and optional daylight, then exposed
 through the sensor model. No shadows and no inter-reflections are modelled: with the flash
 next to the lens the visible shadows are thin, and they do not matter to stereo or labels.
@@ -30,7 +32,7 @@ import numpy as np
 import open3d as o3d
 
 from phenoskel.geometry import PinholeCamera, StereoRig, check_pose
-from phenoskel.render import shading
+from phenoskel.render import raster, shading
 from phenoskel.render.lighting import Lighting, SensorNoise
 from phenoskel.render.scene import TEXTURES, Scene
 
@@ -123,8 +125,7 @@ class Renderer:
         T = _single_pose(T_world_cam, "T_world_cam")
         T_flash = T if T_world_flash is None else _single_pose(T_world_flash, "T_world_flash")
         flash_position = T_flash[:3, :3] @ np.asarray(lighting.flash_offset, dtype=float) + T_flash[:3, 3]
-        rays, pixel = self._rays(camera, T)
-        t_hit, primitive, barycentric = self._cast(rays)
+        t_hit, primitive, barycentric, rays, pixel = self.first_hits(camera, T)
         n = len(rays)
         rgb = np.empty((n, 3), dtype=np.uint8)
         depth = np.empty(n, dtype=np.float32)
@@ -178,34 +179,53 @@ class Renderer:
         right = self.render(rig.camera, rig.right_pose(T_left), **options)
         return StereoPair(left, right)
 
-    def _camera_rays(self, camera: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+    def first_hits(
+        self, camera: PinholeCamera, T_world_cam: np.ndarray, *, method: str = "auto"
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """First hit of every pixel's ray: t (z-depth, inf for none), triangle index,
+        barycentrics (N, 2), the (N, 6) world rays and the flat pixel index of each ray.
+
+        ``method``: "raster" (pinhole cameras only), "raycast" (Open3D) or "auto" (raster
+        unless the camera has lens distortion).
+        """
+        if method not in ("auto", "raster", "raycast"):
+            raise ValueError(f"first_hits: method must be 'auto', 'raster' or 'raycast', got {method!r}")
+        if method == "raster" and camera.has_distortion:
+            raise ValueError("first_hits: rasterising needs a camera without lens distortion")
+        use_raster = method == "raster" or (method == "auto" and not camera.has_distortion)
+        rays, pixel = self._rays(camera, T_world_cam, tiled=not use_raster)
+        if not self.triangle_count:
+            return (np.full(len(rays), np.inf, np.float32), np.zeros(len(rays), np.uint32),
+                    np.zeros((len(rays), 2), np.float32), rays, pixel)
+        if use_raster:
+            hits = raster.first_hits(self._tables.vertices, self._tables.triangles, T_world_cam, fx=camera.fx,
+                                     fy=camera.fy, cx=camera.cx, cy=camera.cy, width=camera.width, height=camera.height)
+        else:
+            cast = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays))
+            hits = cast["t_hit"].numpy(), cast["primitive_ids"].numpy(), cast["primitive_uvs"].numpy()
+        return (*hits, rays, pixel)
+
+    def _camera_rays(self, camera: PinholeCamera, *, tiled: bool) -> tuple[np.ndarray, np.ndarray]:
         """Camera-frame ray directions with z = 1 (so the hit distance t is the z-depth),
         undistorted through the camera model, and the flat pixel index of each ray.
 
-        The rays go tile by tile (TILE x TILE pixels, row-major within a tile): neighbouring
-        rays then meet the same BVH nodes, which cuts Open3D's cast by about 15 %. Cached per
-        set of intrinsics.
+        ``tiled``: the rays go tile by tile (TILE x TILE pixels, row-major within a tile), so
+        neighbouring rays meet the same BVH nodes, which cuts Open3D's cast by about 15 %;
+        otherwise row-major, as the rasteriser writes them. Cached per set of intrinsics.
         """
-        key = (camera.K.tobytes(), camera.width, camera.height, camera.distortion.tobytes())
+        key = (camera.K.tobytes(), camera.width, camera.height, camera.distortion.tobytes(), tiled)
         if key not in self._rays_cache:
             v, u = np.divmod(np.arange(camera.width * camera.height), camera.width)
-            pixel = np.lexsort((u % TILE, v % TILE, u // TILE, v // TILE))
+            pixel = np.lexsort((u % TILE, v % TILE, u // TILE, v // TILE)) if tiled else np.arange(len(u))
             uv = np.stack([u[pixel], v[pixel]], axis=1).astype(float)
             rays = camera.backproject(uv, np.ones(len(uv))).astype(np.float32)
             self._rays_cache[key] = rays, pixel
         return self._rays_cache[key]
 
-    def _rays(self, camera: PinholeCamera, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _rays(self, camera: PinholeCamera, T: np.ndarray, *, tiled: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(H * W, 6) float32 rays [origin, direction] in the world frame and their pixels."""
-        rays_cam, pixel = self._camera_rays(camera)
+        rays_cam, pixel = self._camera_rays(camera, tiled=tiled)
         return shading.world_rays(rays_cam, T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)), pixel
-
-    def _cast(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Open3D's first hits: distance t (inf for none), merged triangle index, barycentrics."""
-        if not self.triangle_count:
-            return np.full(len(rays), np.inf, np.float32), np.zeros(len(rays), np.uint32), np.zeros((len(rays), 2), np.float32)
-        cast = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays))
-        return cast["t_hit"].numpy(), cast["primitive_ids"].numpy(), cast["primitive_uvs"].numpy()
 
 
 def render_view(
