@@ -80,11 +80,12 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int, scale: int = 
 
 
 def run(
-    data: Path, out: Path, *, epochs: int, crops_per_epoch: int, augment_crops_per_epoch: int, final_run: Path | None, parts: set[str]
+    data: Path, out: Path, *, epochs: int, crops_per_epoch: int, augment_crops_per_epoch: int, final_run: Path | None, parts: set[str],
+    val_every: int = 1,
 ) -> None:
     out.mkdir(parents=True, exist_ok=True)
     samples = find_labelled_images(data)
-    base = TrainConfig(epochs=epochs, crops_per_epoch=crops_per_epoch)
+    base = TrainConfig(epochs=epochs, crops_per_epoch=crops_per_epoch, val_every=val_every)
     split = split_by_vine(samples, fractions=base.split_fractions, seed=base.split_seed)
     print(f"{len(samples)} images: {len(split.train)} train / {len(split.val)} val / {len(split.test)} test")
     cache: dict[str, dict] = {}
@@ -187,6 +188,7 @@ def main() -> None:
     go.add_argument("--crops-per-epoch", type=int, default=TrainConfig.crops_per_epoch)
     go.add_argument("--augment-crops-per-epoch", type=int, default=None, help="crops per epoch of the ablation runs (default: --crops-per-epoch)")
     go.add_argument("--final-run", type=Path, default=None, help="finished default-config run folder: Table 4.1 and Fig. 4.8 use it")
+    go.add_argument("--val-every", type=int, default=1, help="validate every N epochs (and after the last); raise it for 1224x1024 images")
     go.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription on shared cores)")
     go.add_argument("--parts", default="models,augment,dilation", help="comma list of models, augment, dilation")
     args = parser.parse_args()
@@ -197,7 +199,7 @@ def main() -> None:
 
         torch.set_num_threads(args.threads)
         run(args.data, args.out, epochs=args.epochs, crops_per_epoch=args.crops_per_epoch,
-            augment_crops_per_epoch=args.augment_crops_per_epoch or args.crops_per_epoch, final_run=args.final_run, parts=set(args.parts.split(",")))
+            augment_crops_per_epoch=args.augment_crops_per_epoch or args.crops_per_epoch, final_run=args.final_run, parts=set(args.parts.split(",")), val_every=args.val_every)
 
 
 if __name__ == "__main__":

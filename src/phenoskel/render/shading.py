@@ -1,12 +1,13 @@
 """Compiled per-pixel work of the renderer: hit geometry, solid textures, lighting, sensor.
 
-After Open3D has cast the rays, :func:`shade_frame` makes one pass over the pixels, in
-parallel on all cores, and does everything else for each of them: the ground plane, the
-smooth normal, the pixel's footprint, the textured albedo, the flash and daylight, the sensor
-noise, gamma and 8-bit quantisation, and the label, depth and normal maps. Nothing is
+After the first hits (:mod:`phenoskel.render.raster`, or Open3D's ray cast),
+:func:`shade_frame` makes one pass over the pixels, in parallel on all cores, and does
+everything else for each of them: the ground plane, the smooth normal, the pixel's
+footprint, the textured albedo, the flash and daylight, the sensor noise, gamma and 8-bit
+quantisation, and the label, depth and normal maps. Nothing is
 gathered into per-hit arrays or built as whole-image temporaries.
 
-All compiled code of ``phenoskel.render`` is in this one module: numba's on-disk cache
+All compiled shading code of ``phenoskel.render`` is in this one module: numba's on-disk cache
 (``cache=True``, so the JIT cost is paid once per machine) is invalidated only when the file
 of the cached function changes, and the kernels inline each other.
 

@@ -60,7 +60,7 @@ class TrainConfig:
     dice_weight: float = 1.0  # loss = weighted CE + dice_weight * Dice; 0 disables Dice
     class_weighting: str = "sqrt_inverse"  # "sqrt_inverse" frequency or "none"
     rare_class_prob: float = 0.5  # chance a crop is centred on a non-background pixel
-    crop_centring: str = "image"  # "image": a class of a random image; "class": a random class, then an image (ours)
+    crop_centring: str = "class"  # "class": a random class, then an image showing it; "image": a class of a random image (ours)
     augment: AugmentConfig = field(default_factory=AugmentConfig)  # Sec. 4.3.2: geometric only
     split_fractions: tuple[float, float, float] = (0.7, 0.2, 0.1)  # train/val/test, Sec. 4.3.1
     split_seed: int = 0
