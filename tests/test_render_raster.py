@@ -77,3 +77,16 @@ def test_a_distorted_camera_is_ray_cast_and_refuses_the_rasteriser():
         renderer.first_hits(distorted, T, method="raster")
     with pytest.raises(ValueError, match="method"):
         renderer.first_hits(CAMERA, T, method="gpu")
+
+
+def test_a_huge_triangle_grazing_the_camera_plane_keeps_its_pixels():
+    # corners 100 km to the side just in front of the camera project ~1e10 px away (beyond int32)
+    wall = np.array([[-1e5, -1e5, 2e-4], [1e5, -1e5, 2e-4], [0.0, 1e5, 5e3]], np.float32)
+    t, tri, _ = first_hits(wall, np.array([[0, 1, 2]]), np.eye(4), fx=50.0, fy=50.0, cx=47.5, cy=35.5, width=96, height=72)
+    renderer = Renderer(Scene([Mesh(wall.astype(float), np.array([[0, 1, 2]]), class_id=0)]))
+    camera = PinholeCamera(np.array([[50.0, 0, 47.5], [0, 50.0, 35.5], [0, 0, 1]]), 96, 72)
+    t_c, _, _ = _hits_by_pixel(renderer, camera, np.eye(4), "raycast")
+    assert np.isfinite(t_c).mean() > 0.9
+    assert (np.isfinite(t) != np.isfinite(t_c)).sum() <= 2
+    both = np.isfinite(t) & np.isfinite(t_c)
+    np.testing.assert_allclose(t[both], t_c[both], rtol=1e-3)

@@ -116,10 +116,11 @@ def _pixel_boxes(cam, triangles, fx, fy, cx, cy, width, height):
         boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3] = 1, 0, 1, 0
         if umin <= umax and umax >= -1 and vmax >= -1 and umin <= width and vmin <= height:
             # one pixel of margin: the exact ray test below decides
-            boxes[j, 0] = max(0, int(np.floor(vmin)))
-            boxes[j, 1] = min(height - 1, int(np.ceil(vmax)))
-            boxes[j, 2] = max(0, int(np.floor(umin)))
-            boxes[j, 3] = min(width - 1, int(np.ceil(umax)))
+            # clipped as floats: a corner near the camera plane projects far beyond int32
+            boxes[j, 0] = int(max(0.0, np.floor(vmin)))
+            boxes[j, 1] = int(min(height - 1.0, np.ceil(vmax)))
+            boxes[j, 2] = int(max(0.0, np.floor(umin)))
+            boxes[j, 3] = int(min(width - 1.0, np.ceil(umax)))
     return boxes
 
 
