@@ -90,3 +90,28 @@ def test_a_huge_triangle_grazing_the_camera_plane_keeps_its_pixels():
     assert (np.isfinite(t) != np.isfinite(t_c)).sum() <= 2
     both = np.isfinite(t) & np.isfinite(t_c)
     np.testing.assert_allclose(t[both], t_c[both], rtol=1e-3)
+
+
+def test_an_edge_along_a_pixel_row_leaves_no_gap():
+    # two walls meeting at eye height: their shared edge projects onto the centre row (cy = 36)
+    camera = PinholeCamera.from_fov(width=97, height=73, hfov_deg=70)
+    rng = np.random.default_rng(1)
+    missed = 0
+    for _ in range(20):
+        along = np.array([3.0, rng.uniform(-1, 1), 0])
+        centre = np.array([rng.uniform(-0.3, 0.3), 2.0, 0.0])
+        walls = [rectangle_mesh(centre + [0, 0, z], along, [0, 0, 1.0], class_id=0) for z in (0.5, 1.5)]
+        renderer = Renderer(Scene(walls))
+        eye = np.array([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 1.0])
+        T = look_at(eye, eye + [rng.uniform(-0.4, 0.4), 1.0, 0.0])
+        t_r, _, _ = _hits_by_pixel(renderer, camera, T, "raster")
+        t_c, _, _ = _hits_by_pixel(renderer, camera, T, "raycast")
+        missed += int((np.isfinite(t_c) & ~np.isfinite(t_r)).sum())
+    assert missed == 0
+
+
+def test_a_wall_a_hair_in_front_of_the_lens_is_hit_as_by_a_ray_cast():
+    near = np.array([[-1.0, -1.0, 5e-5], [1.0, -1.0, 5e-5], [0.0, 1.0, 5e-5]], np.float32)
+    t, _, _ = first_hits(near, np.array([[0, 1, 2]]), np.eye(4), fx=50.0, fy=50.0, cx=47.5, cy=35.5, width=96, height=72)
+    assert np.isfinite(t).all()
+    np.testing.assert_allclose(t, 5e-5, rtol=1e-5)

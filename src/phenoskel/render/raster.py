@@ -7,13 +7,15 @@ its bounding box in the image and tests their rays exactly (Moller-Trumbore, wit
 numerators written as dot products with d, so a test costs three 2D dot products). A z-buffer
 keeps the nearest hit. The result is what ray casting returns: for each pixel the distance t
 along d (= z-depth), the triangle index and its barycentrics (u, v) weighting the 2nd and 3rd
-vertex, inf/0/0 where nothing is hit. Only where two surfaces meet within float rounding can
-the triangle picked differ from the ray caster's.
+vertex, inf/0/0 where nothing is hit. Where two surfaces meet within float rounding the
+triangle picked can differ from the ray caster's, and a pixel centre exactly on a silhouette
+edge counts as a hit.
 
 Work is split into horizontal bands of pixel rows, one band per parallel task, each band
 holding the triangles whose bounding box meets it, so threads never write the same pixel.
-Triangles reaching behind the camera are clipped against a near plane for their bounding box;
-their rays are still tested against the whole triangle.
+Triangles reaching behind the camera are clipped against a near plane (0.1 um) for their
+bounding box; their rays are still tested against the whole triangle, and any hit at t > 0
+counts, as in a ray cast.
 
 Examples
 --------
@@ -31,9 +33,12 @@ import numpy as np
 
 from phenoskel.render.shading import _jit, _parallel
 
-NEAR = 1e-4  # metres; bounding boxes of triangles crossing the camera plane are cut here
-BAND_ROWS = 8  # pixel rows per parallel task: many small tasks balance dense and empty rows
-_SLACK = 1e-4  # pixels; a pixel centre on an edge shared by two triangles is never missed by both
+NEAR = 1e-7  # metres; bounding boxes of triangles crossing the camera plane are cut here
+BAND_ROWS = 8  # pixel rows per parallel task, handed out one at a time (dense and empty rows balance)
+# Edge tolerance, in pixels of distance from the edge: a pixel centre on an edge shared by two
+# triangles is never missed by both (an edge along a pixel row included). It also counts a
+# centre exactly on a silhouette edge as a hit, where a ray caster may report a miss.
+_SLACK = 1e-4
 
 
 def first_hits(
@@ -82,7 +87,8 @@ def first_hits(
     t = np.full(n, np.inf, np.float32)
     hit = np.zeros(n, np.uint32)
     bary = np.zeros((n, 2), np.float32)
-    _rasterise(cam, tris, boxes, start, order, float(fx), float(fy), float(cx), float(cy), int(width), BAND_ROWS, t, hit, bary)
+    with nb.parallel_chunksize(1):  # numba's default gives each thread one contiguous block of bands
+        _rasterise(cam, tris, boxes, start, order, float(fx), float(fy), float(cx), float(cy), int(width), BAND_ROWS, t, hit, bary)
     return t, hit, bary
 
 
@@ -145,13 +151,13 @@ def _band_lists(boxes, height, band_rows):
 
 
 @_jit
-def _span(a, inv_a, c, left, right):
-    """[left, right] cut to where a * col + c >= 0 (a little wider, by _SLACK); inv_a = 1 / a."""
+def _span(a, inv_a, c, tolerance, left, right):
+    """[left, right] cut to where a * col + c >= -tolerance; inv_a = 1 / a (unused when a = 0)."""
     if a > 0:
-        return max(left, -c * inv_a - _SLACK), right
+        return max(left, (-c - tolerance) * inv_a), right
     if a < 0:
-        return left, min(right, -c * inv_a + _SLACK)
-    return (left, right) if c >= 0 else (left, left - 1.0)
+        return left, min(right, (-c - tolerance) * inv_a)
+    return (left, right) if c >= -tolerance else (left, left - 1.0)
 
 
 @_jit
@@ -173,7 +179,7 @@ def _rasterise(cam, triangles, boxes, start, order, fx, fy, cx, cy, width, band_
             nx, ny, nz = e2y * e1z - e2z * e1y, e2z * e1x - e2x * e1z, e2x * e1y - e2y * e1x
             ax, ay, az = e2y * sz - e2z * sy, e2z * sx - e2x * sz, e2x * sy - e2y * sx
             qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
-            t_num = e2x * qx + e2y * qy + e2z * qz
+            t_num = e2x * qx + e2y * qy + e2z * qz  # = corner0.n (the plane's offset), so t = t_num / det
             # det has the sign of corner0.n on every ray that meets the plane in front (t > 0)
             side = -(sx * nx + sy * ny + sz * nz)
             if side == 0:  # the plane passes through the camera: the triangle is seen edge-on
@@ -187,11 +193,13 @@ def _rasterise(cam, triangles, boxes, start, order, fx, fy, cx, cy, width, band_
             av, bv, cv = sign * qx / fx, sign * qy / fy, sign * (qz - qx * cx / fx - qy * cy / fy)
             aw, bw, cw = sign * wx / fx, sign * wy / fy, sign * (wz - wx * cx / fx - wy * cy / fy)
             iu, iv, iw = _inverse(au), _inverse(av), _inverse(aw)
+            # an edge function's slack is _SLACK pixels of distance whatever the edge's slope
+            su, sv, sw = _SLACK * (abs(au) + abs(bu)), _SLACK * (abs(av) + abs(bv)), _SLACK * (abs(aw) + abs(bw))
             row0, row1 = max(boxes[j, 0], b * band_rows), min(boxes[j, 1], (b + 1) * band_rows - 1)
             for row in range(row0, row1 + 1):
-                left, right = _span(au, iu, bu * row + cu, float(boxes[j, 2]), float(boxes[j, 3]))
-                left, right = _span(av, iv, bv * row + cv, left, right)
-                left, right = _span(aw, iw, bw * row + cw, left, right)
+                left, right = _span(au, iu, bu * row + cu, su, float(boxes[j, 2]), float(boxes[j, 3]))
+                left, right = _span(av, iv, bv * row + cv, sv, left, right)
+                left, right = _span(aw, iw, bw * row + cw, sw, left, right)
                 y = (row - cy) / fy
                 det_row, u_row, v_row = ny * y + nz, ay * y + az, qy * y + qz
                 for col in range(int(np.ceil(left)), int(np.floor(right)) + 1):
@@ -202,7 +210,7 @@ def _rasterise(cam, triangles, boxes, start, order, fx, fy, cx, cy, width, band_
                     inv = 1.0 / det
                     t = t_num * inv
                     p = row * width + col
-                    if t > NEAR and t < t_out[p]:
+                    if t > 0 and t < t_out[p]:
                         t_out[p] = t
                         hit_out[p] = j
                         bary_out[p, 0], bary_out[p, 1] = (ax * x + u_row) * inv, (qx * x + v_row) * inv

@@ -192,6 +192,7 @@ class Renderer:
             raise ValueError(f"first_hits: method must be 'auto', 'raster' or 'raycast', got {method!r}")
         if method == "raster" and camera.has_distortion:
             raise ValueError("first_hits: rasterising needs a camera without lens distortion")
+        T_world_cam = _single_pose(T_world_cam, "T_world_cam")
         use_raster = method == "raster" or (method == "auto" and not camera.has_distortion)
         rays, pixel = self._rays(camera, T_world_cam, tiled=not use_raster)
         if not self.triangle_count:
