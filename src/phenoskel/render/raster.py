@@ -2,10 +2,10 @@
 
 For a camera without lens distortion, the ray of pixel (u, v) has the camera-frame direction
 d = ((u - cx) / fx, (v - cy) / fy, 1), which is linear in the pixel coordinates. So instead of
-tracing every ray through a BVH (Open3D's ``cast_rays``), each triangle visits the pixels of
-its bounding box in the image and tests their rays exactly (Moller-Trumbore, with the
-numerators written as dot products with d, so a test costs three 2D dot products). A z-buffer
-keeps the nearest hit. The result is what ray casting returns: for each pixel the distance t
+tracing every ray through a BVH (Open3D's ``cast_rays``), each triangle visits, row by row, the
+span of pixels its three edge functions allow and computes their rays' hits exactly
+(Moller-Trumbore, with the numerators written as dot products with d). A z-buffer keeps the
+nearest hit. The result is what ray casting returns: for each pixel the distance t
 along d (= z-depth), the triangle index and its barycentrics (u, v) weighting the 2nd and 3rd
 vertex, inf/0/0 where nothing is hit. Where two surfaces meet within float rounding the
 triangle picked can differ from the ray caster's, and a pixel centre exactly on a silhouette
@@ -31,6 +31,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from phenoskel.geometry import invert_pose, transform_points
 from phenoskel.render.shading import _jit, _parallel
 
 NEAR = 1e-7  # metres; bounding boxes of triangles crossing the camera plane are cut here
@@ -77,9 +78,7 @@ def first_hits(
     barycentric : (H * W, 2) float32
         Weights of the triangle's 2nd and 3rd vertices at the hit.
     """
-    R = np.asarray(T_world_cam, dtype=np.float64)[:3, :3]
-    origin = np.asarray(T_world_cam, dtype=np.float64)[:3, 3]
-    cam = _to_camera(np.ascontiguousarray(vertices, dtype=np.float32), np.ascontiguousarray(R.T), origin)
+    cam = np.ascontiguousarray(transform_points(invert_pose(T_world_cam), vertices))
     tris = np.ascontiguousarray(triangles, dtype=np.int64)
     boxes = _pixel_boxes(cam, tris, float(fx), float(fy), float(cx), float(cy), int(width), int(height))
     start, order = _band_lists(boxes, int(height), BAND_ROWS)
@@ -90,16 +89,6 @@ def first_hits(
     with nb.parallel_chunksize(1):  # numba's default gives each thread one contiguous block of bands
         _rasterise(cam, tris, boxes, start, order, float(fx), float(fy), float(cx), float(cy), int(width), BAND_ROWS, t, hit, bary)
     return t, hit, bary
-
-
-@_parallel
-def _to_camera(vertices, R_cam_world, origin):
-    out = np.empty((len(vertices), 3), np.float64)
-    for i in nb.prange(len(vertices)):
-        x, y, z = vertices[i, 0] - origin[0], vertices[i, 1] - origin[1], vertices[i, 2] - origin[2]
-        for k in range(3):
-            out[i, k] = R_cam_world[k, 0] * x + R_cam_world[k, 1] * y + R_cam_world[k, 2] * z
-    return out
 
 
 @_parallel
@@ -121,8 +110,8 @@ def _pixel_boxes(cam, triangles, fx, fy, cx, cy, width, height):
                 umin, umax, vmin, vmax = min(umin, u), max(umax, u), min(vmin, v), max(vmax, v)
         boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3] = 1, 0, 1, 0
         if umin <= umax and umax >= -1 and vmax >= -1 and umin <= width and vmin <= height:
-            # one pixel of margin: the exact ray test below decides
-            # clipped as floats: a corner near the camera plane projects far beyond int32
+            # the pixel centres enclosing the projection (the per-row spans decide), clipped as
+            # floats: a corner near the camera plane projects far beyond int32
             boxes[j, 0] = int(max(0.0, np.floor(vmin)))
             boxes[j, 1] = int(min(height - 1.0, np.ceil(vmax)))
             boxes[j, 2] = int(max(0.0, np.floor(umin)))

@@ -3,8 +3,8 @@
 One ray per pixel centre is traced against all meshes of the scene merged into one triangle
 soup (plus an analytic ground plane): for a camera without lens distortion by rasterising the
 triangles and testing each pixel's ray exactly (:mod:`phenoskel.render.raster`, 3-4 times
-faster), otherwise with Open3D's ``RaycastingScene``; both give the same first hits. Each hit is shaded with a
-solid texture, the flash (1/d^2 fall-off, Lambertian) and optional daylight, then exposed
+faster), otherwise with Open3D's ``RaycastingScene``; both give the same first hits up to
+float rounding where surfaces meet. Each hit is shaded with a solid texture, the flash (1/d^2 fall-off, Lambertian) and optional daylight, then exposed
 through the sensor model. No shadows and no inter-reflections are modelled: with the flash
 next to the lens the visible shadows are thin, and they do not matter to stereo or labels.
 
@@ -195,15 +195,14 @@ class Renderer:
         T_world_cam = _single_pose(T_world_cam, "T_world_cam")
         use_raster = method == "raster" or (method == "auto" and not camera.has_distortion)
         rays, pixel = self._rays(camera, T_world_cam, tiled=not use_raster)
-        if not self.triangle_count:
-            return (np.full(len(rays), np.inf, np.float32), np.zeros(len(rays), np.uint32),
-                    np.zeros((len(rays), 2), np.float32), rays, pixel)
-        if use_raster:
+        if use_raster:  # an empty scene gives no hits here as well
             hits = raster.first_hits(self._tables.vertices, self._tables.triangles, T_world_cam, fx=camera.fx,
                                      fy=camera.fy, cx=camera.cx, cy=camera.cy, width=camera.width, height=camera.height)
-        else:
+        elif self.triangle_count:
             cast = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays))
             hits = cast["t_hit"].numpy(), cast["primitive_ids"].numpy(), cast["primitive_uvs"].numpy()
+        else:
+            hits = np.full(len(rays), np.inf, np.float32), np.zeros(len(rays), np.uint32), np.zeros((len(rays), 2), np.float32)
         return (*hits, rays, pixel)
 
     def _camera_rays(self, camera: PinholeCamera, *, tiled: bool) -> tuple[np.ndarray, np.ndarray]:

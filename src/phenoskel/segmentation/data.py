@@ -233,7 +233,8 @@ class CropDataset:
     rare_class_prob : float
         Chance of a class-centred crop.
     centring : {"image", "class"}
-        How the class of a class-centred crop is drawn (see above).
+        How the class of a class-centred crop is drawn (see above); "class" is the default of
+        ``TrainConfig.crop_centring`` too.
     """
 
     def __init__(
@@ -246,7 +247,7 @@ class CropDataset:
         augment: AugmentConfig,
         seed: int = 0,
         rare_class_prob: float = 0.5,
-        centring: str = "image",
+        centring: str = "class",
     ):
         if not images or len(images) != len(labels):
             raise ValueError(f"need as many labels as images and at least one, got {len(images)} and {len(labels)}")
@@ -260,6 +261,7 @@ class CropDataset:
         for k, pixels in enumerate(self._class_pixels):
             for c in pixels:
                 self._images_of_class.setdefault(c, []).append(k)
+        self._classes = sorted(self._images_of_class)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
@@ -273,7 +275,7 @@ class CropDataset:
         center = None
         if rng.random() < self.rare_class_prob and self._class_pixels[k]:
             if self.centring == "class":
-                c = sorted(self._images_of_class)[int(rng.integers(len(self._images_of_class)))]
+                c = self._classes[int(rng.integers(len(self._classes)))]
                 showing = self._images_of_class[c]
                 k = showing[int(rng.integers(len(showing)))]
             else:
