@@ -57,7 +57,7 @@ def main() -> None:
     summary.update({"vines": len(finished), "labels": args.labels})
     if "timing" in sections:
         summary["timing"] = timing_table([args.out / n for n in finished])
-    table = phenotype_table(args.dataset, args.out, finished)
+    table = phenotype_table(args.dataset, args.out, finished, args.labels)
     if "truth" in sections:
         summary["truth"] = truth_table(table)
     if "pruning" in sections and len(table) >= 10:
@@ -74,16 +74,19 @@ def main() -> None:
 
 def run_pipeline(dataset: Path, out: Path, *, count: int, labels: str, budget: float, follow: bool) -> tuple[list[str], float]:
     """Run the pipeline on unfinished scans until the budget is spent; return finished names."""
-    from phenoskel.batch import find_scans, is_finished
-    from phenoskel.vine.pipeline import VinePipelineConfig, run_scan
+    from phenoskel.batch import COMMAND, find_scans, is_finished
+    from phenoskel.outputs import resumable_folder
+    from phenoskel.vine.pipeline import VinePipelineConfig, pipeline_settings, run_scan, settings_hash
 
     config = VinePipelineConfig(labels=labels)
+    digest = settings_hash(pipeline_settings(config))
+    out = resumable_folder(out, command=COMMAND, inputs=[dataset])  # the batch's folder: run_batch builds the table
     start = time.perf_counter()
     attempted: set[str] = set()
     idle_since = time.perf_counter()
     while time.perf_counter() - start < budget:
         scans = [s for s in find_scans(dataset) if (s / "scan.json").is_file()][:count]
-        pending = [s for s in scans if s.name not in attempted and not is_finished(out / s.name)]
+        pending = [s for s in scans if s.name not in attempted and not is_finished(out / s.name, digest)]
         if not pending:
             if not follow or len(scans) >= count or time.perf_counter() - idle_since > 300:
                 break
@@ -99,7 +102,7 @@ def run_pipeline(dataset: Path, out: Path, *, count: int, labels: str, budget: f
         idle_since = time.perf_counter()
     else:
         print("time budget spent", flush=True)
-    names = [s.name for s in find_scans(dataset)[:count] if is_finished(out / s.name)]
+    names = [s.name for s in find_scans(dataset)[:count] if is_finished(out / s.name, digest)]
     return names, time.perf_counter() - start
 
 
@@ -117,10 +120,12 @@ def timing_table(folders: list[Path]) -> dict:
     return result
 
 
-def phenotype_table(dataset: Path, out: Path, finished: list[str]):
+def phenotype_table(dataset: Path, out: Path, finished: list[str], labels: str):
     from phenoskel.batch import run_batch
+    from phenoskel.vine.pipeline import VinePipelineConfig
 
-    result = run_batch(dataset, out, only=finished, progress=False)  # all finished: only builds the table
+    # All finished with these settings: only builds the table.
+    result = run_batch(dataset, out, config=VinePipelineConfig(labels=labels), only=finished, progress=False)
     table = result.table
     return table[(table["status"] == "ok") & table["pruning_weight"].notna()].reset_index(drop=True)
 

@@ -71,7 +71,7 @@ def test_scan_round_trip_is_exact(scan, tmp_path):
     assert np.nanmax(np.abs(a.depth - b.depth)) <= 0.0005  # millimetre PNG
     assert np.array_equal(a.disparity, b.disparity)
     assert back.frames[1].class_map is None and back.frames[1].depth is None
-    assert (folder / "contact_sheet.png").is_file() and not (tmp_path / "vine_x.partial").exists()
+    assert (folder / "contact_sheet.png").is_file() and not (tmp_path / ".vine_x.partial").exists()
     assert read_scan(folder, labels=False).frames[0].class_map is None
 
 

@@ -177,7 +177,7 @@ def test_cli_generates_resumes_and_writes_table(tmp_path):
     scan = read_scan(tmp_path / "vine_0001")
     assert len(scan.frames) == 14 and scan.frames[0].left.shape == (54, 64, 3)
     assert float(rows[1]["pruning_weight_kg"]) == pytest.approx(scan.ground_truth.pruning_weight, abs=1e-4)
-    assert not list(tmp_path.glob("*.partial"))
+    assert not list(tmp_path.glob(".*.partial"))
 
 
 def test_cli_rejects_bad_options(tmp_path):

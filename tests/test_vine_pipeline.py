@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from _vine_scan import tiny_scan_folder
+from phenoskel.outputs import write_manifest
 from phenoskel.vine import pipeline
 from phenoskel.vine.pipeline import VinePipelineConfig, load_scan, run_scan, slider_layout
 
@@ -86,6 +87,7 @@ def test_given_labels_require_class_maps(scan_folder):
 def test_failed_run_leaves_no_result(scan_folder, tmp_path, monkeypatch):
     out = tmp_path / "result"
     out.mkdir()
+    write_manifest(out, "vine run")  # an earlier result of the same command: replaceable
     (out / "old.txt").write_text("previous result")
 
     def broken(*args, **kwargs):

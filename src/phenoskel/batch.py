@@ -2,13 +2,21 @@
 
     phenoskel vine batch DATASET --out DIR [--workers N]
 
+- DIR is a resumable result folder (:func:`phenoskel.outputs.resumable_folder`): new, empty,
+  or an earlier ``vine batch`` result; never the dataset or a folder inside or around it.
 - Every scan folder under DATASET (phenoskel scan format, or a real-scan folder) gets its own
   results folder ``DIR/<scan>``, written atomically by :func:`phenoskel.vine.pipeline.run_scan`.
-- A scan whose results folder holds a ``phenotypes.json`` is finished and is not recomputed,
-  so a killed batch resumes where it stopped (a half-written ``.<scan>.partial`` is redone).
+- A scan is finished when its results folder holds a ``phenotypes.json`` and was computed
+  with the same settings (the settings hash in its manifest, see
+  :func:`phenoskel.vine.pipeline.pipeline_settings`); finished scans are not recomputed, so
+  a killed batch resumes where it stopped (a half-written ``.<scan>.partial`` is redone).
+- Results computed with other settings are refused, naming the difference, unless ``force``
+  is given: then they are recomputed. The table never mixes settings.
 - A scan that fails is reported with its reason; the others go on.
 - ``DIR/phenotypes.csv`` and ``DIR/phenotypes.parquet``: one row per scan, with the measured
-  pruning weight when the dataset knows it (``dataset.csv`` or the scan's ground truth).
+  pruning weight when the dataset knows it (``dataset.csv`` or the scan's ground truth) and
+  the settings hash; ``DIR/timings.csv``: seconds per stage of each scan (kept out of the
+  phenotype table, which is byte-identical for the same scans and settings).
 - ``workers > 1`` runs scans in local processes (``concurrent.futures``).
 """
 
@@ -22,9 +30,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from phenoskel.atomic import atomic_path
-from phenoskel.vine.pipeline import RESULT_FILE, VinePipelineConfig, run_scan
+from phenoskel.outputs import read_manifest, resumable_folder
+from phenoskel.vine.pipeline import RESULT_FILE, VinePipelineConfig, pipeline_settings, run_scan, settings_hash
 
+COMMAND = "vine batch"
 TABLE_NAME = "phenotypes"
+TIMINGS_NAME = "timings.csv"
 
 
 @dataclass
@@ -54,9 +65,27 @@ def find_scans(dataset: str | os.PathLike) -> list[Path]:
     return scans
 
 
-def is_finished(result_folder: str | os.PathLike) -> bool:
-    """True when ``result_folder`` holds a complete pipeline result."""
-    return (Path(result_folder) / RESULT_FILE).is_file()
+def is_finished(result_folder: str | os.PathLike, settings: str | None = None) -> bool:
+    """True when ``result_folder`` holds a complete pipeline result (of the settings hash
+    ``settings`` when given, see :func:`phenoskel.vine.pipeline.settings_hash`)."""
+    folder = Path(result_folder)
+    if not (folder / RESULT_FILE).is_file():
+        return False
+    return settings is None or (read_manifest(folder) or {}).get("settings_hash") == settings
+
+
+def settings_difference(old: dict, new: dict) -> list[str]:
+    """``"key: old -> new"`` for every setting (dotted keys) that differs between two
+    :func:`phenoskel.vine.pipeline.pipeline_settings`.
+
+    Examples
+    --------
+    >>> settings_difference({"labels": "given", "icp": {"scales": [4, 2]}}, {"labels": "model", "icp": {"scales": [4, 2]}})
+    ["labels: 'given' -> 'model'"]
+    """
+    old, new = _flatten(old), _flatten(new)
+    return [f"{key}: {old.get(key)!r} -> {new.get(key)!r}" for key in sorted(set(old) | set(new))
+            if old.get(key) != new.get(key)]
 
 
 def run_batch(
@@ -68,6 +97,7 @@ def run_batch(
     pruning_model=None,
     progress: bool = True,
     only: list[str] | None = None,
+    force: bool = False,
 ) -> BatchResult:
     """Run the pipeline on every unfinished scan of ``dataset`` and write the phenotype table.
 
@@ -84,6 +114,9 @@ def run_batch(
         Show a progress bar.
     only : list of str, optional
         Restrict the batch (and the table) to these scan names.
+    force : bool
+        Replace ``out`` when it is another command's result, and recompute scans finished
+        with other settings (without it, such scans stop the batch before any work).
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -94,9 +127,16 @@ def run_batch(
         if unknown:
             raise ValueError(f"{dataset}: no scan folder(s) {unknown}")
         scans = [s for s in scans if s.name in set(only)]
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    skipped = [s.name for s in scans if is_finished(out / s.name)]
+    settings = pipeline_settings(config, pruning_model)
+    digest = settings_hash(settings)
+    out = resumable_folder(out, command=COMMAND, inputs=[dataset, config.checkpoint], force=force)
+    stale = [s.name for s in scans if is_finished(out / s.name) and not is_finished(out / s.name, digest)]
+    if stale and not force:
+        old = (read_manifest(out / stale[0]) or {}).get("settings", {})
+        change = "; ".join(settings_difference(old, settings)) or "no settings recorded"
+        raise ValueError(f"{out / stale[0]} (and {len(stale) - 1} more) was computed with other settings "
+                         f"({change}); use another --out, or --force to recompute them")
+    skipped = [s.name for s in scans if is_finished(out / s.name, digest)]
     todo = [s for s in scans if s.name not in skipped]
     failed: dict[str, str] = {}
     computed: list[str] = []
@@ -107,8 +147,9 @@ def run_batch(
             else:
                 failed[name] = error
             advance(name, error)
-    table = _table(scans, out, failed, dataset)
+    table = _table(scans, out, failed, dataset, digest)
     _write_table(table, out)
+    _write_timings(scans, out, table)
     return BatchResult(table, sorted(computed), skipped, failed)
 
 
@@ -140,28 +181,39 @@ def _run_one(scan: Path, result_folder: Path, config: VinePipelineConfig, model:
         return f"{type(exc).__name__}: {exc}"
 
 
-def _table(scans: list[Path], out: Path, failed: dict[str, str], dataset):
+def _table(scans: list[Path], out: Path, failed: dict[str, str], dataset, digest: str):
     import pandas as pd
 
     measured = _measured_weights(Path(dataset))
     rows = []
     for scan in scans:
         row = {"scan": scan.name, "status": "failed" if scan.name in failed else "missing", "error": failed.get(scan.name, "")}
-        path = out / scan.name / RESULT_FILE
-        if scan.name not in failed and path.is_file():
-            phenotypes = _flatten(json.loads(path.read_text()))
+        if scan.name not in failed and is_finished(out / scan.name, digest):
+            phenotypes = _flatten(json.loads((out / scan.name / RESULT_FILE).read_text()))
             phenotypes["scan_name"] = phenotypes.pop("scan", scan.name)  # the folder name is the key
             row.update(phenotypes)
             row["status"] = "ok"
-            timings = out / scan.name / "timings.json"
-            if timings.is_file():
-                row["seconds"] = json.loads(timings.read_text()).get("total", float("nan"))
+            row["settings"] = digest
         if scan.name in measured:
             row["pruning_weight"] = measured[scan.name]
         elif "truth.pruning_weight_kg" in row:
             row["pruning_weight"] = row["truth.pruning_weight_kg"]
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _write_timings(scans: list[Path], out: Path, table) -> None:
+    """Seconds per stage of each scan in the table, beside it (timings differ run to run)."""
+    import pandas as pd
+
+    ok = set(table.loc[table["status"] == "ok", "scan"])
+    rows = []
+    for scan in scans:
+        path = out / scan.name / "timings.json"
+        if scan.name in ok and path.is_file():
+            rows.append({"scan": scan.name, **json.loads(path.read_text())})
+    with atomic_path(out / TIMINGS_NAME) as tmp:
+        pd.DataFrame(rows, columns=None if rows else ["scan"]).to_csv(tmp, index=False)
 
 
 def _flatten(phenotypes: dict) -> dict:

@@ -17,21 +17,31 @@ from pathlib import Path
 import numpy as np
 
 DEMO_SEED = 0
+COMMAND = "demo"
 
 
-def run_demo(out: Path, *, vine_rig=None) -> None:
+def run_demo(out: Path, *, vine_rig=None, force: bool = False) -> None:
     """Run both parts of the demo into ``out/stereo`` and ``out/vine`` and say where they are.
 
-    ``vine_rig`` (a ``SliderRigConfig``) overrides the slider rig, e.g. a tiny one in tests.
+    ``out`` is new, empty or an earlier demo result (replaced when the demo completes; see
+    :func:`phenoskel.outputs.result_folder`); ``force`` also replaces another command's
+    result. ``vine_rig`` (a ``SliderRigConfig``) overrides the slider rig, e.g. a tiny one in
+    tests.
     """
-    out = Path(out)
-    stereo_demo(out / "stereo")
-    vine_demo(out / "vine", rig=vine_rig)
-    print(f"demo results: {out.resolve()}")
+    from phenoskel.outputs import check_out, result_folder
+
+    final = check_out(out, command=COMMAND, force=force)
+    with result_folder(out, command=COMMAND, force=force) as folder:
+        stereo_demo(folder / "stereo", shown=final / "stereo")
+        vine_demo(folder / "vine", rig=vine_rig, shown=final / "vine")
+    print(f"demo results: {final}")
 
 
-def stereo_demo(out: Path) -> None:
-    """Render, match and lift one stereo pair; write pictures and a PLY to ``out``."""
+def stereo_demo(out: Path, *, shown: Path | None = None) -> None:
+    """Render, match and lift one stereo pair; write pictures and a PLY to ``out``.
+
+    ``shown`` is the folder named in the messages (where ``out`` ends up), ``out`` by default.
+    """
     import cv2
 
     from phenoskel.datasets.io import write_png
@@ -79,11 +89,12 @@ def stereo_demo(out: Path) -> None:
             f"({100 * r['median_rel_error']:.2f} % of depth), valid pixels {100 * r['valid_fraction']:.0f} %"
         )
     print(f"cloud: {len(cloud)} points with colour, class and instance")
-    print(f"wrote left.png right.png disparity.png labels.png cloud.ply to {out.resolve()}")
+    print(f"wrote left.png right.png disparity.png labels.png cloud.ply to {Path(shown or out).resolve()}")
 
 
-def vine_demo(out: Path, *, rig=None) -> None:
-    """Generate one vine scan and run the vine pipeline on it; print where the results are."""
+def vine_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
+    """Generate one vine scan and run the vine pipeline on it; print where the results are
+    (under ``shown``, the folder ``out`` ends up as; ``out`` by default)."""
     from phenoskel.datasets import write_scan
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
     from phenoskel.synth.vines import generate_vine
@@ -111,8 +122,9 @@ def vine_demo(out: Path, *, rig=None) -> None:
               f"cane pixels {phenotypes['cane_pixels']}")
     print(f"pipeline time {result.timings['total']:.1f} s: "
           + ", ".join(f"{k} {v:.1f}" for k, v in result.timings.items() if k != "total"))
-    result_dir = (out / "result").resolve()
-    print(f"scan (images, labels, calibration, poses, truth): {scan_folder.resolve()}")
+    shown = Path(shown or out).resolve()
+    result_dir = shown / "result"
+    print(f"scan (images, labels, calibration, poses, truth): {shown / scan_folder.name}")
     print(f"overlays (Fig. 5.9): {result_dir / 'figures'}")
     print(f"skeleton (PLY, CSV, SWC, PNG): {result_dir / 'skeleton'}")
     print(f"phenotypes: {result_dir / 'phenotypes.json'}")

@@ -22,12 +22,13 @@ _DATA_HELP = (
     "of scans written by 'phenoskel synth vines' works too."
 )
 _CHECKPOINT_HELP = "Model weights (.pt) with a .json beside it; default: the UNet shipped with phenoskel."
+_FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
 
 
 @app.command("train")
 def train_command(
     data: Path = typer.Argument(..., help=_DATA_HELP),
-    out: Path = typer.Option(Path("runs/seg"), "--out", "-o", help="Output folder: model.pt/.json (best validation macro-F1), resume.pt, history.json."),
+    out: Path = typer.Option(Path("runs/seg"), "--out", "-o", help="Output folder: model.pt/.json (best validation macro-F1), resume.pt, history.json; new, empty or an earlier 'seg train' run."),
     preset: str = typer.Option("cpu", help="Starting settings: 'cpu' (narrow UNet, < 30 min on 2 cores) or 'gpu' (wide UNet, 125 epochs, Sec. 4.3.1)."),
     config: Optional[Path] = typer.Option(None, help="JSON training config (a model.json's 'train_config' or a plain dict); replaces --preset."),
     model: Optional[str] = typer.Option(None, help="Architecture: unet, fcn, bisenet or segformer (Sec. 4.3.1)."),
@@ -55,12 +56,17 @@ def train_command(
     device: Optional[str] = typer.Option(None, help="'auto' (CUDA when present, else CPU), 'cpu' or 'cuda'."),
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue an interrupted run found in --out."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice); 1 is fastest when other jobs share the cores."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Train a segmentation network from scratch; prints the validation and test scores."""
     with user_errors():
         import dataclasses
         import json
 
+        from phenoskel.outputs import check_out, resumable_folder
+
+        inputs = [data, config, init_checkpoint]
+        check_out(out, command="seg train", inputs=inputs, force=force)
         import torch
 
         if threads is not None:
@@ -90,6 +96,7 @@ def train_command(
             augment=dataclasses.replace(base.augment, **{k: v for k, v in augment.items() if v is not None}),
         )
         samples = find_labelled_images(data)
+        out = resumable_folder(out, command="seg train", inputs=inputs, force=force)
         result = train(samples, out, config=cfg, resume=resume)
         typer.echo(f"best validation macro-F1 {result.best_val_macro_f1:.3f} at epoch {result.best_epoch} ({result.seconds / 60:.1f} min)")
         typer.echo(f"checkpoint: {result.checkpoint} (+ .json)")
@@ -102,46 +109,59 @@ def eval_command(
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
     split: str = typer.Option("test", help="Which images to score: 'test', 'val', 'train' (the 70/20/10 split by vine) or 'all'."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the split; default: the one the checkpoint was trained with."),
-    out: Path = typer.Option(Path("runs/seg_eval"), "--out", "-o", help="Folder for scores_<split>.json, the confusion-matrix PNG and the dilation sweep."),
+    out: Path = typer.Option(Path("runs/seg_eval"), "--out", "-o", help="Folder for scores_<split>.json, the confusion-matrix PNG and the dilation sweep; new, empty or an earlier 'seg eval' folder (other splits' files are kept)."),
     tile: int = typer.Option(640, help="Inference tile side, pixels."),
     overlap: int = typer.Option(64, help="Overlap of neighbouring tiles, pixels."),
     dilation: bool = typer.Option(True, "--dilation/--no-dilation", help="Also sweep dilation for precision, k = 1..6 px (Sec. 4.4, Fig. 4.8)."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Per-class precision, recall and F1, macro-F1 (Table 4.1 layout) and the confusion matrix."""
     with user_errors():
+        from phenoskel.outputs import check_out, resumable_folder
         from phenoskel.segmentation.data import find_labelled_images
 
-        _evaluate_and_report(_checkpoint(checkpoint), find_labelled_images(data), split=split, split_seed=split_seed, out=out, tile=tile, overlap=overlap, dilation=dilation)
+        inputs = [data, _checkpoint(checkpoint)]
+        check_out(out, command="seg eval", inputs=inputs, force=force)
+        samples = find_labelled_images(data)
+        out = resumable_folder(out, command="seg eval", inputs=inputs, force=force)
+        _evaluate_and_report(_checkpoint(checkpoint), samples, split=split, split_seed=split_seed, out=out, tile=tile, overlap=overlap, dilation=dilation)
 
 
 @app.command("predict")
 def predict_command(
     images: Path = typer.Argument(..., help="Folder of images to segment (or a folder with an images/ subfolder)."),
-    out: Path = typer.Option(Path("runs/seg_predict"), "--out", "-o", help="Output folder: <name>.png class ids, <name>_color.png, optional <name>_prob.npy and <name>_cane.png."),
+    out: Path = typer.Option(Path("runs/seg_predict"), "--out", "-o", help="Output folder: <name>.png class ids, <name>_color.png, optional <name>_prob.npy and <name>_cane.png; new, empty or an earlier 'seg predict' result (replaced atomically)."),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
     tile: int = typer.Option(640, help="Inference tile side, pixels; the image is covered by overlapping tiles."),
     overlap: int = typer.Option(64, help="Overlap of neighbouring tiles, pixels."),
     probabilities: bool = typer.Option(False, "--probabilities", help="Also write the class probabilities, float16 (6, H, W) .npy."),
     dilate: Optional[int] = typer.Option(None, help="Also write <name>_cane.png, the cane mask after dilation for precision by this many px (Sec. 4.4; 3 in the thesis)."),
     device: str = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Segment every image of a folder at full resolution by overlapping tiles."""
     with user_errors():
         import cv2
         import numpy as np
 
+        from phenoskel.datasets.io import write_png
+        from phenoskel.outputs import check_out, result_folder
         from phenoskel.segmentation import CANE
         from phenoskel.segmentation.dilation import dilate_for_precision
         from phenoskel.segmentation.infer import find_images, predict_folder
         from phenoskel.segmentation.train import load_checkpoint
 
+        inputs = [images, _checkpoint(checkpoint)]
+        check_out(out, command="seg predict", inputs=inputs, force=force)
+        found = find_images(images)
         model, _ = load_checkpoint(_checkpoint(checkpoint), device=device)
-        written = predict_folder(model, find_images(images), out, tile=tile, overlap=overlap, save_probabilities=probabilities)
-        if dilate is not None:
-            for path in written:
-                labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-                cane = dilate_for_precision(labels == CANE, k=dilate)
-                cv2.imwrite(str(path.with_name(f"{path.stem}_cane.png")), cane.astype(np.uint8) * 255)
+        with result_folder(out, command="seg predict", inputs=inputs, force=force) as folder:
+            written = predict_folder(model, found, folder, tile=tile, overlap=overlap, save_probabilities=probabilities)
+            if dilate is not None:
+                for path in written:
+                    labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+                    cane = dilate_for_precision(labels == CANE, k=dilate)
+                    write_png(path.with_name(f"{path.stem}_cane.png"), cane.astype(np.uint8) * 255)
         typer.echo(f"wrote {len(written)} label maps to {out}")
 
 

@@ -11,25 +11,31 @@ from phenoskel.cli._common import user_errors
 
 def skeletonize(
     cloud: Path = typer.Argument(..., help="Point cloud: PLY, PCD, XYZ, NPZ (LAS/LAZ with laspy)."),
-    out: Path = typer.Option(..., "--out", help="Output folder for skeleton.ply, segments.csv, skeleton.swc, skeleton.png."),
+    out: Path = typer.Option(..., "--out", help="Output folder for skeleton.ply, segments.csv, skeleton.swc, skeleton.png: new, empty or an earlier 'skeletonize' result (replaced atomically)."),
     config: Path = typer.Option(None, "--config", help="JSON or YAML file of SkeletonConfig fields."),
     thesis: bool = typer.Option(False, "--thesis", help="Start from SkeletonConfig.thesis() (no cylinder fit, no bridging)."),
     png: bool = typer.Option(True, "--png/--no-png", help="Write the three-view PNG."),
+    force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
     """Skeletonize a plant point cloud (thesis Sec. 5.3.2) and write the skeleton exports."""
     with user_errors():
 
         from phenoskel.atomic import write_json
+        from phenoskel.outputs import check_out, result_folder
         from phenoskel.pointcloud import read_cloud
         from phenoskel.vine.skeleton import SkeletonConfig, skeletonize as run, write_skeleton
 
+        inputs = [cloud, config]
+        check_out(out, command="skeletonize", inputs=inputs, force=force)
         values = _read_config(config) if config is not None else {}
         base = SkeletonConfig.thesis() if thesis else SkeletonConfig()
         settings = SkeletonConfig.from_dict({**base.to_dict(), **values})
         points = read_cloud(cloud).points
         skeleton = run(points, settings)
-        paths = write_skeleton(skeleton, out, png=png)
-        write_json(out / "skeleton_config.json", settings.to_dict())
+        with result_folder(out, command="skeletonize", inputs=inputs, force=force) as folder:
+            written = write_skeleton(skeleton, folder, png=png)
+            write_json(folder / "skeleton_config.json", settings.to_dict())
+        paths = {kind: out / path.name for kind, path in written.items()}
 
         summary = skeleton.summary()
         typer.echo(f"{cloud}: {len(points)} points")

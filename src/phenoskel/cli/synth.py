@@ -15,11 +15,12 @@ LIGHTING_CHOICES = ("night", "day", "mixed")
 
 @app.command("vines")
 def vines(
-    out: Path = typer.Option(..., "--out", help="Dataset folder (created; complete vines in it are skipped)."),
+    out: Path = typer.Option(..., "--out", help="Dataset folder: new, empty or an earlier 'synth vines' dataset (complete vines in it are skipped)."),
     count: int = typer.Option(144, "--count", help="Number of vines; the thesis scanned 144 (Sec. 4.2)."),
     seed: int = typer.Option(0, "--seed", help="Dataset seed; vine i gets a seed derived from (seed, i)."),
     resolution: str = typer.Option("612x512", "--resolution", help="Image size WxH, or 'full' for 2448x2048."),
     lighting: str = typer.Option("night", "--lighting", help="night, day, or mixed (each vine draws one)."),
+    force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
     """Generate COUNT dormant Concord vines, each scanned by the slider rig (14 stereo pairs).
 
@@ -27,15 +28,16 @@ def vines(
     contact_sheet.png per vine, and OUT/dataset.csv with the pruning weights.
     """
     with user_errors():
-        _generate_vines(out, count=count, seed=seed, resolution=resolution, lighting=lighting)
+        _generate_vines(out, count=count, seed=seed, resolution=resolution, lighting=lighting, force=force)
 
 
-def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighting: str) -> None:
+def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighting: str, force: bool = False) -> None:
     import numpy as np
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from phenoskel.datasets.io import read_json
     from phenoskel.datasets.synthetic import dataset_row, is_complete_scan, write_dataset_table, write_scan
+    from phenoskel.outputs import resumable_folder
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
     from phenoskel.synth.vines import generate_vine
 
@@ -46,7 +48,7 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
     if lighting not in LIGHTING_CHOICES:
         raise ValueError(f"--lighting must be one of {', '.join(LIGHTING_CHOICES)}, got {lighting!r}")
     rig_config = _rig_config(resolution, SliderRigConfig)
-    out.mkdir(parents=True, exist_ok=True)
+    shown, out = out, resumable_folder(out, command="synth vines", force=force)
     columns = (TextColumn("vines"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
     made = skipped = 0
     rows = []
@@ -75,7 +77,7 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
                 made += 1
             progress.advance(task)
     write_dataset_table(rows, out / "dataset.csv")
-    typer.echo(f"{made} vines written, {skipped} already complete; table {out / 'dataset.csv'}")
+    typer.echo(f"{made} vines written, {skipped} already complete; table {shown / 'dataset.csv'}")
 
 
 def _rig_config(resolution: str, config_type):

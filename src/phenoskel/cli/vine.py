@@ -13,23 +13,27 @@ app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=Tru
 _LABELS_HELP = "Class masks: 'model' (segmentation model) or 'given' (the scan's own labels, for ablation)."
 _CHECKPOINT_HELP = "Segmentation checkpoint (.pt with its .json); default: the shipped UNet."
 _MODEL_HELP = "A pruning-weight model saved by 'vine pruning-weight --save-model': adds a predicted weight."
+_FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
 
 
 @app.command("run")
 def run(
     scan: Path = typer.Argument(..., help="Scan folder (phenoskel scan format or a real-scan folder)."),
-    out: Path = typer.Option(..., "--out", help="Results folder (replaced atomically)."),
+    out: Path = typer.Option(..., "--out", help="Results folder: new, empty or an earlier 'vine run' result (replaced atomically)."),
     labels: str = typer.Option("model", "--labels", help=_LABELS_HELP),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
     model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
     overlays: bool = typer.Option(True, "--overlays/--no-overlays", help="Write a Fig. 5.9 overlay per image."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Run the vine pipeline of Fig. 5.2 on one scan: fused clouds, skeleton, IoU, phenotypes."""
     with user_errors():
-        from phenoskel.vine.pipeline import run_scan
+        from phenoskel.outputs import check_out
+        from phenoskel.vine.pipeline import COMMAND, run_scan
 
+        check_out(out, command=COMMAND, inputs=[scan, checkpoint, model], force=force)
         config = _config(labels, checkpoint, overlays)
-        result = run_scan(scan, out, config, pruning_model=_load_model(model))
+        result = run_scan(scan, out, config, pruning_model=_load_model(model), force=force)
         p = result.phenotypes
         typer.echo(f"{result.scan}: {p['clusters']} skeleton clusters, mean reprojection IoU {p['iou_mean']:.3f}, "
                    f"skeleton length {p['skeleton_length']:.2f} m, {result.timings['total']:.1f} s")
@@ -45,19 +49,22 @@ def run(
 @app.command("batch")
 def batch(
     dataset: Path = typer.Argument(..., help="Folder of scan folders."),
-    out: Path = typer.Option(..., "--out", help="Results folder: one subfolder per scan plus phenotypes.csv/.parquet."),
+    out: Path = typer.Option(..., "--out", help="Results folder: one subfolder per scan plus phenotypes.csv/.parquet; new, empty or an earlier 'vine batch' result (resumed)."),
     workers: int = typer.Option(1, "--workers", help="Local processes."),
     labels: str = typer.Option("model", "--labels", help=_LABELS_HELP),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
     model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
     overlays: bool = typer.Option(True, "--overlays/--no-overlays"),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP + " Also recompute scans finished with other settings."),
 ) -> None:
     """Run the pipeline on every scan of DATASET; finished scans are skipped, failures reported."""
     with user_errors():
-        from phenoskel.batch import run_batch
+        from phenoskel.batch import COMMAND, run_batch
+        from phenoskel.outputs import check_out
 
+        check_out(out, command=COMMAND, inputs=[dataset, checkpoint, model], force=force)
         result = run_batch(dataset, out, config=_config(labels, checkpoint, overlays), workers=workers,
-                           pruning_model=_load_model(model))
+                           pruning_model=_load_model(model), force=force)
         typer.echo(f"{len(result.computed)} computed, {len(result.skipped)} already finished, {len(result.failed)} failed")
         for name, reason in result.failed.items():
             typer.echo(f"failed {name}: {reason}")
@@ -85,19 +92,25 @@ def _load_model(path: Path | None):
 @app.command("pruning-weight")
 def pruning_weight(
     table: Path = typer.Argument(..., help="Phenotype table (CSV or Parquet) with a pruning_weight column (kg)."),
-    out: Path = typer.Option(None, "--out", help="Folder for the report, figures and JSON."),
+    out: Path = typer.Option(None, "--out", help="Folder for the report, figures and JSON (new, empty or an earlier 'vine pruning-weight' result; replaced atomically)."),
     save_model: Path = typer.Option(None, "--save-model", help="Write the model fitted on all rows (JSON)."),
     model: Path = typer.Option(None, "--model", help="Apply a saved model to the table instead of fitting."),
     folds: int = typer.Option(100, "--folds", help="Random 70/30 splits (Sec. 5.5.2: 100)."),
     seed: int = typer.Option(0, "--seed"),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Fit and assess the pruning-weight model of Sec. 5.5 (Table 5.1, Fig. 5.13, Fig. 5.14)."""
     with user_errors():
+        from phenoskel.outputs import check_out, check_out_file
         from phenoskel.vine import pruning
 
+        if out is not None:
+            check_out(out, command=_PRUNING_COMMAND, inputs=[table, model], force=force)
+        if save_model is not None:
+            check_out_file(save_model, inputs=[table, model], option="--save-model")
         data = pruning.read_table(table)
         if model is not None:
-            _apply_model(pruning.PruningModel.load(model), data, out)
+            _apply_model(pruning.PruningModel.load(model), data, out, inputs=[table, model], force=force)
             return
         config = pruning.PruningConfig(folds=folds, seed=seed)
         report = pruning.pruning_report(data, config=config)
@@ -111,14 +124,20 @@ def pruning_weight(
         weights = ", ".join(f"{n}: {c:.3f}" for n, c in zip(report.model.features, report.model.coef))
         typer.echo(f"\nModel weights (z-scored): {{{weights}}}")
         if out is not None:
-            pruning.write_report(report, data, out, config=config)
+            from phenoskel.outputs import result_folder
+
+            with result_folder(out, command=_PRUNING_COMMAND, inputs=[table, model], force=force) as folder:
+                pruning.write_report(report, data, folder, config=config)
             typer.echo(f"report: {out}/table_5_1.txt, residuals.png, drop_one.png, report.json")
         if save_model is not None:
             report.model.save(save_model)
             typer.echo(f"model: {save_model}")
 
 
-def _apply_model(model, data, out: Path | None) -> None:
+_PRUNING_COMMAND = "vine pruning-weight"
+
+
+def _apply_model(model, data, out: Path | None, *, inputs, force: bool) -> None:
     predicted = model.predict(data)
     names = data["scan"].astype(str) if "scan" in data.columns else data.index.astype(str)
     table = data.assign(predicted_pruning_weight=predicted)[[*([c for c in ["scan"] if c in data.columns]), "predicted_pruning_weight"]]
@@ -126,8 +145,9 @@ def _apply_model(model, data, out: Path | None) -> None:
         typer.echo(f"{name}\t{value:.3f} kg")
     if out is not None:
         from phenoskel.atomic import atomic_path
+        from phenoskel.outputs import result_folder
 
-        out.mkdir(parents=True, exist_ok=True)
-        with atomic_path(out / "predictions.csv") as tmp:
-            table.to_csv(tmp, index=False)
+        with result_folder(out, command=_PRUNING_COMMAND, inputs=inputs, force=force) as folder:
+            with atomic_path(folder / "predictions.csv") as tmp:
+                table.to_csv(tmp, index=False)
         typer.echo(f"predictions: {out / 'predictions.csv'}")

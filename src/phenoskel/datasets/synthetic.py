@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import shutil
 from pathlib import Path
 
@@ -79,10 +78,16 @@ CLASS_COLOURS = np.array(
 
 
 def write_scan(scan: Scan, folder: str | Path, *, contact_sheet: bool = True) -> Path:
-    """Write ``scan`` into ``folder`` atomically: everything goes into ``<folder>.partial``,
-    which is renamed to ``folder`` once complete. An existing ``folder`` is replaced."""
+    """Write ``scan`` into ``folder`` atomically: everything goes into ``.<folder>.partial``,
+    which replaces ``folder`` once complete. Frame names become folder names, so a name that
+    :func:`phenoskel.outputs.safe_output_name` would change (``/``, ``..``, ...) is refused."""
+    from phenoskel.outputs import safe_output_name, swap_in
+
+    unsafe = [f.name for f in scan.frames if safe_output_name(f.name) != f.name]
+    if unsafe:
+        raise ValueError(f"scan {scan.name!r}: frame names {unsafe} cannot be folder names")
     folder = Path(folder)
-    partial = folder.with_name(folder.name + ".partial")
+    partial = folder.with_name(f".{folder.name}.partial")
     if partial.exists():
         shutil.rmtree(partial)
     (partial / "frames").mkdir(parents=True)
@@ -96,9 +101,10 @@ def write_scan(scan: Scan, folder: str | Path, *, contact_sheet: bool = True) ->
         partial / "scan.json",
         {"format": FORMAT, "version": VERSION, "name": scan.name, "frames": [f.name for f in scan.frames], "metadata": scan.metadata},
     )
-    if folder.exists():
-        shutil.rmtree(folder)
-    os.replace(partial, folder)
+    try:
+        swap_in(partial, folder)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
     return folder
 
 

@@ -8,6 +8,8 @@ many equally good sliding solutions while the plane term locks the surfaces toge
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -130,10 +132,11 @@ def _run_open3d(source: np.ndarray, target: np.ndarray, init: np.ndarray, config
         tgt.estimate_normals(
             o3d.geometry.KDTreeSearchParamHybrid(radius=config.normal_radius * scale, max_nn=config.normal_max_neighbors)
         )
-        result = reg.registration_icp(
-            src, tgt, config.max_correspondence_distance * scale, transformation,
-            estimation, criteria,
-        )
+        with _open3d_threads(1):
+            result = reg.registration_icp(
+                src, tgt, config.max_correspondence_distance * scale, transformation,
+                estimation, criteria,
+            )
         transformation = result.transformation
     return ICPResult(
         transformation=np.asarray(result.transformation, dtype=float).copy(),
@@ -141,6 +144,26 @@ def _run_open3d(source: np.ndarray, target: np.ndarray, init: np.ndarray, config
         inlier_rmse=float(result.inlier_rmse),
         num_correspondences=int(len(result.correspondence_set)),
     )
+
+
+@contextlib.contextmanager
+def _open3d_threads(count: int) -> Iterator[None]:
+    """Limit Open3D's TBB threads inside the block, restoring the previous limit after.
+
+    ``registration_icp`` sums its normal equations and inlier residuals in a TBB parallel
+    reduction whose order depends on thread scheduling, so the same clouds gave poses that
+    differed by up to 0.6 mm between runs (and a few skeleton clusters more or less); with
+    one thread the sum, and hence the pose, is the same on every run. Voxel downsampling and
+    normal estimation are per point and stay parallel.
+    """
+    import open3d as o3d
+
+    previous = o3d.utility.get_max_threads()
+    o3d.utility.set_max_threads(count)
+    try:
+        yield
+    finally:
+        o3d.utility.set_max_threads(previous)
 
 
 def _to_open3d(points: np.ndarray, voxel_size: float):

@@ -190,20 +190,29 @@ def predict_folder(
 ) -> list[Path]:
     """Segment each (name, path) of :func:`find_images` and write ``<out>/<name>.png`` (class
     ids), ``<name>_color.png`` and, if asked, ``<name>_prob.npy`` (float16 (C, H, W)).
-    Returns the label-map paths."""
+    Returns the label-map paths.
+
+    Names pass through :func:`phenoskel.outputs.safe_output_name` (``/`` makes subfolders;
+    ``..``, absolute names and separators inside a part cannot leave ``out_dir``); two names
+    that give the same file are refused before anything is written.
+    """
     from tqdm import tqdm
 
+    from phenoskel.outputs import output_path, safe_output_name
+
     out_dir = Path(out_dir)
+    safe = [safe_output_name(name, subfolders=True) for name, _ in images]
+    if len(set(safe)) < len(safe):
+        twice = sorted({n for n in safe if safe.count(n) > 1})
+        raise ValueError(f"image names give the same output file twice: {twice}")
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for name, path in tqdm(images, desc="segmenting", unit="image", disable=not progress):
         prediction = predict_image(model, read_image(path), tile=tile, overlap=overlap)
-        stem = out_dir / name
-        stem.parent.mkdir(parents=True, exist_ok=True)
-        written.append(write_png(stem.with_name(f"{stem.name}.png"), prediction.labels))
-        write_png(stem.with_name(f"{stem.name}_color.png"), colorize(prediction.labels))
+        written.append(write_png(output_path(out_dir, name, suffix=".png", subfolders=True), prediction.labels))
+        write_png(output_path(out_dir, name, suffix="_color.png", subfolders=True), colorize(prediction.labels))
         if save_probabilities:
-            with atomic.atomic_path(stem.with_name(f"{stem.name}_prob.npy")) as tmp:
+            with atomic.atomic_path(output_path(out_dir, name, suffix="_prob.npy", subfolders=True)) as tmp:
                 np.save(tmp, prediction.probabilities.astype(np.float16))
     return written
 

@@ -19,8 +19,9 @@ atomically; :func:`run_scan` does both for a scan on disk.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import os
-import shutil
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -34,7 +35,7 @@ from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, w
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
 from phenoskel.stereo import SGBMConfig, compute_disparity, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
-from phenoskel import atomic
+from phenoskel import atomic, outputs
 from phenoskel.datasets.io import write_png
 from phenoskel.vine.reprojection import ReprojectionConfig, overlay_image, reprojection_iou, segments_of
 from phenoskel.vine.skeleton import SkeletonConfig, skeletonize, write_skeleton
@@ -42,6 +43,7 @@ from phenoskel.vine.skeleton import SkeletonConfig, skeletonize, write_skeleton
 BACKGROUND, CANE, CORDON, POST = 0, 1, 2, 3  # class ids, Sec. 4.1
 CANE_EDGE = 255  # cane pixels removed by dilation for precision: not cane points, not other classes
 RESULT_FILE = "phenotypes.json"  # written last: its presence marks a finished scan
+COMMAND = "vine run"  # the command recorded in a result folder's manifest
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,7 @@ class VineResult:
     features: dict[str, float]
     phenotypes: dict
     timings: dict[str, float]
+    settings: dict = field(default_factory=dict)  # see pipeline_settings
 
 
 def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=None) -> VineResult:
@@ -152,7 +155,47 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         timings["truth_checks"] = timer.seconds["truth_checks"]
     timings["total"] = float(sum(v for k, v in timings.items() if k != "truth_checks"))
     return VineResult(scan.name, config, frames, priors, registration.poses, registration.steps, cane, cordon,
-                      skeleton, ious, models, features, phenotypes, timings)
+                      skeleton, ious, models, features, phenotypes, timings, pipeline_settings(config, pruning_model))
+
+
+def pipeline_settings(config: VinePipelineConfig, pruning_model=None) -> dict:
+    """Everything that shapes a vine result, as plain JSON values.
+
+    Every option of ``config``; the segmentation checkpoint by the SHA-256 of its content
+    (``.pt`` and the ``.json`` beside it) when the labels come from the model, so a moved
+    checkpoint is the same setting and a retrained one at the same path is not; and the
+    pruning model's coefficients. :func:`settings_hash` of this is stored with each result.
+
+    Examples
+    --------
+    >>> settings = pipeline_settings(VinePipelineConfig(labels="given"))
+    >>> settings["labels"], settings["pruning_model"], "checkpoint" in settings
+    ('given', None, False)
+    """
+    values = config.to_dict()
+    values.pop("checkpoint")
+    if config.labels == "model":
+        from phenoskel.segmentation import DEFAULT_CHECKPOINT
+
+        values["checkpoint_sha256"] = _checkpoint_digest(Path(config.checkpoint or DEFAULT_CHECKPOINT))
+    values["pruning_model"] = None if pruning_model is None else pruning_model.to_dict()
+    return json.loads(json.dumps(values, default=_json_default))  # tuples -> lists, as read back
+
+
+def settings_hash(settings: dict) -> str:
+    """Short SHA-256 of :func:`pipeline_settings` (key order does not matter)."""
+    text = json.dumps(settings, sort_keys=True, default=_json_default)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def _checkpoint_digest(path: Path) -> str:
+    if not path.is_file():
+        raise FileNotFoundError(f"segmentation checkpoint {path} does not exist")
+    digest = hashlib.sha256(path.read_bytes())
+    meta = path.with_suffix(".json")
+    if meta.is_file():
+        digest.update(meta.read_bytes())
+    return digest.hexdigest()
 
 
 def segment_frames(scan, config: VinePipelineConfig) -> list[np.ndarray]:
@@ -284,38 +327,47 @@ def truth_checks(scan, priors: np.ndarray, poses: np.ndarray, cane: PointCloud, 
     return checks
 
 
-def write_results(result: VineResult, out: str | os.PathLike) -> Path:
-    """Write the results folder atomically: built as ``.<name>.partial``, renamed at the end.
+def write_results(result: VineResult, out: str | os.PathLike, *, inputs=(), force: bool = False) -> Path:
+    """Write the results folder atomically: built as ``.<name>.partial``, swapped in at the end.
+
+    ``out`` follows :func:`phenoskel.outputs.result_folder`: it may be new, empty or an
+    earlier ``vine run`` result, and must not be or hold one of ``inputs`` (files the run
+    read); ``force`` also replaces another command's result. The manifest records the
+    settings and their hash (:func:`pipeline_settings`).
 
     Layout: config.json, phenotypes.json (written last), timings.json, registration.json,
     clouds/cane.ply, clouds/cordon.ply, skeleton/ (PLY, segments CSV, SWC, PNG),
-    figures/overlay_<frame>.png, masks/<frame>.png (the class maps used, uint8 ids).
+    figures/overlay_<frame>.png, masks/<frame>.png (the class maps used, uint8 ids), with
+    frame names made safe by :func:`phenoskel.outputs.safe_output_name`.
     """
-    out = Path(out)
-    partial = out.with_name(f".{out.name}.partial")
-    if partial.exists():
-        shutil.rmtree(partial)
-    try:
-        _write_folder(result, partial)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(partial, out)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
-    return out
+    names = [outputs.safe_output_name(fd.name) for fd in result.frames]
+    if len(set(names)) < len(names):
+        raise ValueError(f"scan {result.scan!r}: frame names {[fd.name for fd in result.frames]} "
+                         "give the same output file name twice")
+    settings = result.settings or pipeline_settings(result.config)
+    manifest = {"settings_hash": settings_hash(settings), "settings": settings}
+    with outputs.result_folder(out, command=COMMAND, inputs=inputs, force=force, manifest=manifest) as folder:
+        _write_folder(result, folder)
+    return Path(out)
 
 
 def run_scan(scan_path: str | os.PathLike, out: str | os.PathLike, config: VinePipelineConfig | None = None,
-             *, pruning_model=None) -> VineResult:
-    """Load the scan at ``scan_path``, run :func:`run_vine` and write the results to ``out``."""
+             *, pruning_model=None, force: bool = False) -> VineResult:
+    """Load the scan at ``scan_path``, run :func:`run_vine` and write the results to ``out``.
+
+    ``out`` is checked before any work (:func:`phenoskel.outputs.check_out`; the scan and
+    the checkpoint are inputs) and replaced only when the run succeeds.
+    """
+    config = config or VinePipelineConfig()
+    inputs = (scan_path, config.checkpoint)
+    outputs.check_out(out, command=COMMAND, inputs=inputs, force=force)
     t0 = time.perf_counter()
     scan = load_scan(scan_path)
     load_seconds = time.perf_counter() - t0
     result = run_vine(scan, config, pruning_model=pruning_model)
     result.timings = {"load": load_seconds, **result.timings}
     result.timings["total"] += load_seconds
-    write_results(result, out)
+    write_results(result, out, inputs=inputs, force=force)
     return result
 
 
@@ -386,7 +438,7 @@ def _write_folder(result: VineResult, folder: Path) -> None:
     for sub in ("clouds", "skeleton", "figures", "masks"):
         (folder / sub).mkdir(parents=True, exist_ok=True)
     for fd in result.frames:  # the class maps the IoU was measured against (model or given)
-        write_png(folder / "masks" / f"{fd.name}.png", np.asarray(fd.class_map, dtype=np.uint8))
+        write_png(outputs.output_path(folder / "masks", fd.name, suffix=".png"), np.asarray(fd.class_map, dtype=np.uint8))
     _write_json(folder / "config.json", result.config.to_dict())
     write_cloud(folder / "clouds" / "cane.ply", result.cane)
     write_cloud(folder / "clouds" / "cordon.ply", result.cordon)
@@ -394,7 +446,7 @@ def _write_folder(result: VineResult, folder: Path) -> None:
         write_skeleton(result.skeleton, folder / "skeleton")
     if result.config.overlays:
         for fd in result.frames:
-            write_png(folder / "figures" / f"overlay_{fd.name}.png",
+            write_png(outputs.output_path(folder / "figures", fd.name, prefix="overlay_", suffix=".png"),
                       overlay_image(result.iou_models[fd.name], fd.class_map, fd.image))
     _write_json(folder / "registration.json", {
         "poses_prior": result.poses_prior.tolist(),
