@@ -116,16 +116,16 @@ def score_skeleton(
 
 def true_junctions(centrelines: list[np.ndarray], *, attach_tolerance: float = 0.03, spacing: float = 0.002) -> np.ndarray:
     """Polyline ends that lie within ``attach_tolerance`` of another polyline, (J, 3)."""
-    found = []
+    if len(centrelines) < 2:
+        return np.empty((0, 3))
     samples = [_sample_polylines([c], [np.zeros(len(c))], spacing)[0] for c in centrelines]
+    owner = np.repeat(np.arange(len(samples)), [len(s) for s in samples])
+    tree = cKDTree(np.concatenate(samples))  # one tree; a sample's owner tells the polylines apart
+    found = []
     for i, line in enumerate(centrelines):
-        others = [s for j, s in enumerate(samples) if j != i]
-        if not others:
-            continue
-        tree = cKDTree(np.concatenate(others))
         for end in (line[0], line[-1]):
-            distance = tree.query(end)[0]
-            if distance <= attach_tolerance:
+            near = tree.query_ball_point(end, attach_tolerance)
+            if np.any(owner[near] != i):
                 found.append(end)
     return np.array(found).reshape(-1, 3)
 
