@@ -126,3 +126,14 @@ def test_cli_run_prints_where_results_are(scan_folder, tmp_path):
     assert str(out / "phenotypes.json") in result.output and "overlay" in result.output
     bad = CliRunner().invoke(app, ["vine", "run", str(tmp_path / "nope"), "--out", str(out), "--labels", "given"])
     assert bad.exit_code == 2 and "nope" in bad.output
+
+
+def test_two_runs_give_the_same_bytes(tmp_path):
+    # Large enough that each ICP sums a few thousand correspondences in parallel.
+    scan_folder = tiny_scan_folder(tmp_path, width=408, height=340)
+    config = VinePipelineConfig(labels="given", overlays=False)
+    first, second = (run_scan(scan_folder, tmp_path / name, config) for name in ("first", "second"))
+    assert np.array_equal(first.poses, second.poses)
+    for file in ("phenotypes.json", "registration.json", "clouds/cane.ply", "skeleton/skeleton.ply", "skeleton/segments.csv"):
+        assert (tmp_path / "first" / file).read_bytes() == (tmp_path / "second" / file).read_bytes(), file
+    assert first.phenotypes["clusters"] == second.phenotypes["clusters"]

@@ -161,7 +161,8 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
 def pipeline_settings(config: VinePipelineConfig, pruning_model=None) -> dict:
     """Everything that shapes a vine result, as plain JSON values.
 
-    Every option of ``config``; the segmentation checkpoint by the SHA-256 of its content
+    Every option of ``config`` but ``overlays`` (pictures only, no phenotype depends on it);
+    the segmentation checkpoint by the SHA-256 of its content
     (``.pt`` and the ``.json`` beside it) when the labels come from the model, so a moved
     checkpoint is the same setting and a retrained one at the same path is not; and the
     pruning model's coefficients. :func:`settings_hash` of this is stored with each result.
@@ -174,6 +175,7 @@ def pipeline_settings(config: VinePipelineConfig, pruning_model=None) -> dict:
     """
     values = config.to_dict()
     values.pop("checkpoint")
+    values.pop("overlays")
     if config.labels == "model":
         from phenoskel.segmentation import DEFAULT_CHECKPOINT
 
