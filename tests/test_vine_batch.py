@@ -126,7 +126,7 @@ def test_batch_refuses_other_settings_and_recomputes_them_with_force(dataset, tm
     run_batch(dataset, out, config=GIVEN, progress=False, only=["vine_a"])
     stamp = (out / "vine_a" / "phenotypes.json").stat().st_mtime_ns
     other = dataclasses.replace(GIVEN, dilation_px=2)
-    with pytest.raises(ValueError, match=r"vine_a .*other settings \(dilation_px: 3 -> 2\).*--force"):
+    with pytest.raises(ValueError, match=r"vine_a was computed with other settings \(dilation_px: 3 -> 2\).*--force"):
         run_batch(dataset, out, config=other, progress=False)
     assert (out / "vine_a" / "phenotypes.json").stat().st_mtime_ns == stamp and not (out / "vine_b").exists()
     assert run_batch(dataset, out, config=dataclasses.replace(GIVEN, overlays=True), progress=False,

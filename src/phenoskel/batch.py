@@ -134,8 +134,9 @@ def run_batch(
     if stale and not force:
         old = (read_manifest(out / stale[0]) or {}).get("settings", {})
         change = "; ".join(settings_difference(old, settings)) or "no settings recorded"
-        raise ValueError(f"{out / stale[0]} (and {len(stale) - 1} more) was computed with other settings "
-                         f"({change}); use another --out, or --force to recompute them")
+        more = f" (and {len(stale) - 1} more)" if len(stale) > 1 else ""
+        raise ValueError(f"{out / stale[0]}{more} was computed with other settings ({change}); "
+                         "use another --out, or --force to recompute")
     skipped = [s.name for s in scans if is_finished(out / s.name, digest)]
     todo = [s for s in scans if s.name not in skipped]
     failed: dict[str, str] = {}
