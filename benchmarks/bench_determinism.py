@@ -8,6 +8,11 @@ registration time, skeleton clusters and a hash of its phenotypes.json.
 
     phenoskel synth vines --count 1 --out /tmp/x --seed 0
     .venv/bin/python benchmarks/bench_determinism.py /tmp/x/vine_0000 --repeat 3
+    .venv/bin/python benchmarks/bench_determinism.py /tmp/x/vine_0000 --registration-only --repeat 8
+
+``--registration-only`` computes the frames once and times only the registration stage, in
+the order A B B A A B B A ... so a machine load that drifts during the run weighs on both
+modes alike; it reports wall and CPU seconds (all threads) of each.
 """
 
 from __future__ import annotations
@@ -27,7 +32,11 @@ def main() -> None:
     parser.add_argument("scan", type=Path)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--labels", default="model", choices=("model", "given"))
+    parser.add_argument("--registration-only", action="store_true", help="Time only the registration stage.")
     args = parser.parse_args()
+    if args.registration_only:
+        registration_only(args.scan, args.repeat, args.labels)
+        return
 
     import open3d as o3d
 
@@ -64,6 +73,36 @@ def main() -> None:
         print(f"{mode:<16} median wall {statistics.median(walls):6.1f} s, median registration "
               f"{statistics.median(registration):5.2f} s, clusters {[r[2] for r in runs]}, "
               f"{len({r[3] for r in runs})} distinct phenotypes.json, largest pose difference {1000 * spread:.3f} mm")
+
+
+def registration_only(scan_path: Path, repeat: int, labels: str) -> None:
+    import numpy as np
+    import open3d as o3d
+
+    from phenoskel.registration import icp
+    from phenoskel.vine import pipeline
+
+    config = pipeline.VinePipelineConfig(labels=labels)
+    scan = pipeline.load_scan(scan_path)
+    frames = [pipeline.stereo_frame(f, m, config) for f, m in zip(scan.frames, pipeline.segment_frames(scan, config))]
+    limited = icp._open3d_threads
+    modes = {"default threads": lambda count: contextlib.nullcontext(), "one ICP thread": limited}
+    order = [list(modes)[(i + 1) // 2 % 2] for i in range(2 * repeat)]  # A B B A A B B A ...
+    times = {mode: [] for mode in modes}
+    poses = {mode: set() for mode in modes}
+    print(f"Open3D threads by default: {o3d.utility.get_max_threads()}; {len(frames)} frames")
+    pipeline.register_frames(scan, frames, config)  # warm-up
+    for mode in order:
+        icp._open3d_threads = modes[mode]
+        wall, cpu = time.perf_counter(), time.process_time()
+        _, result = pipeline.register_frames(scan, frames, config)
+        times[mode].append((time.perf_counter() - wall, time.process_time() - cpu))
+        poses[mode].add(np.asarray(result.poses).tobytes())
+    icp._open3d_threads = limited
+    for mode in modes:
+        walls, cpus = zip(*times[mode])
+        print(f"{mode:<16} registration wall median {statistics.median(walls):6.2f} s (min {min(walls):.2f}), "
+              f"CPU median {statistics.median(cpus):6.2f} s, {len(poses[mode])} distinct pose sets in {len(walls)} runs")
 
 
 def _pose_spread(poses) -> float:

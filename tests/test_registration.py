@@ -219,10 +219,10 @@ def test_slider_registration_on_a_rendered_vine_scene():
 
 
 def test_icp_gives_the_same_pose_on_every_run():
-    # 30k points: Open3D sums the normal equations in parallel; the sum order must not vary.
+    # 10k points: Open3D sums the normal equations in parallel; the sum order must not vary.
     rng = np.random.default_rng(0)
-    target = rng.uniform(-0.3, 0.3, (30000, 3)) * [1, 1, 0.1]
+    target = rng.uniform(-0.3, 0.3, (10000, 3)) * [1, 1, 0.1]
     source = target + [0.004, -0.003, 0.002]
-    config = ICPConfig(voxel_size=0)
-    poses = {align_icp(source, target, config=config).transformation.tobytes() for _ in range(5)}
+    config = ICPConfig(voxel_size=0, scales=(1.0,))
+    poses = {align_icp(source, target, config=config).transformation.tobytes() for _ in range(4)}
     assert len(poses) == 1

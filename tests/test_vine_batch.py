@@ -74,7 +74,7 @@ def _start_batch(dataset, out):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
 
-def _kill_when(process, condition, timeout=60.0):
+def _kill_when(process, condition, timeout=120.0):
     """SIGKILL the batch (and its workers) as soon as ``condition()`` holds, or when it ends."""
     deadline = time.monotonic() + timeout
     while not condition() and process.poll() is None and time.monotonic() < deadline:

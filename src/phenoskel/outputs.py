@@ -140,6 +140,7 @@ def result_folder(out: str | os.PathLike, *, command: str, inputs: Iterable[Inpu
     >>> sorted(p.name for p in out.iterdir())
     ['.phenoskel.json', 'a.txt']
     """
+    inputs = tuple(inputs)  # checked twice
     out = check_out(out, command=command, inputs=inputs, force=force)
     partial = out.with_name(f".{out.name}.partial")
     _remove_leftover(partial)
