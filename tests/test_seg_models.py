@@ -5,7 +5,7 @@ import torch
 
 from phenoskel.segmentation.models import MODELS, build_model
 
-SMALL = {"unet": {"width": 4, "depth": 3}, "fcn": {"width": 4}, "bisenet": {"width": 4}, "segformer": {"width": 8}}
+SMALL = {"unet": {"width": 4, "depth": 3}, "fcn": {"width": 4}, "bisenet": {"width": 4}, "segformer": {"width": 8}, "seed_unet": {"width": 4, "depth": 2}}
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))

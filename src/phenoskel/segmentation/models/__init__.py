@@ -6,10 +6,11 @@ from torch import nn
 
 from phenoskel.segmentation.models.bisenet import BiSeNet
 from phenoskel.segmentation.models.fcn import FCN
+from phenoskel.segmentation.models.seed_unet import SeedUNet
 from phenoskel.segmentation.models.segformer import Segformer
 from phenoskel.segmentation.models.unet import UNet
 
-MODELS: dict[str, type[nn.Module]] = {"unet": UNet, "fcn": FCN, "bisenet": BiSeNet, "segformer": Segformer}
+MODELS: dict[str, type[nn.Module]] = {"unet": UNet, "fcn": FCN, "bisenet": BiSeNet, "segformer": Segformer, "seed_unet": SeedUNet}
 
 
 def build_model(name: str, num_classes: int = 6, **kwargs) -> nn.Module:
@@ -17,7 +18,7 @@ def build_model(name: str, num_classes: int = 6, **kwargs) -> nn.Module:
 
     Parameters
     ----------
-    name : {"unet", "fcn", "bisenet", "segformer"}
+    name : {"unet", "fcn", "bisenet", "segformer", "seed_unet"}
         Architecture, case-insensitive.
     num_classes : int
         Output channels (6: background, cane, cordon, post, leaf, sign).
@@ -43,4 +44,4 @@ def build_model(name: str, num_classes: int = 6, **kwargs) -> nn.Module:
     return MODELS[key](num_classes, **kwargs)
 
 
-__all__ = ["MODELS", "build_model", "UNet", "FCN", "BiSeNet", "Segformer"]
+__all__ = ["MODELS", "build_model", "UNet", "FCN", "BiSeNet", "Segformer", "SeedUNet"]

@@ -1,0 +1,114 @@
+"""Scoring a seed segmenter (the network or the classical baseline) on labelled images, and
+writing seed predictions: the code behind ``phenoskel sorghum seeds eval`` and ``predict``.
+
+A *segmenter* is any function ``image -> SeedInstances``; :func:`make_segmenter` builds the
+network's (tiled or whole-image) or the baseline's, so both are scored the same way.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from phenoskel.sorghum.seed_baseline import BaselineConfig, segment_seeds_classical
+from phenoskel.sorghum.seed_data import SeedImage, read_seed_image, read_seed_pair
+from phenoskel.sorghum.seed_decode import DecodeConfig, SeedInstances
+from phenoskel.sorghum.seed_metrics import SeedScores, seed_scores
+from phenoskel.sorghum.seed_tiles import TileConfig, predict_seeds
+
+Segmenter = Callable[[np.ndarray], SeedInstances]
+METHODS = ("network", "baseline")
+
+
+def make_segmenter(
+    method: str,
+    *,
+    model=None,
+    mode: str = "tiles",
+    tiles: TileConfig = TileConfig(),
+    decode: DecodeConfig = DecodeConfig(),
+    baseline: BaselineConfig = BaselineConfig(),
+) -> Segmenter:
+    """``image -> SeedInstances`` of the network (``method="network"``, needs ``model``) or the
+    classical baseline (``method="baseline"``)."""
+    if method == "baseline":
+        return lambda image: segment_seeds_classical(image, config=baseline)
+    if method != "network":
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if model is None:
+        raise ValueError("the network segmenter needs a model")
+    return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    scores: SeedScores
+    seconds_per_image: float
+    predictions: list[SeedInstances]
+
+
+def evaluate_seeds(samples: list[SeedImage], segmenter: Segmenter, *, progress: bool = False, desc: str = "scoring") -> Evaluation:
+    """Segment every labelled image and score it (:func:`phenoskel.sorghum.seed_metrics.seed_scores`)."""
+    from tqdm import tqdm
+
+    if not samples:
+        raise ValueError("no labelled images to score")
+    truths, predictions, seconds = [], [], 0.0
+    for sample in tqdm(samples, desc=desc, unit="image", disable=not progress):
+        image, truth = read_seed_pair(sample)
+        start = time.perf_counter()
+        predictions.append(segmenter(image))
+        seconds += time.perf_counter() - start
+        truths.append(truth)
+    scores = seed_scores(truths, predictions, names=[s.name for s in samples])
+    return Evaluation(scores, seconds / len(samples), predictions)
+
+
+def overlay(image: np.ndarray, instances: SeedInstances, *, truth: np.ndarray | None = None) -> np.ndarray:
+    """RGB picture of the seeds: each predicted seed tinted by a colour of its own, its outline
+    white; with ``truth``, true seeds that were missed outlined red."""
+    from skimage.segmentation import find_boundaries
+
+    out = image.astype(np.float32) * 0.6
+    if instances.count:
+        palette = np.random.default_rng(0).integers(60, 256, size=(instances.count + 1, 3)).astype(np.float32)
+        seeds = instances.labels > 0
+        out[seeds] = 0.5 * out[seeds] + 0.5 * palette[instances.labels[seeds]]
+        out[find_boundaries(instances.labels, mode="inner")] = 255
+    if truth is not None:
+        from phenoskel.sorghum.seed_metrics import match_instances
+
+        matched = match_instances(truth, instances.labels).truth_ids
+        missed = np.isin(truth, matched, invert=True) & (truth > 0)
+        out[find_boundaries(np.where(missed, truth, 0), mode="inner")] = (255, 40, 40)
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def write_predictions(
+    images: list[tuple[str, Path]], segmenter: Segmenter, out_dir: str | Path, *, progress: bool = True, meta: dict | None = None
+) -> list[Path]:
+    """Segment each (name, path) and write ``<out>/<name>.png`` (uint16 seed ids, 0 = none),
+    ``<name>.json`` (per-seed id, confidence, area, centroid, bbox) and ``<name>_overlay.png``.
+    Returns the instance-map paths."""
+    from tqdm import tqdm
+
+    from phenoskel import atomic
+    from phenoskel.datasets.io import write_png
+
+    out_dir = Path(out_dir)
+    written = []
+    for name, path in tqdm(images, desc="segmenting seeds", unit="image", disable=not progress):
+        image = read_seed_image(path)
+        instances = segmenter(image)
+        if instances.count > np.iinfo(np.uint16).max:
+            raise ValueError(f"{path}: {instances.count} seeds do not fit a uint16 instance map")
+        stem = out_dir / name
+        stem.parent.mkdir(parents=True, exist_ok=True)
+        written.append(write_png(stem.with_name(f"{stem.name}.png"), instances.labels.astype(np.uint16)))
+        atomic.write_json(stem.with_name(f"{stem.name}.json"), {"image": str(path), "count": instances.count, **(meta or {}), "seeds": instances.records()})
+        write_png(stem.with_name(f"{stem.name}_overlay.png"), overlay(image, instances))
+    return written

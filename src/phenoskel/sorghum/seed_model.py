@@ -1,0 +1,125 @@
+"""The seed network's maps and its checkpoint files (the cane models' format plus a task).
+
+A seed checkpoint is two files, as for the cane models (:mod:`phenoskel.segmentation.train`):
+``model.pt``, a plain ``state_dict`` loaded with ``torch.load(weights_only=True)``, and
+``model.json`` with everything needed to rebuild the network. The JSON also records
+``"task": "sorghum_seeds"``, so a cane model given to a seed command (or the reverse) is a
+clear error instead of garbage masks; cane checkpoints written before tasks existed carry no
+task and are recognised by their class names.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from phenoskel import atomic
+from phenoskel.segmentation.infer import to_tensor
+from phenoskel.segmentation.models import build_model
+from phenoskel.segmentation.models.seed_unet import SEED_CHANNELS
+from phenoskel.sorghum.seed_decode import CLASS_NAMES
+
+TASK = "sorghum_seeds"
+# The seed model shipped with phenoskel (trained on generated panicles, docs/sorghum_seeds.md).
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "data" / "seed_unet.pt"
+
+
+@torch.no_grad()
+def seed_maps(model: torch.nn.Module, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Class probabilities and centre distance of a batch of RGB images.
+
+    Parameters
+    ----------
+    model : torch.nn.Module
+        A network with 4 output channels (:class:`~phenoskel.segmentation.models.SeedUNet`).
+    images : (B, H, W, 3) or (H, W, 3) uint8 array
+
+    Returns
+    -------
+    probabilities : (B, 3, H, W) float32
+        Softmax of background, seed interior, seed boundary.
+    distance : (B, H, W) float32
+        Sigmoid of the distance channel, in [0, 1].
+    """
+    device = next(model.parameters()).device
+    out = model(to_tensor(images).to(device))
+    if out.shape[1] != SEED_CHANNELS:
+        raise ValueError(f"a seed model has {SEED_CHANNELS} output channels, this one has {out.shape[1]}")
+    probabilities = torch.softmax(out[:, :3], dim=1).cpu().numpy()
+    distance = torch.sigmoid(out[:, 3]).cpu().numpy()
+    return probabilities, distance
+
+
+def save_seed_checkpoint(
+    model: torch.nn.Module, path: str | Path, *, model_name: str, model_kwargs: dict, train_config: dict,
+    metrics: dict | None = None, extra: dict | None = None,
+) -> Path:  # fmt: skip
+    """Write ``path`` (a plain ``state_dict``) and ``path.with_suffix('.json')`` atomically."""
+    path = Path(path)
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    with atomic.atomic_path(path) as tmp:
+        torch.save(state, tmp)
+    meta = {
+        "task": TASK,
+        "model": model_name,
+        "num_classes": SEED_CHANNELS,
+        "model_kwargs": model_kwargs,
+        "class_names": list(CLASS_NAMES),
+        "outputs": "logits of background, seed, boundary; logit of the normalised seed-centre distance",
+        "train_config": train_config,
+        "metrics": metrics or {},
+        **(extra or {}),
+    }
+    atomic.write_json(path.with_suffix(".json"), meta)
+    return path
+
+
+def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
+    """Rebuild a seed network from ``path`` and its ``.json``; returns (model in eval mode, meta).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the weights or the JSON are missing.
+    ValueError
+        If the JSON is not valid, records another task, or the weights are corrupt or do not fit.
+    """
+    from phenoskel.segmentation.train import resolve_device
+
+    path = Path(path)
+    meta_path = path.with_suffix(".json")
+    for p in (path, meta_path):
+        if not p.is_file():
+            raise FileNotFoundError(f"checkpoint file {p} does not exist")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"checkpoint metadata {meta_path} is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"checkpoint metadata {meta_path} is not a JSON object")
+    task = meta.get("task")
+    if task != TASK:
+        what = f"a {task!r} model" if task else f"a cane segmentation model (classes {meta.get('class_names', '?')})"
+        raise ValueError(f"checkpoint {path} is {what}, not a sorghum seed model (its {meta_path.name} has no task {TASK!r})")
+    for key in ("model", "model_kwargs"):
+        if key not in meta:
+            raise ValueError(f"checkpoint metadata {meta_path} lacks {key!r}")
+    try:
+        model = build_model(meta["model"], SEED_CHANNELS, **meta["model_kwargs"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"checkpoint metadata {meta_path} describes no buildable model: {exc}") from None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types (pickle, zip, EOF) for a damaged file
+        raise ValueError(f"checkpoint weights {path} are corrupt or not a torch state_dict ({type(exc).__name__})") from None
+    if not isinstance(state, dict):
+        raise ValueError(f"checkpoint weights {path} are not a state_dict")
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise ValueError(f"weights {path} do not match the model described in {meta_path}: {first}") from None
+    return model.to(resolve_device(device)).eval(), meta

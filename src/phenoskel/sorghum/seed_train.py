@@ -1,0 +1,305 @@
+"""Training the seed network on a few labelled images (Sec. 3.3.1: ten, spread over species).
+
+``train_seeds`` picks ``config.images`` training images spread evenly over the species
+(:func:`phenoskel.sorghum.seed_data.spread_over_species`) and ``config.val_images`` more for
+validation, trains on random augmented crops and keeps the weights with the best validation
+instance F1 (seeds decoded and matched at IoU 0.5, as in evaluation).
+
+Loss: cross-entropy + Dice on the three classes (:func:`phenoskel.segmentation.train.segmentation_loss`,
+so the rare boundary class weighs as much as the background) plus ``distance_weight`` times the
+binary cross-entropy of the distance channel against the normalised seed-centre distance
+(:func:`phenoskel.sorghum.seed_decode.seed_targets`), weighted ``1 + seed_pixel_weight`` on
+seed pixels so the centres are learnt rather than the easy background.
+
+Augmentation works on the instance map, not on the targets, so the targets are exact after any
+resize or rotation: random (resized) crop, a quarter turn and flips, a small rotation, and the
+photometric jitter of Sec. 4.3.2 (off by default, as there). Outside the image is black, the
+lab's background. Everything random derives from ``SeedTrainConfig.seed``.
+
+Files written to the output folder: ``model.pt`` + ``model.json`` (best validation F1, see
+:mod:`phenoskel.sorghum.seed_model`; the JSON lists the training and validation images) and
+``history.json`` (loss and validation scores per epoch).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from phenoskel import atomic
+from phenoskel.sorghum.seed_data import SeedImage, read_seed_pair, spread_over_species
+from phenoskel.sorghum.seed_decode import DecodeConfig, SeedInstances, seed_targets
+
+
+@dataclass(frozen=True)
+class SeedTrainConfig:
+    """Training settings; the defaults train a narrow UNet on 2 CPU cores in about 30 minutes."""
+
+    model: str = "seed_unet"
+    width: int = 8  # channels of the first level (~0.2 M parameters at depth 3)
+    depth: int = 3  # down-samplings: a ~60 px receptive field for 10-25 px seeds
+    images: int = 10  # Sec. 3.3.1: ten labelled 1440x1080 images, spread over the species
+    val_images: int = 2  # further images for choosing the best epoch (ours)
+    epochs: int = 30
+    crops_per_epoch: int = 128
+    batch_size: int = 8
+    crop_size: int = 96  # px; several seeds and their neighbours
+    learning_rate: float = 3e-3  # AdamW
+    lr_schedule: str = "poly"  # as the cane trainer: "poly" or "cosine"
+    weight_decay: float = 1e-4
+    dice_weight: float = 1.0
+    distance_weight: float = 1.0
+    seed_pixel_weight: float = 4.0  # extra weight of seed pixels in the distance loss
+    seed_centred_prob: float = 0.7  # chance that a crop is centred on a seed pixel
+    resize_range: tuple[float, float] = (0.8, 1.25)  # seed size varies with the camera distance
+    rotation_max_deg: float = 20.0  # 0 = off
+    flips: bool = True  # quarter turns and mirror images: a seed has no up
+    photometric: bool = False  # Sec. 4.3.2: jitter hurt on the tight-domain flash images
+    seed: int = 0
+    split_seed: int = 0  # which images are chosen for training and validation
+    val_every: int = 1
+    val_mode: str = "whole"  # inference mode of validation ("whole" is faster on a CPU)
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.val_every < 1 or self.images < 1 or self.val_images < 1:
+            raise ValueError(f"SeedTrainConfig: epochs, val_every, images and val_images must be >= 1, got {self}")
+        if self.crop_size < 16 or self.batch_size < 1 or self.crops_per_epoch < 1:
+            raise ValueError(f"SeedTrainConfig: crop_size >= 16, batch_size >= 1 and crops_per_epoch >= 1 needed, got {self}")
+        low, high = self.resize_range
+        if not 0 < low <= high:
+            raise ValueError(f"SeedTrainConfig.resize_range must satisfy 0 < low <= high, got {self.resize_range}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "SeedTrainConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown seed training options {sorted(unknown)}")
+        data = dict(data)
+        if "resize_range" in data:
+            data["resize_range"] = tuple(data["resize_range"])
+        return cls(**data)
+
+    def model_kwargs(self) -> dict:
+        return {"width": self.width, "depth": self.depth}
+
+
+@dataclass(frozen=True)
+class SeedTrainResult:
+    checkpoint: Path
+    best_val_f1: float
+    best_epoch: int
+    history: list[dict]
+    seconds: float
+    train_images: list[str]
+    val_images: list[str]
+
+
+def choose_images(samples: list[SeedImage], config: SeedTrainConfig) -> tuple[list[SeedImage], list[SeedImage]]:
+    """Training images spread over the species, then validation images from the rest."""
+    if len(samples) < 2:
+        raise ValueError(f"seed training needs at least 2 labelled images (training + validation), got {len(samples)}")
+    n_train = min(config.images, len(samples) - 1)
+    train = spread_over_species(samples, n_train, seed=config.split_seed)
+    names = {s.name for s in train}
+    rest = [s for s in samples if s.name not in names]
+    return train, spread_over_species(rest, config.val_images, seed=config.split_seed + 1)
+
+
+def train_seeds(
+    samples: list[SeedImage],
+    out_dir: str | Path,
+    *,
+    config: SeedTrainConfig = SeedTrainConfig(),
+    decode: DecodeConfig = DecodeConfig(),
+    progress: bool = True,
+) -> SeedTrainResult:
+    """Train the seed network; see the module docstring.
+
+    Parameters
+    ----------
+    samples : list of SeedImage
+        The labelled set; ``config.images`` + ``config.val_images`` of them are used.
+    out_dir : path
+        Folder for ``model.pt``/``model.json`` and ``history.json``.
+    config : SeedTrainConfig
+    decode : DecodeConfig
+        Decoding used in validation; recorded in the checkpoint.
+    progress : bool
+        Show a progress bar with the loss and the validation F1.
+
+    Returns
+    -------
+    SeedTrainResult
+    """
+    from phenoskel.segmentation.models import build_model
+    from phenoskel.segmentation.train import learning_rate, resolve_device
+    from phenoskel.sorghum.seed_model import save_seed_checkpoint
+
+    start_time = time.time()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    train_set, val_set = choose_images(samples, config)
+    train_pairs = [read_seed_pair(s) for s in train_set]
+    val_pairs = [read_seed_pair(s) for s in val_set]
+    device = resolve_device(config.device)
+    torch.manual_seed(config.seed)
+    model = build_model(config.model, 4, **config.model_kwargs()).to(device)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    crops = SeedCrops(train_pairs, config)
+    steps_per_epoch = math.ceil(config.crops_per_epoch / config.batch_size)
+    total_steps = steps_per_epoch * config.epochs
+    history, best = [], {"f1": -1.0, "epoch": -1}
+    names = {"train_images": [s.name for s in train_set], "val_images": [s.name for s in val_set]}
+    bar = _progress(total_steps, enabled=progress)
+    for epoch in range(config.epochs):
+        torch.manual_seed(config.seed * 100_003 + epoch)
+        model.train()
+        losses = []
+        for step in range(steps_per_epoch):
+            for group in optimizer.param_groups:
+                group["lr"] = learning_rate(config, (epoch * steps_per_epoch + step) / total_steps)
+            first = step * config.batch_size
+            images, classes, distance = crops.batch(epoch, range(first, min(first + config.batch_size, config.crops_per_epoch)))
+            loss = seed_loss(model(_to_tensor(images, device)), torch.from_numpy(classes).long().to(device), torch.from_numpy(distance).to(device), config=config)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+            bar.update(1)
+            bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{best['f1']:.3f}")
+        entry = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_f1": None}
+        if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
+            scores = _validate(model, val_pairs, config, decode)
+            entry.update(val_f1=scores.instance_f1, val_count_mae=scores.count_mae)
+            f1 = -0.5 if np.isnan(scores.instance_f1) else scores.instance_f1
+            if f1 > best["f1"]:
+                best = {"f1": f1, "epoch": epoch + 1}
+                save_seed_checkpoint(
+                    model, out_dir / "model.pt", model_name=config.model, model_kwargs=config.model_kwargs(),
+                    train_config=config.to_dict(), metrics={"val_f1": scores.instance_f1, "val_count_mae": scores.count_mae, "epoch": epoch + 1},
+                    extra={**names, "decode": asdict(decode)},
+                )  # fmt: skip
+        history.append(entry)
+        atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best, **names})
+    bar.close()
+    return SeedTrainResult(out_dir / "model.pt", best["f1"], best["epoch"], history, time.time() - start_time, names["train_images"], names["val_images"])
+
+
+def seed_loss(logits: torch.Tensor, classes: torch.Tensor, distance: torch.Tensor, *, config: SeedTrainConfig) -> torch.Tensor:
+    """Class loss (CE + Dice) plus the weighted BCE of the centre-distance channel."""
+    from phenoskel.segmentation.train import segmentation_loss
+
+    loss = segmentation_loss(logits[:, :3], classes, dice_weight=config.dice_weight)
+    if config.distance_weight == 0:
+        return loss
+    weight = 1.0 + config.seed_pixel_weight * (classes > 0).float()
+    bce = F.binary_cross_entropy_with_logits(logits[:, 3], distance, weight=weight, reduction="sum") / weight.sum()
+    return loss + config.distance_weight * bce
+
+
+def _to_tensor(images: np.ndarray, device) -> torch.Tensor:
+    from phenoskel.segmentation.infer import to_tensor
+
+    return to_tensor(images).to(device)
+
+
+def _validate(model, val_pairs, config: SeedTrainConfig, decode: DecodeConfig):
+    from phenoskel.sorghum.seed_metrics import seed_scores
+    from phenoskel.sorghum.seed_tiles import predict_seeds
+
+    predictions: list[SeedInstances] = [predict_seeds(model, image, mode=config.val_mode, decode=decode) for image, _ in val_pairs]
+    return seed_scores([truth for _, truth in val_pairs], predictions)
+
+
+class SeedCrops:
+    """Random augmented training crops and their targets; item ``i`` of epoch ``e`` is a pure
+    function of ``(seed, e, i)``."""
+
+    def __init__(self, pairs: list[tuple[np.ndarray, np.ndarray]], config: SeedTrainConfig):
+        if not pairs:
+            raise ValueError("no training images")
+        self.pairs, self.config = pairs, config
+        rng = np.random.default_rng(config.seed)
+        self._seed_pixels = []
+        for _, instances in pairs:
+            rows, cols = np.nonzero(instances)
+            keep = rng.choice(rows.size, size=min(4096, rows.size), replace=False) if rows.size else np.zeros(0, int)
+            self._seed_pixels.append(np.stack([rows[keep], cols[keep]], axis=1))
+
+    def item(self, epoch: int, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(crop image uint8 (S, S, 3), classes uint8 (S, S), distance float32 (S, S))."""
+        c = self.config
+        rng = np.random.default_rng((c.seed, epoch, index))
+        k = int(rng.integers(len(self.pairs)))
+        image, instances = self.pairs[k]
+        centre = None
+        if self._seed_pixels[k].size and rng.random() < c.seed_centred_prob:
+            centre = self._seed_pixels[k][int(rng.integers(len(self._seed_pixels[k])))]
+        scale = float(np.exp(rng.uniform(np.log(c.resize_range[0]), np.log(c.resize_range[1]))))
+        window = max(4, round(c.crop_size / scale))
+        crop, ids = _window(image, instances, window, centre, rng)
+        if window != c.crop_size:
+            interpolation = cv2.INTER_AREA if window > c.crop_size else cv2.INTER_LINEAR
+            crop = cv2.resize(crop, (c.crop_size, c.crop_size), interpolation=interpolation)
+            index_map = np.minimum(((np.arange(c.crop_size) + 0.5) * window / c.crop_size).astype(int), window - 1)
+            ids = ids[np.ix_(index_map, index_map)]
+        if c.flips:
+            turns = int(rng.integers(4))
+            crop, ids = np.rot90(crop, turns), np.rot90(ids, turns)
+            if rng.random() < 0.5:
+                crop, ids = crop[:, ::-1], ids[:, ::-1]
+        if c.rotation_max_deg > 0:
+            angle = float(rng.uniform(-c.rotation_max_deg, c.rotation_max_deg))
+            matrix = cv2.getRotationMatrix2D(((c.crop_size - 1) / 2, (c.crop_size - 1) / 2), angle, 1.0)
+            size = (c.crop_size, c.crop_size)
+            crop = cv2.warpAffine(np.ascontiguousarray(crop), matrix, size, flags=cv2.INTER_LINEAR, borderValue=(0, 0, 0))
+            ids = cv2.warpAffine(np.ascontiguousarray(ids, np.float32), matrix, size, flags=cv2.INTER_NEAREST, borderValue=0).astype(np.int32)
+        if c.photometric:
+            from phenoskel.segmentation.augment import photometric
+
+            crop = photometric(np.ascontiguousarray(crop), brightness=0.2, contrast=0.2, saturation=0.2, hue=0.05, rng=rng)
+        classes, distance = seed_targets(np.ascontiguousarray(ids))
+        return np.ascontiguousarray(crop), classes, distance
+
+    def batch(self, epoch: int, indices) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        items = [self.item(epoch, i) for i in indices]
+        return tuple(np.stack(parts) for parts in zip(*items))  # type: ignore[return-value]
+
+
+def _window(image: np.ndarray, instances: np.ndarray, size: int, centre, rng) -> tuple[np.ndarray, np.ndarray]:
+    """A ``size`` square of the image (containing ``centre`` when given), black / 0 outside."""
+    h, w = instances.shape
+
+    def origin(length: int, c) -> int:
+        low, high = min(0, length - size), max(0, length - size)
+        if c is not None:
+            low, high = max(low, int(c) - size + 1), min(high, int(c))
+        return int(rng.integers(low, high + 1))
+
+    top = origin(h, None if centre is None else centre[0])
+    left = origin(w, None if centre is None else centre[1])
+    crop = np.zeros((size, size, 3), np.uint8)
+    ids = np.zeros((size, size), np.int32)
+    y0, x0, y1, x1 = max(top, 0), max(left, 0), min(top + size, h), min(left + size, w)
+    crop[y0 - top : y1 - top, x0 - left : x1 - left] = image[y0:y1, x0:x1]
+    ids[y0 - top : y1 - top, x0 - left : x1 - left] = instances[y0:y1, x0:x1]
+    return crop, ids
+
+
+def _progress(total: int, *, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="training seeds", unit="step", disable=not enabled, dynamic_ncols=True)
