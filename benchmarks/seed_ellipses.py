@@ -56,9 +56,19 @@ def draw_seed_image(seed: int, *, shape: tuple[int, int] = (270, 360), clusters:
 
 
 def _drop_slivers(instances: np.ndarray, min_area: int = 12) -> np.ndarray:
-    """Hidden seeds whose visible part is a sliver are not labelled seeds (as a person would not)."""
+    """A hidden seed keeps only its largest visible piece, and a seed whose visible part is a
+    sliver is not labelled (as a person labelling the image would do)."""
+    from scipy import ndimage
     from skimage.segmentation import relabel_sequential
 
+    instances = instances.copy()
+    for i, box in enumerate(ndimage.find_objects(instances.astype(np.int32)), start=1):
+        if box is None:
+            continue
+        pieces, n = ndimage.label(instances[box] == i)
+        if n > 1:
+            largest = 1 + int(np.argmax(np.bincount(pieces.ravel())[1:]))
+            instances[box][(pieces > 0) & (pieces != largest)] = 0
     areas = np.bincount(instances.ravel())
     small = areas < min_area
     small[0] = False

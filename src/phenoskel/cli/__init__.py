@@ -9,7 +9,7 @@ from __future__ import annotations
 import typer
 
 from phenoskel import __version__
-from phenoskel.cli import demo, seg, skeleton, synth, vine
+from phenoskel.cli import demo, seg, skeleton, sorghum, synth, vine
 
 app = typer.Typer(
     name="phenoskel",
@@ -41,6 +41,7 @@ app.command("skeletonize")(skeleton.skeletonize)
 app.add_typer(synth.app, name="synth")
 app.add_typer(seg.app, name="seg")
 app.add_typer(vine.app, name="vine")
+app.add_typer(sorghum.app, name="sorghum")
 
 
 def main() -> None:

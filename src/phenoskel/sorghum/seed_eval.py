@@ -7,8 +7,11 @@ network's (tiled or whole-image) or the baseline's, so both are scored the same 
 
 from __future__ import annotations
 
+import contextlib
+import os
+import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +25,7 @@ from phenoskel.sorghum.seed_tiles import TileConfig, predict_seeds
 
 Segmenter = Callable[[np.ndarray], SeedInstances]
 METHODS = ("network", "baseline")
+PREDICTIONS_INDEX = "seeds.json"  # written last by write_predictions
 
 
 def make_segmenter(
@@ -92,15 +96,15 @@ def write_predictions(
     images: list[tuple[str, Path]], segmenter: Segmenter, out_dir: str | Path, *, progress: bool = True, meta: dict | None = None
 ) -> list[Path]:
     """Segment each (name, path) and write ``<out>/<name>.png`` (uint16 seed ids, 0 = none),
-    ``<name>.json`` (per-seed id, confidence, area, centroid, bbox) and ``<name>_overlay.png``.
-    Returns the instance-map paths."""
+    ``<name>.json`` (per-seed id, confidence, area, centroid, bbox), ``<name>_overlay.png`` and
+    ``seeds.json`` (the seed count of every image). Returns the instance-map paths."""
     from tqdm import tqdm
 
     from phenoskel import atomic
     from phenoskel.datasets.io import write_png
 
     out_dir = Path(out_dir)
-    written = []
+    written, counts = [], {}
     for name, path in tqdm(images, desc="segmenting seeds", unit="image", disable=not progress):
         image = read_seed_image(path)
         instances = segmenter(image)
@@ -111,4 +115,30 @@ def write_predictions(
         written.append(write_png(stem.with_name(f"{stem.name}.png"), instances.labels.astype(np.uint16)))
         atomic.write_json(stem.with_name(f"{stem.name}.json"), {"image": str(path), "count": instances.count, **(meta or {}), "seeds": instances.records()})
         write_png(stem.with_name(f"{stem.name}_overlay.png"), overlay(image, instances))
+        counts[name] = instances.count
+    atomic.write_json(out_dir / PREDICTIONS_INDEX, {**(meta or {}), "images": len(counts), "counts": counts})
     return written
+
+
+@contextlib.contextmanager
+def result_folder(out: str | Path, *, marker: str) -> Iterator[Path]:
+    """Build a result folder as ``.<name>.partial`` and rename it to ``out`` when complete.
+
+    An existing ``out`` is replaced only if it holds ``marker`` (it is an earlier result of the
+    same command); any other existing non-empty folder is an error, never deleted.
+    """
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / marker).is_file())):
+        raise ValueError(f"output folder {out} exists and is not an earlier result (no {marker}); choose another --out")
+    partial = out.with_name(f".{out.name}.partial")
+    if partial.exists():
+        shutil.rmtree(partial)
+    partial.mkdir(parents=True)
+    try:
+        yield partial
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(partial, out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise

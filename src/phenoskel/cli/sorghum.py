@@ -1,0 +1,179 @@
+"""``phenoskel sorghum ...`` commands (thesis Ch. 3); ``sorghum seeds`` is the seed instance
+segmentation of Sec. 3.3.1: train the network, score it against the classical baseline, segment
+scans."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from phenoskel.cli._common import user_errors
+
+app = typer.Typer(help="Sorghum panicles (thesis Ch. 3).", no_args_is_help=True)
+seeds = typer.Typer(
+    help="Seed instance segmentation (Sec. 3.3.1): a UNet with seed / boundary / centre-distance heads "
+    "decoded by markers + watershed, 120x90-tile inference, and a classical baseline.",
+    no_args_is_help=True,
+)
+app.add_typer(seeds, name="seeds")
+
+_DATA_HELP = (
+    "Labelled seed images: DATA/images/<name>.png (RGB) + DATA/instances/<name>.png (uint16 seed ids, "
+    "0 = no seed), optional DATA/groups.csv '<name>,<species>,<panicle>'; or a phenoskel scan folder "
+    "or a dataset of scans whose frames have instance.png (docs/sorghum_seeds.md)."
+)
+_CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
+_MODE_HELP = "'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1); 'whole': one pass over the whole image."
+
+
+@seeds.command("train")
+def train_command(
+    data: Path = typer.Argument(..., help=_DATA_HELP),
+    out: Path = typer.Option(Path("runs/seeds"), "--out", "-o", help="Output folder: model.pt/.json (best validation F1), history.json, scores.json of the validation images."),
+    config: Optional[Path] = typer.Option(None, help="JSON training config (a model.json's 'train_config' or a plain dict)."),
+    images: Optional[int] = typer.Option(None, help="Training images, spread evenly over the species (Sec. 3.3.1: 10)."),
+    val_images: Optional[int] = typer.Option(None, help="Validation images, from the rest (default 2)."),
+    width: Optional[int] = typer.Option(None, help="Channels of the UNet's first level (default 8)."),
+    depth: Optional[int] = typer.Option(None, help="UNet down-samplings (default 3)."),
+    epochs: Optional[int] = typer.Option(None, help="Training epochs (default 30)."),
+    crops_per_epoch: Optional[int] = typer.Option(None, help="Random training crops per epoch."),
+    batch_size: Optional[int] = typer.Option(None, help="Crops per optimisation step."),
+    crop_size: Optional[int] = typer.Option(None, help="Side of the square training crops, pixels."),
+    lr: Optional[float] = typer.Option(None, help="Initial AdamW learning rate."),
+    seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
+    split_seed: Optional[int] = typer.Option(None, help="Seed of the choice of training and validation images."),
+    photometric: Optional[bool] = typer.Option(None, "--photometric/--no-photometric", help="Colour jitter (off by default, Sec. 4.3.2)."),
+    device: Optional[str] = typer.Option(None, help="'auto' (CUDA when present, else CPU), 'cpu' or 'cuda'."),
+    threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
+) -> None:
+    """Train the seed network on a few labelled images; prints the validation scores."""
+    with user_errors():
+        import dataclasses
+        import json
+
+        import torch
+
+        from phenoskel.sorghum.seed_data import describe, find_seed_images
+        from phenoskel.sorghum.seed_train import SeedTrainConfig, train_seeds
+
+        if threads is not None:
+            torch.set_num_threads(threads)
+        base = SeedTrainConfig()
+        if config is not None:
+            try:
+                loaded = json.loads(config.read_text())
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"training config {config} is not valid JSON ({exc})") from None
+            base = SeedTrainConfig.from_dict(loaded.get("train_config", loaded))
+        overrides = {
+            "images": images, "val_images": val_images, "width": width, "depth": depth, "epochs": epochs,
+            "crops_per_epoch": crops_per_epoch, "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr,
+            "seed": seed, "split_seed": split_seed, "photometric": photometric, "device": device,
+        }  # fmt: skip
+        cfg = dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
+        samples = find_seed_images(data)
+        typer.echo(f"{data}: {describe(samples)}")
+        result = train_seeds(samples, out, config=cfg)
+        typer.echo(f"trained on {len(result.train_images)} images, validated on {len(result.val_images)} ({result.seconds / 60:.1f} min)")
+        typer.echo(f"best validation instance F1 {result.best_val_f1:.3f} at epoch {result.best_epoch}")
+        typer.echo(f"checkpoint: {result.checkpoint} (+ .json)")
+
+
+@seeds.command("eval")
+def eval_command(
+    data: Path = typer.Argument(..., help=_DATA_HELP),
+    checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
+    method: str = typer.Option("network", help="'network' (the seed model) or 'baseline' (threshold + distance + watershed)."),
+    mode: str = typer.Option("tiles", help=_MODE_HELP),
+    baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="With --method network, also score the classical baseline on the same images (under 'baseline' in scores.json)."),
+    include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained or validated on (left out by default)."),
+    out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
+) -> None:
+    """Instance precision / recall / F1 at IoU 0.5, mean IoU, count error, touching-seed F1 and
+    confidence calibration; writes OUT/scores.json and figures."""
+    with user_errors():
+        from phenoskel.datasets.io import write_png
+        from phenoskel.sorghum.seed_data import describe, find_seed_images, read_seed_pair
+        from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter, overlay, result_folder
+        from phenoskel.sorghum.seed_metrics import write_seed_report
+
+        samples = find_seed_images(data)
+        extra: dict = {"data": str(data), "method": method}
+        if method == "network":
+            model, meta = _load_model(checkpoint)
+            if not include_training:
+                seen = set(meta.get("train_images", [])) | set(meta.get("val_images", []))
+                samples = [s for s in samples if s.name not in seen]
+                if not samples:
+                    raise ValueError(f"every image of {data} was used to train {_checkpoint(checkpoint)}; pass --include-training to score them anyway")
+            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(meta))
+            extra.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode)
+        else:
+            segmenter = make_segmenter(method)
+        result = evaluate_seeds(samples, segmenter, progress=True, desc=f"scoring {method}")
+        extra.update(images_scored=describe(samples), seconds_per_image=result.seconds_per_image)
+        typer.echo(f"{method} on {describe(samples)}: {result.scores.summary()}")
+        if method == "network" and baseline:
+            base = evaluate_seeds(samples, make_segmenter("baseline"), desc="scoring baseline")
+            extra["baseline"] = {**{k: v for k, v in base.scores.to_dict().items() if k != "per_image"}, "seconds_per_image": base.seconds_per_image}
+            typer.echo(f"baseline: {base.scores.summary()}")
+        with result_folder(out, marker="scores.json") as folder:
+            written = write_seed_report(result.scores, folder, extra=extra, title=method)
+            image, truth = read_seed_pair(samples[0])
+            written.append(write_png(folder / "overlay.png", overlay(image, result.predictions[0], truth=truth)))
+        typer.echo(f"wrote {', '.join(str(out / p.name) for p in written)}")
+
+
+@seeds.command("predict")
+def predict_command(
+    scan: Path = typer.Argument(..., help="A phenoskel scan folder, a dataset of scans, or a folder of images (or with an images/ subfolder)."),
+    out: Path = typer.Option(Path("runs/seeds_predict"), "--out", "-o", help="Output folder: <name>.png (uint16 seed ids), <name>.json (per-seed confidence, area, centroid, bbox), <name>_overlay.png, seeds.json (counts); built as .<name>.partial and renamed when complete."),
+    checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
+    method: str = typer.Option("network", help="'network' or 'baseline'."),
+    mode: str = typer.Option("tiles", help=_MODE_HELP),
+    device: str = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
+) -> None:
+    """Segment the seeds of every image (every frame's left image of a scan)."""
+    with user_errors():
+        from phenoskel.sorghum.seed_data import find_unlabelled_images
+        from phenoskel.sorghum.seed_eval import PREDICTIONS_INDEX, make_segmenter, result_folder, write_predictions
+
+        images = find_unlabelled_images(scan)
+        meta = {"method": method}
+        if method == "network":
+            model, model_meta = _load_model(checkpoint, device=device)
+            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(model_meta))
+            meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode)
+        else:
+            segmenter = make_segmenter(method)
+        with result_folder(out, marker=PREDICTIONS_INDEX) as folder:
+            written = write_predictions(images, segmenter, folder, meta=meta)
+        typer.echo(f"wrote {len(written)} seed instance maps to {out}")
+
+
+def _checkpoint(path: Path | None) -> Path:
+    from phenoskel.sorghum.seed_model import DEFAULT_CHECKPOINT
+
+    return DEFAULT_CHECKPOINT if path is None else path
+
+
+def _load_model(path: Path | None, *, device: str = "cpu"):
+    from phenoskel.sorghum.seed_model import DEFAULT_CHECKPOINT, load_seed_checkpoint
+
+    if path is None and not DEFAULT_CHECKPOINT.is_file():
+        raise FileNotFoundError(
+            f"no seed model is shipped yet ({DEFAULT_CHECKPOINT} is missing): pass --checkpoint, train one with "
+            "'phenoskel sorghum seeds train', or use --method baseline"
+        )
+    return load_seed_checkpoint(_checkpoint(path), device=device)
+
+
+def _decode_config(meta: dict):
+    from phenoskel.sorghum.seed_decode import DecodeConfig
+
+    try:
+        return DecodeConfig(**meta.get("decode", {}))
+    except TypeError as exc:
+        raise ValueError(f"checkpoint metadata has an unknown 'decode' setting: {exc}") from None
