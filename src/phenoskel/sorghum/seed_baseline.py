@@ -39,7 +39,7 @@ class BaselineConfig:
     opening_radius: int = 1  # px; removes speckle and one-pixel bridges between seeds
     distance_weight: float = 4.0  # grey levels of landscape per px of distance to the background
     h: float = 3.0  # grey levels; height of a landscape bump that makes a marker
-    min_area: int = 6  # px; smaller masks are noise (a 10 px seed covers about 80 px)
+    min_area: int = 15  # px; smaller masks are noise or slivers (a 10 px seed covers about 80 px)
 
     def __post_init__(self) -> None:
         if self.sigma < 0 or self.h <= 0 or self.distance_weight < 0 or self.min_area < 1 or self.opening_radius < 0:

@@ -42,7 +42,7 @@ class DecodeConfig:
 
     foreground_threshold: float = 0.5  # P(seed) + P(boundary) above which a pixel is a seed pixel
     marker_threshold: float = 0.5  # normalised centre distance of a seed's core (marker)
-    min_area: int = 6  # px; smaller masks are noise (a 10 px seed covers about 80 px)
+    min_area: int = 15  # px; smaller masks are noise or slivers (a 10 px seed covers about 80 px)
 
     def __post_init__(self) -> None:
         for name in ("foreground_threshold", "marker_threshold"):

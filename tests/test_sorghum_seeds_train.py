@@ -1,0 +1,204 @@
+"""Seed network training, checkpoints and the ``phenoskel sorghum seeds`` commands on tiny
+drawn-ellipse images."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from skimage.draw import ellipse
+from typer.testing import CliRunner
+
+from phenoskel.cli import app
+from phenoskel.sorghum.seed_data import find_seed_images, write_seed_folder
+from phenoskel.sorghum.seed_train import SeedCrops, SeedTrainConfig, seed_loss, train_seeds
+
+runner = CliRunner()
+TINY = dict(width=4, depth=2, epochs=2, crops_per_epoch=8, batch_size=4, crop_size=32, images=3, val_images=1)
+TINY_ARGS = ["--width", "4", "--depth", "2", "--epochs", "2", "--crops-per-epoch", "8", "--batch-size", "4", "--crop-size", "32", "--images", "3", "--val-images", "1", "--threads", "1"]
+
+
+def drawn_seeds(seed, shape=(48, 64), n=6):
+    """Touching ellipses in a row on black: (RGB image, uint16 instance map)."""
+    rng = np.random.default_rng(seed)
+    image = np.zeros(shape + (3,), np.uint8)
+    inst = np.zeros(shape, np.uint16)
+    r, c = shape[0] / 2, 8.0
+    for i in range(1, n + 1):
+        rr, cc = ellipse(r + rng.uniform(-6, 6), c, rng.uniform(4, 6), rng.uniform(3, 4.5), shape=shape, rotation=rng.uniform(0, 3))
+        inst[rr, cc] = i
+        image[rr, cc] = rng.integers(150, 230, size=3)
+        c += rng.uniform(7, 9)
+    noise = rng.integers(0, 10, size=image.shape).astype(np.uint8)
+    return np.maximum(image, noise), inst
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    items = [(f"sp{k % 2}_p{k}_0", *drawn_seeds(k)) for k in range(5)]
+    return write_seed_folder(tmp_path_factory.mktemp("seeds") / "data", items)
+
+
+def test_crops_are_reproducible_and_targets_follow_the_augmented_instances(data):
+    from phenoskel.sorghum.seed_data import read_seed_pair
+
+    pairs = [read_seed_pair(s) for s in find_seed_images(data)]
+    crops = SeedCrops(pairs, SeedTrainConfig(crop_size=32, rotation_max_deg=15))
+    a, b = crops.item(3, 7), crops.item(3, 7)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    image, classes, distance = a
+    assert image.shape == (32, 32, 3) and classes.shape == distance.shape == (32, 32)
+    assert set(np.unique(classes)) <= {0, 1, 2} and distance.max() <= 1
+    assert (image[classes == 0].mean() < image[classes > 0].mean()) if (classes > 0).any() else True
+    images, classes, distance = crops.batch(0, range(4))
+    assert images.shape == (4, 32, 32, 3) and classes.dtype == np.uint8 and distance.dtype == np.float32
+
+
+def test_tiny_training_lowers_the_loss_and_round_trips_the_checkpoint(data, tmp_path):
+    from phenoskel.sorghum.seed_model import load_seed_checkpoint, seed_maps
+
+    cfg = SeedTrainConfig(**{**TINY, "epochs": 4, "crops_per_epoch": 16, "learning_rate": 5e-3}, device="cpu")
+    result = train_seeds(find_seed_images(data), tmp_path / "run", config=cfg, progress=False)
+    losses = [e["loss"] for e in result.history]
+    assert losses[-1] < losses[0]
+    assert len(result.train_images) == 3 and len(result.val_images) == 1
+    assert not set(result.train_images) & set(result.val_images)
+    meta = json.loads((tmp_path / "run" / "model.json").read_text())
+    assert meta["task"] == "sorghum_seeds" and meta["model"] == "seed_unet" and meta["train_images"] == result.train_images
+    model, meta2 = load_seed_checkpoint(result.checkpoint)
+    state = torch.load(result.checkpoint, weights_only=True)
+    fresh = {k: v for k, v in model.state_dict().items()}
+    assert all(torch.equal(state[k], fresh[k]) for k in state)
+    probabilities, distance = seed_maps(model, drawn_seeds(9)[0])
+    assert probabilities.shape == (1, 3, 48, 64) and np.allclose(probabilities.sum(axis=1), 1, atol=1e-5)
+    assert ((distance >= 0) & (distance <= 1)).all()
+
+
+def test_loss_is_finite_and_needs_every_head():
+    logits = torch.zeros(2, 4, 16, 16, requires_grad=True)
+    classes = torch.zeros(2, 16, 16, dtype=torch.long)
+    classes[:, 4:8, 4:8] = 1
+    distance = torch.zeros(2, 16, 16)
+    distance[:, 5:7, 5:7] = 1
+    loss = seed_loss(logits, classes, distance, config=SeedTrainConfig())
+    loss.backward()
+    assert torch.isfinite(loss) and (logits.grad[:, 3].abs().sum() > 0) and (logits.grad[:, :3].abs().sum() > 0)
+
+
+def test_config_round_trips_and_rejects_unknown_keys():
+    cfg = SeedTrainConfig(images=5, resize_range=(0.9, 1.1))
+    assert SeedTrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    with pytest.raises(ValueError, match="unknown seed training options"):
+        SeedTrainConfig.from_dict({"imagez": 3})
+    with pytest.raises(ValueError, match="resize_range"):
+        SeedTrainConfig(resize_range=(2.0, 1.0))
+
+
+def test_cli_train_eval_predict(data, tmp_path):
+    run = tmp_path / "run"
+    result = runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(run), *TINY_ARGS])
+    assert result.exit_code == 0, result.output
+    assert "best validation instance F1" in result.output and (run / "model.pt").is_file()
+    ckpt = str(run / "model.pt")
+    result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", ckpt, "--out", str(tmp_path / "ev")])
+    assert result.exit_code == 0, result.output
+    scores = json.loads((tmp_path / "ev" / "scores.json").read_text())
+    assert {"instance_f1", "precision", "recall", "count_mae", "ece", "touching_f1", "baseline"} <= set(scores)
+    assert len(scores["per_image"]) == 1  # the 4 images used in training are left out
+    assert (tmp_path / "ev" / "reliability.png").is_file() and (tmp_path / "ev" / "counts.png").is_file()
+    result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--method", "baseline", "--out", str(tmp_path / "evb")])
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "evb" / "scores.json").read_text())["instance_f1"] > 0.5
+    for mode in ("tiles", "whole"):
+        out = tmp_path / f"pred_{mode}"
+        result = runner.invoke(app, ["sorghum", "seeds", "predict", str(data), "--checkpoint", ckpt, "--mode", mode, "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        import cv2
+
+        labels = cv2.imread(str(out / "sp0_p0_0.png"), cv2.IMREAD_UNCHANGED)
+        records = json.loads((out / "sp0_p0_0.json").read_text())
+        assert labels.dtype == np.uint16 and labels.shape == (48, 64)
+        assert records["count"] == len(records["seeds"]) == int(labels.max())
+        assert all(0 <= s["confidence"] <= 1 for s in records["seeds"])
+        assert json.loads((out / "seeds.json").read_text())["images"] == 5
+
+
+def test_cli_reads_scans(tmp_path):
+    from phenoskel.datasets import Frame, Scan, write_scan
+    from phenoskel.geometry import PinholeCamera, StereoRig
+
+    rig = StereoRig(PinholeCamera.from_fov(width=64, height=48, hfov_deg=60), baseline=0.1)
+    for k in range(2):
+        frames = []
+        for v in range(2):
+            image, inst = drawn_seeds(10 * k + v)
+            frames.append(Frame(f"f{v}", image, image, rig, np.eye(4), instance_map=inst))
+        write_scan(Scan(f"sp{k}_pan{k}", frames), tmp_path / "dataset" / f"sp{k}_pan{k}", contact_sheet=False)
+    samples = find_seed_images(tmp_path / "dataset")
+    assert [s.name for s in samples] == ["sp0_pan0/f0", "sp0_pan0/f1", "sp1_pan1/f0", "sp1_pan1/f1"]
+    assert {s.species for s in samples} == {"sp0", "sp1"} and samples[0].panicle == "sp0_pan0"
+    result = runner.invoke(app, ["sorghum", "seeds", "predict", str(tmp_path / "dataset"), "--method", "baseline", "--out", str(tmp_path / "pred")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "pred" / "sp1_pan1" / "f1.png").is_file()
+
+
+def _one_line_error(result, *needles):
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output and result.output.count("phenoskel: error:") == 1
+    for needle in needles:
+        assert needle in result.output, result.output
+
+
+def test_cli_bad_inputs_are_one_clear_line(data, tmp_path):
+    import shutil
+
+    import cv2
+
+    from phenoskel.segmentation.models import build_model
+    from phenoskel.segmentation.train import TrainConfig, save_checkpoint
+
+    seeds = ["sorghum", "seeds"]
+    _one_line_error(runner.invoke(app, [*seeds, "train", str(tmp_path / "missing")]), "does not exist")
+    # a cane model given to the seed commands
+    cane = save_checkpoint(build_model("unet", 6, width=2, depth=1), tmp_path / "cane.pt", config=TrainConfig(width=2, unet_depth=1))
+    _one_line_error(runner.invoke(app, [*seeds, "eval", str(data), "--checkpoint", str(cane)]), "cane.pt", "cane segmentation model")
+    # a corrupt checkpoint
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    shutil.copy(tmp_path / "cane.json", tmp_path / "bad.json")
+    meta = json.loads((tmp_path / "bad.json").read_text())
+    (tmp_path / "bad.json").write_text(json.dumps({**meta, "task": "sorghum_seeds", "model": "seed_unet", "num_classes": 4, "model_kwargs": {"width": 2, "depth": 1}}))
+    _one_line_error(runner.invoke(app, [*seeds, "predict", str(data), "--checkpoint", str(bad), "--out", str(tmp_path / "p")]), "bad.pt", "corrupt")
+    (tmp_path / "bad.json").write_text("{ not json")
+    _one_line_error(runner.invoke(app, [*seeds, "predict", str(data), "--checkpoint", str(bad), "--out", str(tmp_path / "p")]), "bad.json", "not valid JSON")
+    _one_line_error(runner.invoke(app, [*seeds, "predict", str(data), "--checkpoint", str(tmp_path / "none.pt")]), "none.pt", "does not exist")
+
+    def broken(name, image=None, instances=None):
+        folder = tmp_path / name
+        shutil.copytree(data, folder)
+        if image is not None:
+            cv2.imwrite(str(folder / "images" / "sp0_p0_0.png"), image)
+        if instances is not None:
+            cv2.imwrite(str(folder / "instances" / "sp0_p0_0.png"), instances)
+        return str(folder)
+
+    method = ["--method", "baseline"]
+    grey = np.zeros((48, 64), np.uint8)
+    _one_line_error(runner.invoke(app, [*seeds, "eval", broken("grey", image=grey), *method]), "sp0_p0_0.png", "channel")
+    small = np.zeros((30, 40, 3), np.uint8)
+    _one_line_error(runner.invoke(app, [*seeds, "eval", broken("size", image=small), *method]), "sp0_p0_0.png", "40x30")
+    classmap = np.ones((48, 64), np.uint8)
+    _one_line_error(runner.invoke(app, [*seeds, "eval", broken("classmap", instances=classmap), *method]), "instances/sp0_p0_0.png", "not seed instances")
+    rgb_labels = np.zeros((48, 64, 3), np.uint8)
+    _one_line_error(runner.invoke(app, [*seeds, "eval", broken("rgb", instances=rgb_labels), *method]), "instances/sp0_p0_0.png", "single-channel")
+    folder = broken("unpaired")
+    (tmp_path / "unpaired" / "instances" / "sp1_p1_0.png").unlink()
+    _one_line_error(runner.invoke(app, [*seeds, "eval", folder, *method]), "has no instance file")
+    _one_line_error(runner.invoke(app, [*seeds, "eval", str(data), "--method", "magic"]), "method")
+    _one_line_error(runner.invoke(app, [*seeds, "eval", str(data), "--method", "baseline", "--out", str(data)]), "is not an earlier result")
+
+
+def test_every_command_has_help():
+    for command in ("train", "eval", "predict"):
+        result = runner.invoke(app, ["sorghum", "seeds", command, "--help"])
+        assert result.exit_code == 0 and "Usage" in result.output
