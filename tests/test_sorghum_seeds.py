@@ -103,6 +103,28 @@ def test_decode_gives_low_confidence_to_uncertain_seeds_and_checks_shapes():
         decode_seeds(probabilities, distance[:5])
 
 
+def test_calibration_maps_confidence_monotonically_and_is_fitted_from_outcomes():
+    from phenoskel.sorghum.seed_decode import calibrate
+    from phenoskel.sorghum.seed_metrics import fit_calibration
+
+    c = np.linspace(0.05, 0.95, 7)
+    assert np.allclose(calibrate(c, (1.0, 0.0)), c)
+    assert np.all(np.diff(calibrate(c, (3.0, -1.0))) > 0)
+    rng = np.random.default_rng(1)
+    raw = rng.uniform(0.5, 1.0, 2000)  # over-confident: true rate is 2 * raw - 1
+    outcome = rng.random(2000) < 2 * raw - 1
+    fitted = calibrate(raw, fit_calibration(raw, outcome))
+    _, ece_raw = reliability_table(raw, outcome)
+    _, ece_fit = reliability_table(fitted, outcome)
+    assert ece_fit < ece_raw / 3
+    assert fit_calibration(raw, np.ones(2000, bool)) is None
+    inst = draw((30, 48), [(15, 14, 6, 9), (15, 31, 6, 9)])
+    probabilities, distance = perfect_maps(inst)
+    assert np.allclose(decode_seeds(probabilities, distance, config=DecodeConfig(calibration=[2.0, -3.0])).confidence, calibrate(np.ones(2), (2, -3)))
+    with pytest.raises(ValueError, match="calibration"):
+        DecodeConfig(calibration=(1.0, float("nan")))
+
+
 # --- tiles ----------------------------------------------------------------------------------
 
 

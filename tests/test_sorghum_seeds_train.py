@@ -33,6 +33,16 @@ def drawn_seeds(seed, shape=(48, 64), n=6):
     return np.maximum(image, noise), inst
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread: these tiny networks gain nothing from more, and on a shared machine
+    several threads per process spin against each other."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     items = [(f"sp{k % 2}_p{k}_0", *drawn_seeds(k)) for k in range(5)]
@@ -65,6 +75,7 @@ def test_tiny_training_lowers_the_loss_and_round_trips_the_checkpoint(data, tmp_
     assert not set(result.train_images) & set(result.val_images)
     meta = json.loads((tmp_path / "run" / "model.json").read_text())
     assert meta["task"] == "sorghum_seeds" and meta["model"] == "seed_unet" and meta["train_images"] == result.train_images
+    assert "calibration" in meta["decode"] and meta["metrics"]["epoch"] == result.best_epoch
     model, meta2 = load_seed_checkpoint(result.checkpoint)
     state = torch.load(result.checkpoint, weights_only=True)
     fresh = {k: v for k, v in model.state_dict().items()}

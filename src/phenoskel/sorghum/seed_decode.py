@@ -22,7 +22,9 @@ is convex enough to have an interior.
 Each instance gets a confidence in [0, 1]: the mean foreground probability over its pixels
 times its peak centre distance (clipped to 1). A mask that the network is unsure of, or a
 fragment with no clear centre (a cut seed, a husk edge), scores low; the registration step
-(Sec. 3.3.2) keeps only high-confidence seeds.
+(Sec. 3.3.2) keeps only high-confidence seeds. That raw score ranks seeds well but is not a
+probability; training fits a Platt scaling on the validation images
+(``DecodeConfig.calibration``) so that a confidence of 0.8 means about 80 % true positives.
 """
 
 from __future__ import annotations
@@ -43,8 +45,15 @@ class DecodeConfig:
     foreground_threshold: float = 0.5  # P(seed) + P(boundary) above which a pixel is a seed pixel
     marker_threshold: float = 0.5  # normalised centre distance of a seed's core (marker)
     min_area: int = 15  # px; smaller masks are noise or slivers (a 10 px seed covers about 80 px)
+    # Platt scaling (a, b) of the confidence: sigmoid(a * logit(c) + b), fitted on the
+    # validation images by training (seed_train) and kept in the checkpoint; None = raw (ours)
+    calibration: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.calibration is not None:
+            if len(self.calibration) != 2 or not np.all(np.isfinite(self.calibration)):
+                raise ValueError(f"DecodeConfig.calibration must be two finite numbers (a, b), got {self.calibration}")
+            object.__setattr__(self, "calibration", (float(self.calibration[0]), float(self.calibration[1])))
         for name in ("foreground_threshold", "marker_threshold"):
             if not 0 < getattr(self, name) < 1:
                 raise ValueError(f"DecodeConfig.{name} must lie in (0, 1), got {getattr(self, name)}")
@@ -219,7 +228,23 @@ def decode_seeds(
     if not foreground.any():
         return empty_instances(distance.shape)
     labels = _markers_watershed(foreground, distance, config.marker_threshold)
-    return _finish(labels, foreground_probability, distance, min_area=config.min_area)
+    seeds = _finish(labels, foreground_probability, distance, min_area=config.min_area)
+    if config.calibration is None or seeds.count == 0:
+        return seeds
+    return SeedInstances(seeds.labels, calibrate(seeds.confidence, config.calibration))
+
+
+def calibrate(confidence: np.ndarray, calibration: tuple[float, float]) -> np.ndarray:
+    """Platt scaling: ``sigmoid(a * logit(c) + b)`` of confidences in [0, 1].
+
+    Examples
+    --------
+    >>> calibrate(np.array([0.5, 0.9]), (1.0, 0.0)).round(3).tolist()
+    [0.5, 0.9]
+    """
+    a, b = calibration
+    c = np.clip(np.asarray(confidence, float), 1e-6, 1 - 1e-6)
+    return 1.0 / (1.0 + np.exp(-(a * np.log(c / (1 - c)) + b)))
 
 
 def _markers_watershed(foreground: np.ndarray, distance: np.ndarray, marker_threshold: float) -> np.ndarray:

@@ -253,6 +253,29 @@ def reliability_table(confidence: np.ndarray, is_tp: np.ndarray, *, bins: int = 
     return rows, float(ece) if confidence.size else float("nan")
 
 
+def fit_calibration(confidence: np.ndarray, is_tp: np.ndarray) -> tuple[float, float] | None:
+    """Platt scaling ``(a, b)`` with ``P(true positive) = sigmoid(a * logit(c) + b)``, fitted by
+    logistic regression; None when the seeds are all true or all false positives (nothing to fit).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> c = rng.uniform(0.3, 1.0, 400)
+    >>> a, b = fit_calibration(c, rng.random(400) < (c - 0.3) / 0.7)
+    >>> a > 0
+    True
+    """
+    from sklearn.linear_model import LogisticRegression
+
+    confidence = np.clip(np.asarray(confidence, float), 1e-6, 1 - 1e-6)
+    is_tp = np.asarray(is_tp, bool)
+    if confidence.size < 2 or is_tp.all() or not is_tp.any():
+        return None
+    z = np.log(confidence / (1 - confidence))[:, None]
+    model = LogisticRegression(C=100.0).fit(z, is_tp)
+    return float(model.coef_[0, 0]), float(model.intercept_[0])
+
+
 def aggregate_scores(images: list[ImageScores], *, bins: int = 10) -> SeedScores:
     """Pool per-image counts into :class:`SeedScores`."""
     if not images:

@@ -37,6 +37,7 @@ import torch.nn.functional as F
 from phenoskel import atomic
 from phenoskel.sorghum.seed_data import SeedImage, read_seed_pair, spread_over_species
 from phenoskel.sorghum.seed_decode import DecodeConfig, SeedInstances, seed_targets
+from phenoskel.sorghum.seed_metrics import fit_calibration
 
 
 @dataclass(frozen=True)
@@ -182,15 +183,17 @@ def train_seeds(
             bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{best['f1']:.3f}")
         entry = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_f1": None}
         if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
-            scores = _validate(model, val_pairs, config, decode)
+            scores, confidence, is_tp = _validate(model, val_pairs, config, decode)
             entry.update(val_f1=scores.instance_f1, val_count_mae=scores.count_mae)
             f1 = -0.5 if np.isnan(scores.instance_f1) else scores.instance_f1
             if f1 > best["f1"]:
                 best = {"f1": f1, "epoch": epoch + 1}
+                calibration = fit_calibration(confidence, is_tp) if decode.calibration is None else decode.calibration
+                metrics = {"val_f1": scores.instance_f1, "val_count_mae": scores.count_mae, "val_ece_raw": scores.ece, "epoch": epoch + 1}
                 save_seed_checkpoint(
                     model, out_dir / "model.pt", model_name=config.model, model_kwargs=config.model_kwargs(),
-                    train_config=config.to_dict(), metrics={"val_f1": scores.instance_f1, "val_count_mae": scores.count_mae, "epoch": epoch + 1},
-                    extra={**names, "decode": asdict(decode)},
+                    train_config=config.to_dict(), metrics=metrics,
+                    extra={**names, "decode": asdict(dataclasses.replace(decode, calibration=calibration))},
                 )  # fmt: skip
         history.append(entry)
         atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best, **names})
@@ -217,11 +220,18 @@ def _to_tensor(images: np.ndarray, device) -> torch.Tensor:
 
 
 def _validate(model, val_pairs, config: SeedTrainConfig, decode: DecodeConfig):
-    from phenoskel.sorghum.seed_metrics import seed_scores
+    """Validation scores with the raw confidences, and every seed's (confidence, is TP)."""
+    from phenoskel.sorghum.seed_metrics import aggregate_scores, score_image
     from phenoskel.sorghum.seed_tiles import predict_seeds
 
-    predictions: list[SeedInstances] = [predict_seeds(model, image, mode=config.val_mode, decode=decode) for image, _ in val_pairs]
-    return seed_scores([truth for _, truth in val_pairs], predictions)
+    raw = dataclasses.replace(decode, calibration=None)
+    images = []
+    for image, truth in val_pairs:
+        prediction: SeedInstances = predict_seeds(model, image, mode=config.val_mode, decode=raw)
+        images.append(score_image(truth, prediction))
+    confidence = np.concatenate([np.asarray(s.confidence, float) for s in images])
+    is_tp = np.concatenate([np.asarray(s.is_tp, bool) for s in images])
+    return aggregate_scores(images), confidence, is_tp
 
 
 class SeedCrops:
