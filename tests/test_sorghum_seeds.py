@@ -74,6 +74,18 @@ def test_decode_needs_the_markers_not_just_the_mask():
     assert decode_seeds(probabilities, distance).count == 2
 
 
+def test_small_pieces_join_the_seed_they_touch_and_isolated_ones_stay():
+    from phenoskel.sorghum.seed_decode import _absorb_small
+
+    labels = np.zeros((20, 40), np.int32)
+    labels[5:15, 5:15] = 1  # a seed, 100 px
+    labels[5:15, 15:18] = 2  # a 30 px rim piece beside it
+    labels[5:10, 30:36] = 3  # a 30 px mask on its own
+    out = _absorb_small(labels, 40)
+    assert (out[5:15, 5:18] == 1).all() and (out == 2).sum() == 0 and (out == 3).sum() == 30
+    assert np.array_equal(_absorb_small(labels, 10), labels)
+
+
 def test_decode_empty_and_single_pixel():
     empty = np.zeros((3, 20, 25), np.float32)
     empty[0] = 1

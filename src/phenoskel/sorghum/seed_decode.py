@@ -45,6 +45,7 @@ class DecodeConfig:
     foreground_threshold: float = 0.5  # P(seed) + P(boundary) above which a pixel is a seed pixel
     marker_threshold: float = 0.5  # normalised centre distance of a seed's core (marker)
     min_area: int = 15  # px; smaller masks are noise or slivers (a 10 px seed covers about 80 px)
+    absorb_area: int = 40  # px; a smaller mask touching another seed is a piece of it and joins it (ours)
     # Platt scaling (a, b) of the confidence: sigmoid(a * logit(c) + b), fitted on the
     # validation images by training (seed_train) and kept in the checkpoint; None = raw (ours)
     calibration: tuple[float, float] | None = None
@@ -57,8 +58,8 @@ class DecodeConfig:
         for name in ("foreground_threshold", "marker_threshold"):
             if not 0 < getattr(self, name) < 1:
                 raise ValueError(f"DecodeConfig.{name} must lie in (0, 1), got {getattr(self, name)}")
-        if self.min_area < 1:
-            raise ValueError(f"DecodeConfig.min_area must be >= 1, got {self.min_area}")
+        if self.min_area < 1 or self.absorb_area < 0:
+            raise ValueError(f"DecodeConfig: min_area must be >= 1 and absorb_area >= 0, got {self.min_area}, {self.absorb_area}")
 
 
 @dataclass(frozen=True)
@@ -194,8 +195,10 @@ def decode_seeds(
     Markers are the connected cores where the distance exceeds ``config.marker_threshold``;
     the watershed on the negated distance grows them over the foreground (P(seed) +
     P(boundary) > ``config.foreground_threshold``). Foreground components without a core become
-    one instance each (with a low confidence). Masks under ``config.min_area`` pixels are
-    dropped and the rest numbered ``1..n`` in raster order of their first pixel.
+    one instance each (with a low confidence). A mask under ``config.absorb_area`` pixels that
+    touches another is a piece of it (a second core on a bent seed, a rim left between two
+    cores) and joins the neighbour it shares most border with; masks still under
+    ``config.min_area`` pixels are dropped and the rest numbered ``1..n``.
 
     Parameters
     ----------
@@ -228,6 +231,8 @@ def decode_seeds(
     if not foreground.any():
         return empty_instances(distance.shape)
     labels = _markers_watershed(foreground, distance, config.marker_threshold)
+    if config.absorb_area > 0:
+        labels = _absorb_small(labels, config.absorb_area)
     seeds = _finish(labels, foreground_probability, distance, min_area=config.min_area)
     if config.calibration is None or seeds.count == 0:
         return seeds
@@ -258,6 +263,37 @@ def _markers_watershed(foreground: np.ndarray, distance: np.ndarray, marker_thre
     if m:
         labels = np.where(rest > 0, rest + labels.max(), labels)
     return labels.astype(np.int32)
+
+
+def _absorb_small(labels: np.ndarray, absorb_area: int) -> np.ndarray:
+    """Join each mask under ``absorb_area`` px to the touching mask it shares most border with."""
+    labels = labels.copy()
+    n = int(labels.max())
+    areas = np.bincount(labels.ravel(), minlength=n + 1)
+    small = [i for i in np.argsort(areas[1:], kind="stable") + 1 if 0 < areas[i] < absorb_area]
+    if not small:
+        return labels
+    boxes = [list(box) if box is not None else None for box in ndimage.find_objects(labels, max_label=n)]
+    h, w = labels.shape
+    for i in small:
+        if not 0 < areas[i] < absorb_area:
+            continue
+        (r, c) = boxes[i - 1]
+        box = (slice(max(r.start - 1, 0), min(r.stop + 1, h)), slice(max(c.start - 1, 0), min(c.stop + 1, w)))
+        sub = labels[box]
+        mask = sub == i
+        ring = ndimage.binary_dilation(mask) & ~mask
+        neighbours = sub[ring]
+        neighbours = neighbours[neighbours > 0]
+        if neighbours.size == 0:
+            continue
+        j = int(np.bincount(neighbours).argmax())
+        sub[mask] = j
+        areas[j] += areas[i]
+        areas[i] = 0
+        rj, cj = boxes[j - 1]
+        boxes[j - 1] = [slice(min(rj.start, r.start), max(rj.stop, r.stop)), slice(min(cj.start, c.start), max(cj.stop, c.stop))]
+    return labels
 
 
 def _finish(labels: np.ndarray, foreground_probability: np.ndarray, distance: np.ndarray, *, min_area: int) -> SeedInstances:
