@@ -37,7 +37,7 @@ def main() -> None:
 
     from phenoskel.sorghum.seed_data import describe, find_seed_images, held_out_split, spread_over_species
     from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter
-    from phenoskel.sorghum.seed_model import load_seed_checkpoint
+    from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint
     from phenoskel.sorghum.seed_train import SeedTrainConfig, train_seeds
 
     samples = find_seed_images(args.dataset)
@@ -55,8 +55,8 @@ def main() -> None:
                 continue
             config = dataclasses.replace(base_config, images=n, val_images=min(2, len(split.pool) - n))
             trained = train_seeds(split.pool, args.out / f"{by}_{n}", config=config)
-            model, _ = load_seed_checkpoint(trained.checkpoint, device=args.device)
-            scores = evaluate_seeds(test, make_segmenter("network", model=model, mode=args.mode)).scores
+            model, meta = load_seed_checkpoint(trained.checkpoint, device=args.device)
+            scores = evaluate_seeds(test, make_segmenter("network", model=model, mode=args.mode, decode=checkpoint_decode_config(meta))).scores
             row = {
                 "holdout": by, "held_out": split.held_out, "images": n, "test_images": len(test),
                 "instance_f1": scores.instance_f1, "precision": scores.precision, "recall": scores.recall,

@@ -171,9 +171,6 @@ def _load_model(path: Path | None, *, device: str = "cpu"):
 
 
 def _decode_config(meta: dict):
-    from phenoskel.sorghum.seed_decode import DecodeConfig
+    from phenoskel.sorghum.seed_model import checkpoint_decode_config
 
-    try:
-        return DecodeConfig(**meta.get("decode", {}))
-    except TypeError as exc:
-        raise ValueError(f"checkpoint metadata has an unknown 'decode' setting: {exc}") from None
+    return checkpoint_decode_config(meta)

@@ -20,7 +20,7 @@ from phenoskel import atomic
 from phenoskel.segmentation.infer import to_tensor
 from phenoskel.segmentation.models import build_model
 from phenoskel.segmentation.models.seed_unet import SEED_CHANNELS
-from phenoskel.sorghum.seed_decode import CLASS_NAMES
+from phenoskel.sorghum.seed_decode import CLASS_NAMES, DecodeConfig
 
 TASK = "sorghum_seeds"
 # The seed model shipped with phenoskel (trained on generated panicles, docs/sorghum_seeds.md).
@@ -123,3 +123,11 @@ def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torc
         first = str(exc).strip().splitlines()[0]
         raise ValueError(f"weights {path} do not match the model described in {meta_path}: {first}") from None
     return model.to(resolve_device(device)).eval(), meta
+
+
+def checkpoint_decode_config(meta: dict) -> DecodeConfig:
+    """The decoding a checkpoint was validated with, its confidence calibration included."""
+    try:
+        return DecodeConfig(**meta.get("decode", {}))
+    except TypeError as exc:
+        raise ValueError(f"checkpoint metadata has an unknown 'decode' setting: {exc}") from None
