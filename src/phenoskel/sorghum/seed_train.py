@@ -42,7 +42,8 @@ from phenoskel.sorghum.seed_metrics import fit_calibration
 
 @dataclass(frozen=True)
 class SeedTrainConfig:
-    """Training settings; the defaults train a narrow UNet on 2 CPU cores in about 30 minutes."""
+    """Training settings; the defaults train a narrow UNet on one CPU thread in about 10 minutes
+    (480 steps of 8 crops, plus validating two 1440x1080 images per epoch)."""
 
     model: str = "seed_unet"
     width: int = 8  # channels of the first level (~0.2 M parameters at depth 3)
