@@ -18,7 +18,7 @@ image frame by :func:`merge_tile_instances`:
 
 With ``mode="whole"`` the network sees the whole image at once and its maps are decoded once;
 the UNet is fully convolutional, so this needs no merge, and on a CPU it is faster (one pass
-instead of ~240 overlapping tiles). ``docs/sorghum_seeds.md`` has both timings.
+instead of 288 overlapping tiles of a 1440x1080 image). ``docs/sorghum_seeds.md`` has both timings.
 """
 
 from __future__ import annotations
