@@ -53,13 +53,10 @@ def train_command(
         import dataclasses
         import json
 
-        import torch
-
         from phenoskel.sorghum.seed_data import describe, find_seed_images
         from phenoskel.sorghum.seed_train import SeedTrainConfig, train_seeds
 
-        if threads is not None:
-            torch.set_num_threads(threads)
+        _set_threads(threads)
         base = SeedTrainConfig()
         if config is not None:
             try:
@@ -90,6 +87,7 @@ def eval_command(
     baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="With --method network, also score the classical baseline on the same images (under 'baseline' in scores.json)."),
     include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained or validated on (left out by default)."),
     out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
+    threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice); 1 is fastest when other jobs share the cores."),
 ) -> None:
     """Instance precision / recall / F1 at IoU 0.5, mean IoU, count error, touching-seed F1 and
     confidence calibration; writes OUT/scores.json and figures."""
@@ -99,6 +97,7 @@ def eval_command(
         from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter, overlay, result_folder
         from phenoskel.sorghum.seed_metrics import write_seed_report
 
+        _set_threads(threads)
         samples = find_seed_images(data)
         extra: dict = {"data": str(data), "method": method}
         if method == "network":
@@ -134,12 +133,14 @@ def predict_command(
     method: str = typer.Option("network", help="'network' or 'baseline'."),
     mode: str = typer.Option("tiles", help=_MODE_HELP),
     device: str = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
+    threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
 ) -> None:
     """Segment the seeds of every image (every frame's left image of a scan)."""
     with user_errors():
         from phenoskel.sorghum.seed_data import find_unlabelled_images
         from phenoskel.sorghum.seed_eval import PREDICTIONS_INDEX, make_segmenter, result_folder, write_predictions
 
+        _set_threads(threads)
         images = find_unlabelled_images(scan)
         meta = {"method": method}
         if method == "network":
@@ -151,6 +152,15 @@ def predict_command(
         with result_folder(out, marker=PREDICTIONS_INDEX) as folder:
             written = write_predictions(images, segmenter, folder, meta=meta)
         typer.echo(f"wrote {len(written)} seed instance maps to {out}")
+
+
+def _set_threads(threads: int | None) -> None:
+    if threads is not None:
+        if threads < 1:
+            raise ValueError(f"--threads must be >= 1, got {threads}")
+        import torch
+
+        torch.set_num_threads(threads)
 
 
 def _checkpoint(path: Path | None) -> Path:

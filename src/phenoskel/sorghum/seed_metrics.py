@@ -22,7 +22,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from phenoskel import atomic
 from phenoskel.sorghum.seed_decode import SeedInstances
