@@ -25,6 +25,9 @@ COMMANDS = {
     "seg eval": lambda src: ["seg", "eval", str(src)],
     "seg predict": lambda src: ["seg", "predict", str(src)],
     "synth vines": lambda src: ["synth", "vines", "--count", "1"],
+    "sorghum seeds train": lambda src: ["sorghum", "seeds", "train", str(src)],
+    "sorghum seeds eval": lambda src: ["sorghum", "seeds", "eval", str(src)],
+    "sorghum seeds predict": lambda src: ["sorghum", "seeds", "predict", str(src)],
     "demo": lambda src: ["demo"],
 }
 

@@ -206,7 +206,7 @@ def test_cli_bad_inputs_are_one_clear_line(data, tmp_path):
     (tmp_path / "unpaired" / "instances" / "sp1_p1_0.png").unlink()
     _one_line_error(runner.invoke(app, [*seeds, "eval", folder, *method]), "has no instance file")
     _one_line_error(runner.invoke(app, [*seeds, "eval", str(data), "--method", "magic"]), "method")
-    _one_line_error(runner.invoke(app, [*seeds, "eval", str(data), "--method", "baseline", "--out", str(data)]), "is not an earlier result")
+    _one_line_error(runner.invoke(app, [*seeds, "eval", str(data), "--method", "baseline", "--out", str(data)]), "is the input")
 
 
 def test_every_command_has_help():

@@ -25,6 +25,7 @@ _DATA_HELP = (
     "or a dataset of scans whose frames have instance.png (docs/sorghum_seeds.md)."
 )
 _CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
+_FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
 _MODE_HELP = "'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1); 'whole': one pass over the whole image."
 
 
@@ -47,15 +48,19 @@ def train_command(
     photometric: Optional[bool] = typer.Option(None, "--photometric/--no-photometric", help="Colour jitter (off by default, Sec. 4.3.2)."),
     device: Optional[str] = typer.Option(None, help="'auto' (CUDA when present, else CPU), 'cpu' or 'cuda'."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Train the seed network on a few labelled images; prints the validation scores."""
     with user_errors():
         import dataclasses
         import json
 
+        from phenoskel.outputs import check_out, resumable_folder
         from phenoskel.sorghum.seed_data import describe, find_seed_images
         from phenoskel.sorghum.seed_train import SeedTrainConfig, train_seeds
 
+        inputs = [data, config]
+        check_out(out, command="sorghum seeds train", inputs=inputs, force=force)
         _set_threads(threads)
         base = SeedTrainConfig()
         if config is not None:
@@ -72,6 +77,7 @@ def train_command(
         cfg = dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
         samples = find_seed_images(data)
         typer.echo(f"{data}: {describe(samples)}")
+        out = resumable_folder(out, command="sorghum seeds train", inputs=inputs, force=force)
         result = train_seeds(samples, out, config=cfg)
         typer.echo(f"trained on {len(result.train_images)} images, validated on {len(result.val_images)} ({result.seconds / 60:.1f} min)")
         typer.echo(f"best validation instance F1 {result.best_val_f1:.3f} at epoch {result.best_epoch}")
@@ -88,15 +94,19 @@ def eval_command(
     include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained or validated on (left out by default)."),
     out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice); 1 is fastest when other jobs share the cores."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Instance precision / recall / F1 at IoU 0.5, mean IoU, count error, touching-seed F1 and
     confidence calibration; writes OUT/scores.json and figures."""
     with user_errors():
         from phenoskel.datasets.io import write_png
         from phenoskel.sorghum.seed_data import describe, find_seed_images, read_seed_pair
-        from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter, overlay, result_folder
+        from phenoskel.outputs import check_out, result_folder
+        from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter, overlay
         from phenoskel.sorghum.seed_metrics import write_seed_report
 
+        inputs = [data, checkpoint]
+        check_out(out, command="sorghum seeds eval", inputs=inputs, force=force)
         _set_threads(threads)
         samples = find_seed_images(data)
         extra: dict = {"data": str(data), "method": method}
@@ -118,7 +128,7 @@ def eval_command(
             base = evaluate_seeds(samples, make_segmenter("baseline"), desc="scoring baseline")
             extra["baseline"] = {**{k: v for k, v in base.scores.to_dict().items() if k != "per_image"}, "seconds_per_image": base.seconds_per_image}
             typer.echo(f"baseline: {base.scores.summary()}")
-        with result_folder(out, marker="scores.json") as folder:
+        with result_folder(out, command="sorghum seeds eval", inputs=inputs, force=force) as folder:
             written = write_seed_report(result.scores, folder, extra=extra, title=method)
             image, truth = read_seed_pair(samples[0])
             written.append(write_png(folder / "overlay.png", overlay(image, result.predictions[0], truth=truth)))
@@ -134,12 +144,16 @@ def predict_command(
     mode: str = typer.Option("tiles", help=_MODE_HELP),
     device: str = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Segment the seeds of every image (every frame's left image of a scan)."""
     with user_errors():
         from phenoskel.sorghum.seed_data import find_unlabelled_images
-        from phenoskel.sorghum.seed_eval import PREDICTIONS_INDEX, make_segmenter, result_folder, write_predictions
+        from phenoskel.outputs import check_out, result_folder
+        from phenoskel.sorghum.seed_eval import make_segmenter, write_predictions
 
+        inputs = [scan, checkpoint]
+        check_out(out, command="sorghum seeds predict", inputs=inputs, force=force)
         _set_threads(threads)
         images = find_unlabelled_images(scan)
         meta = {"method": method}
@@ -149,7 +163,7 @@ def predict_command(
             meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode)
         else:
             segmenter = make_segmenter(method)
-        with result_folder(out, marker=PREDICTIONS_INDEX) as folder:
+        with result_folder(out, command="sorghum seeds predict", inputs=inputs, force=force) as folder:
             written = write_predictions(images, segmenter, folder, meta=meta)
         typer.echo(f"wrote {len(written)} seed instance maps to {out}")
 

@@ -7,11 +7,8 @@ network's (tiled or whole-image) or the baseline's, so both are scored the same 
 
 from __future__ import annotations
 
-import contextlib
-import os
-import shutil
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -102,6 +99,7 @@ def write_predictions(
 
     from phenoskel import atomic
     from phenoskel.datasets.io import write_png
+    from phenoskel.outputs import output_path
 
     out_dir = Path(out_dir)
     written, counts = [], {}
@@ -110,7 +108,7 @@ def write_predictions(
         instances = segmenter(image)
         if instances.count > np.iinfo(np.uint16).max:
             raise ValueError(f"{path}: {instances.count} seeds do not fit a uint16 instance map")
-        stem = out_dir / name
+        stem = output_path(out_dir, name, subfolders=True)  # names come from the inputs' folders
         stem.parent.mkdir(parents=True, exist_ok=True)
         written.append(write_png(stem.with_name(f"{stem.name}.png"), instances.labels.astype(np.uint16)))
         atomic.write_json(stem.with_name(f"{stem.name}.json"), {"image": str(path), "count": instances.count, **(meta or {}), "seeds": instances.records()})
@@ -118,27 +116,3 @@ def write_predictions(
         counts[name] = instances.count
     atomic.write_json(out_dir / PREDICTIONS_INDEX, {**(meta or {}), "images": len(counts), "counts": counts})
     return written
-
-
-@contextlib.contextmanager
-def result_folder(out: str | Path, *, marker: str) -> Iterator[Path]:
-    """Build a result folder as ``.<name>.partial`` and rename it to ``out`` when complete.
-
-    An existing ``out`` is replaced only if it holds ``marker`` (it is an earlier result of the
-    same command); any other existing non-empty folder is an error, never deleted.
-    """
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / marker).is_file())):
-        raise ValueError(f"output folder {out} exists and is not an earlier result (no {marker}); choose another --out")
-    partial = out.with_name(f".{out.name}.partial")
-    if partial.exists():
-        shutil.rmtree(partial)
-    partial.mkdir(parents=True)
-    try:
-        yield partial
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(partial, out)
-    except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
-        raise
