@@ -21,6 +21,17 @@ Lab layout of the original vineyard tooling: two pairs, cam0/cam1 and cam2/cam3:
     <dir>/labels_cam0/<i>.png, <dir>/labels_cam2/<i>.png                (optional)
 
 Frames are named ``cams01_<i>`` and ``cams23_<i>``; the left camera of each pair is the even one.
+
+Panicle layout (:func:`read_panicle_folder`): the generic layout, plus what a sorghum scan
+carries (Sec. 3.2: stereo images, depth, camera poses, human-labelled seed segmentations,
+panicle weights, hand counts)::
+
+    <dir>/depth/<frame>.png            uint16 depth of the left image in mm, 0 = none (optional)
+    <dir>/depth/<frame>.npy            or float32 depth in metres, NaN or <= 0 = none
+    <dir>/seeds/<frame>.png            uint16 seed instances of the left image, 0 = not a seed
+                                       or not labelled; only some frames need one (optional)
+    <dir>/panicle.json                 measured facts, e.g. {"species": ..., "seed_count": ...,
+                                       "seed_weight_g": ..., "panicle_weight_g": ...} (optional)
 """
 
 from __future__ import annotations
@@ -66,6 +77,53 @@ def read_folder(folder: str | Path, *, name: str | None = None) -> Scan:
     return Scan(name or folder.name, frames, None, {"source": str(folder), "layout": layout})
 
 
+def read_panicle_folder(folder: str | Path, *, name: str | None = None) -> Scan:
+    """Read a real sorghum panicle folder (the generic layout plus depth, seed labels and
+    ``panicle.json``; see the module docstring).
+
+    Frames carry ``depth`` (metres, NaN = none) and ``disparity`` where given, and the seed
+    labels as ``instance_map``. The measured facts of ``panicle.json`` go to
+    ``scan.metadata["panicle"]``; there is no exact ground truth. The scan's kind is "panicle".
+
+    Raises
+    ------
+    FileNotFoundError
+        When the folder, its calibration, its poses or a right image is missing.
+    ValueError
+        When a file is unreadable or malformed, or an image has the wrong size.
+    """
+    from phenoskel.datasets.synthetic import depth_from_mm
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: scan folder not found")
+
+    def extras(stem: str) -> dict:
+        fields = {}
+        png, npy = folder / "depth" / f"{stem}.png", folder / "depth" / f"{stem}.npy"
+        if png.is_file():
+            fields["depth"] = depth_from_mm(read_label(png, dtype=np.uint16))
+        elif npy.is_file():
+            depth = _optional_npy(npy)
+            depth[~(depth > 0)] = np.nan
+            fields["depth"] = depth
+        seeds = folder / "seeds" / f"{stem}.png"
+        if seeds.is_file():
+            fields["instance_map"] = read_label(seeds, dtype=np.uint16)
+        return fields
+
+    frames = _generic_frames(folder, extras)
+    if not frames:
+        raise ValueError(f"{folder}: no stereo frames found (panicle layout)")
+    metadata = {"source": str(folder), "layout": "panicle"}
+    if (folder / "panicle.json").is_file():
+        facts = read_json(folder / "panicle.json")
+        if not isinstance(facts, dict):
+            raise ValueError(f"{folder / 'panicle.json'}: expected a JSON object of measured facts")
+        metadata["panicle"] = facts
+    return Scan(name or folder.name, frames, None, metadata, kind="panicle")
+
+
 def _calibration_path(folder: Path) -> Path:
     for candidate in ("calibration.json", "calibration.yaml", "calibration.yml"):
         if (folder / candidate).is_file():
@@ -73,7 +131,7 @@ def _calibration_path(folder: Path) -> Path:
     raise FileNotFoundError(f"{folder / 'calibration.json'}: calibration file not found (nor .yaml/.yml)")
 
 
-def _generic_frames(folder: Path) -> list[Frame]:
+def _generic_frames(folder: Path, extras=None) -> list[Frame]:
     calibration = _calibration_path(folder)
     rig = read_calibration(calibration)
     poses_path = folder / "poses.json"
@@ -95,6 +153,7 @@ def _generic_frames(folder: Path) -> list[Frame]:
                 T_world_left=read_pose(poses_path, stem),
                 class_map=_optional_label(folder / "labels" / f"{stem}.png"),
                 disparity=_optional_npy(folder / "disparity" / f"{stem}.npy"),
+                **(extras(stem) if extras else {}),
             )
         )
     return frames

@@ -3,9 +3,13 @@
 A Frame holds one rectified stereo pair, the rig that took it, the pose prior of its left
 camera (world-from-camera, metres; "from robot kinematics", Sec. 5.3.1) and, when known, the
 true pose, labels and depth. Synthetic vine scans also carry a VineGroundTruth: every cane's
-centreline with radii, the cordon, and the pruning weight (Sec. 5.5).
+centreline with radii, the cordon, and the pruning weight (Sec. 5.5); synthetic sorghum panicle
+scans a PanicleGroundTruth: every seed's centre, axes and mass, and which seeds each view sees
+(Sec. 3.2).
 
-Class ids of the label maps (Sec. 4.1): 0 background, 1 cane, 2 cordon, 3 post, 4 leaf, 5 sign.
+Class ids of the vine label maps (Sec. 4.1): 0 background, 1 cane, 2 cordon, 3 post, 4 leaf,
+5 sign. Panicle label maps: 0 background, 1 seed, 2 glume, 3 branch (rachis, branches,
+pedicels), 4 stem (peduncle), 5 label tag, 6 field (neighbouring stalks and leaves).
 """
 
 from __future__ import annotations
@@ -18,6 +22,8 @@ import numpy as np
 from phenoskel.geometry import StereoRig, check_pose
 
 CLASS_NAMES = ("background", "cane", "cordon", "post", "leaf", "sign")
+PANICLE_CLASS_NAMES = ("background", "seed", "glume", "branch", "stem", "label", "field")
+SCAN_KINDS = ("vine", "panicle")
 
 
 class FrameSizeError(ValueError):
@@ -174,6 +180,112 @@ class VineGroundTruth:
 
 
 @dataclass
+class PanicleGroundTruth:
+    """Exact seeds and phenotypes of one synthetic sorghum panicle (Sec. 3.2).
+
+    Seed ``i`` (0-based) has instance id ``i + 1`` in the seed-instance masks. Each seed is an
+    ellipsoid: ``seed_centres[i] + seed_rotations[i] @ (seed_semi_axes[i] * u)`` for unit
+    vectors ``u``; axis 0 is the seed's length (pointing away from its pedicel), 1 its width,
+    2 its thickness.
+
+    Parameters
+    ----------
+    species : str
+        Name of the species preset (``phenoskel.synth.panicles.SPECIES``).
+    seed_centres : (N, 3) float, metres, world frame.
+    seed_rotations : (N, 3, 3) float, world-from-seed rotations (columns: the seed's axes).
+    seed_semi_axes : (N, 3) float, metres (half length, half width, half thickness).
+    seed_mass_g : (N,) float, grams (volume x the seed's density).
+    glume_cover : (N,) float
+        Fraction of the seed's length its glumes cover from the pedicel end; 0 = no glumes.
+    lost : (N,) bool
+        Seeds that fell off between imaging and the hand count (still on the panicle in the images).
+    husks_counted : int
+        Unremoved husks the counting machine counted as seeds.
+    panicle_weight_g : float
+        Seeds, glumes, branches and the stem piece above the cut, grams.
+    view_names : list of str
+        Views the visibility below refers to, in order (empty before rendering).
+    view_poses : (V, 4, 4) float
+        True world-from-left-camera pose of each view.
+    camera_matrix : (3, 3) float, image_size : (width, height)
+        Intrinsics of the left images the masks belong to.
+    seed_pixels : (V, N) int
+        Unoccluded pixels of each seed in each view's seed-instance mask.
+    visible : (V, N) bool
+        Seed visible in the view: at least 20 % of its projected area is unoccluded there
+        (``phenoskel.synth.seed_visibility.seed_visibility``).
+    metadata : dict
+        Seed, preset values and generation facts.
+    """
+
+    species: str
+    seed_centres: np.ndarray
+    seed_rotations: np.ndarray
+    seed_semi_axes: np.ndarray
+    seed_mass_g: np.ndarray
+    glume_cover: np.ndarray
+    lost: np.ndarray
+    husks_counted: int = 0
+    panicle_weight_g: float = 0.0
+    view_names: list[str] = field(default_factory=list)
+    view_poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
+    camera_matrix: np.ndarray = field(default_factory=lambda: np.eye(3))
+    image_size: tuple[int, int] = (0, 0)
+    seed_pixels: np.ndarray | None = None
+    visible: np.ndarray | None = None
+    metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.seed_centres = np.asarray(self.seed_centres, dtype=np.float64).reshape(-1, 3)
+        n = len(self.seed_centres)
+        self.seed_rotations = np.asarray(self.seed_rotations, dtype=np.float64).reshape(n, 3, 3)
+        self.seed_semi_axes = np.asarray(self.seed_semi_axes, dtype=np.float64).reshape(n, 3)
+        self.seed_mass_g = np.asarray(self.seed_mass_g, dtype=np.float64).reshape(n)
+        self.glume_cover = np.asarray(self.glume_cover, dtype=np.float64).reshape(n)
+        self.lost = np.asarray(self.lost, dtype=bool).reshape(n)
+        self.view_poses = np.asarray(self.view_poses, dtype=np.float64).reshape(-1, 4, 4)
+        self.camera_matrix = np.asarray(self.camera_matrix, dtype=np.float64).reshape(3, 3)
+        self.image_size = (int(self.image_size[0]), int(self.image_size[1]))
+        if len(self.view_names) != len(self.view_poses):
+            raise ValueError(f"PanicleGroundTruth: {len(self.view_names)} view names but {len(self.view_poses)} poses")
+        for label in ("seed_pixels", "visible"):
+            array = getattr(self, label)
+            if array is not None and np.shape(array) != (len(self.view_names), n):
+                raise ValueError(f"PanicleGroundTruth: {label} must be ({len(self.view_names)}, {n}), got {np.shape(array)}")
+
+    @property
+    def seed_count(self) -> int:
+        """True number of seeds on the panicle."""
+        return len(self.seed_centres)
+
+    @property
+    def seed_ids(self) -> np.ndarray:
+        """Instance id of each seed in the masks: 1 ... N."""
+        return np.arange(1, self.seed_count + 1)
+
+    @property
+    def counted_seeds(self) -> int:
+        """The hand count: true seeds less the lost ones, plus husks counted as seeds."""
+        return int(self.seed_count - self.lost.sum() + self.husks_counted)
+
+    @property
+    def seed_weight_g(self) -> float:
+        """Mass of all seeds on the panicle, grams."""
+        return float(self.seed_mass_g.sum())
+
+    @property
+    def visible_seeds(self) -> int:
+        """Seeds visible in at least one view (0 before rendering)."""
+        return 0 if self.visible is None else int(self.visible.any(axis=0).sum())
+
+    @property
+    def hidden_seeds(self) -> int:
+        """Seeds visible in no view."""
+        return self.seed_count - self.visible_seeds
+
+
+@dataclass
 class Scan:
     """All frames of one plant, plus its ground truth when known.
 
@@ -181,15 +293,22 @@ class Scan:
     ----------
     name : str
     frames : list of Frame
-    ground_truth : VineGroundTruth, optional
+    ground_truth : VineGroundTruth or PanicleGroundTruth, optional
     metadata : dict
         Free-form facts about the scan (lighting, seed, source folder).
+    kind : {"vine", "panicle"}
+        What was scanned; written to and read from the index of a scan folder.
     """
 
     name: str
     frames: list[Frame]
-    ground_truth: VineGroundTruth | None = None
+    ground_truth: VineGroundTruth | PanicleGroundTruth | None = None
     metadata: dict = field(default_factory=dict)
+    kind: str = "vine"
+
+    def __post_init__(self) -> None:
+        if self.kind not in SCAN_KINDS:
+            raise ValueError(f"Scan {self.name!r}: kind must be one of {SCAN_KINDS}, got {self.kind!r}")
 
     def __len__(self) -> int:
         return len(self.frames)

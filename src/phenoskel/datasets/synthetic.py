@@ -2,9 +2,12 @@
 
 One folder per scan (see docs/scan_format.md for the full description)::
 
-    <scan>/scan.json                 name, frame list, metadata; written last (marks completion)
-    <scan>/ground_truth.npz          canes and cordon (centrelines, radii, parents, sources),
-                                     pruning weights (kg); synthetic scans only
+    <scan>/scan.json                 name, kind ("vine" or "panicle"), frame list, metadata;
+                                     written last (marks completion)
+    <scan>/ground_truth.npz          vine scans: canes and cordon (centrelines, radii, parents,
+                                     sources), pruning weights (kg); synthetic scans only
+    <scan>/panicle_truth.npz         panicle scans: seeds (centres, axes, masses), counts,
+                                     per-view visibility; synthetic scans only
     <scan>/contact_sheet.png         left images with the label overlay, for people
     <scan>/frames/<frame>/left.png   rectified left image, 8-bit RGB
     <scan>/frames/<frame>/right.png  rectified right image
@@ -17,7 +20,9 @@ One folder per scan (see docs/scan_format.md for the full description)::
                                              0 = no surface or beyond 65.535 m (optional)
     <scan>/frames/<frame>/disparity.npy      float32 left disparity, pixels (optional)
 
-A dataset is a folder of scans plus ``dataset.csv``, one row per scan with its pruning weight.
+A dataset is a folder of scans plus ``dataset.csv``, one row per scan with its pruning weight
+(vines) or its seed counts and weights (panicles). Readers tell the two kinds apart by the
+``kind`` field of scan.json (absent in older files: "vine").
 
 Examples
 --------
@@ -54,7 +59,15 @@ from phenoskel.datasets.io import (
     write_png,
     write_pose,
 )
-from phenoskel.datasets.scan import Branch, Frame, Scan, VineGroundTruth, frame_from_files
+from phenoskel.datasets.scan import (
+    SCAN_KINDS,
+    Branch,
+    Frame,
+    PanicleGroundTruth,
+    Scan,
+    VineGroundTruth,
+    frame_from_files,
+)
 
 FORMAT = "phenoskel.scan"
 VERSION = 1
@@ -72,6 +85,23 @@ DATASET_COLUMNS = (
     "pruning_weight_true_kg",
     "has_sign",
 )
+PANICLE_DATASET_COLUMNS = (
+    "scan",
+    "seed",
+    "species",
+    "background",
+    "frames",
+    "seed_count",
+    "visible_seeds",
+    "hidden_seeds",
+    "counted_seeds",
+    "seed_weight_g",
+    "panicle_weight_g",
+    "thousand_kernel_weight_g",
+    "head_length_m",
+    "label",
+)
+PANICLE_TRUTH = "panicle_truth.npz"
 # Overlay colours of the contact sheet (RGB), by class id.
 CLASS_COLOURS = np.array(
     [[0, 0, 0], [255, 60, 40], [60, 120, 255], [230, 230, 40], [60, 220, 60], [220, 60, 220]], dtype=np.uint8
@@ -81,25 +111,73 @@ CLASS_COLOURS = np.array(
 def write_scan(scan: Scan, folder: str | Path, *, contact_sheet: bool = True) -> Path:
     """Write ``scan`` into ``folder`` atomically: everything goes into ``<folder>.partial``,
     which is renamed to ``folder`` once complete. An existing ``folder`` is replaced."""
-    folder = Path(folder)
-    partial = folder.with_name(folder.name + ".partial")
-    if partial.exists():
-        shutil.rmtree(partial)
-    (partial / "frames").mkdir(parents=True)
-    for frame in scan.frames:
-        _write_frame(frame, partial / "frames" / frame.name)
-    if scan.ground_truth is not None:
-        _write_ground_truth(scan.ground_truth, partial / "ground_truth.npz")
-    if contact_sheet:
-        write_png(partial / "contact_sheet.png", make_contact_sheet(scan))
-    write_json(
-        partial / "scan.json",
-        {"format": FORMAT, "version": VERSION, "name": scan.name, "frames": [f.name for f in scan.frames], "metadata": scan.metadata},
-    )
-    if folder.exists():
-        shutil.rmtree(folder)
-    os.replace(partial, folder)
-    return folder
+    with ScanWriter(folder) as writer:
+        for frame in scan.frames:
+            writer.add_frame(frame)
+        return writer.finish(scan, contact_sheet=make_contact_sheet(scan) if contact_sheet else None)
+
+
+class ScanWriter:
+    """Write a scan folder frame by frame, for scans too large to hold in memory.
+
+    Frames go into ``<folder>.partial``; :meth:`finish` writes the ground truth, the contact
+    sheet and scan.json (last), then renames the folder. Leaving the ``with`` block on an
+    error removes the partial folder.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from phenoskel.geometry import PinholeCamera, StereoRig
+    >>> rig = StereoRig(PinholeCamera.from_fov(width=8, height=6, hfov_deg=60), baseline=0.1)
+    >>> image = np.zeros((6, 8, 3), np.uint8)
+    >>> folder = Path(tempfile.mkdtemp()) / "streamed"
+    >>> with ScanWriter(folder) as writer:
+    ...     writer.add_frame(Frame("f0", image, image, rig, np.eye(4)))
+    ...     _ = writer.finish(Scan("streamed", []))
+    >>> read_scan(folder).frames[0].name
+    'f0'
+    """
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self.partial = self.folder.with_name(self.folder.name + ".partial")
+        self.frame_names: list[str] = []
+        self.finished = False
+
+    def __enter__(self) -> ScanWriter:
+        if self.partial.exists():
+            shutil.rmtree(self.partial)
+        (self.partial / "frames").mkdir(parents=True)
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None and self.partial.exists():
+            shutil.rmtree(self.partial, ignore_errors=True)
+
+    def add_frame(self, frame: Frame) -> None:
+        if frame.name in self.frame_names:
+            raise ValueError(f"{self.folder}: frame name {frame.name!r} written twice")
+        _write_frame(frame, self.partial / "frames" / frame.name)
+        self.frame_names.append(frame.name)
+
+    def finish(self, scan: Scan, *, contact_sheet: np.ndarray | None = None) -> Path:
+        """Write ``scan``'s ground truth and index (its frames are the ones added), rename."""
+        if isinstance(scan.ground_truth, PanicleGroundTruth):
+            _write_panicle_truth(scan.ground_truth, self.partial / PANICLE_TRUTH)
+        elif scan.ground_truth is not None:
+            _write_ground_truth(scan.ground_truth, self.partial / "ground_truth.npz")
+        if contact_sheet is not None:
+            write_png(self.partial / "contact_sheet.png", contact_sheet)
+        write_json(
+            self.partial / "scan.json",
+            {"format": FORMAT, "version": VERSION, "name": scan.name, "kind": scan.kind, "frames": self.frame_names,
+             "metadata": scan.metadata},
+        )
+        if self.folder.exists():
+            shutil.rmtree(self.folder)
+        os.replace(self.partial, self.folder)
+        self.finished = True
+        return self.folder
 
 
 def is_complete_scan(folder: str | Path) -> bool:
@@ -108,7 +186,8 @@ def is_complete_scan(folder: str | Path) -> bool:
 
 
 def read_scan(folder: str | Path, *, labels: bool = True) -> Scan:
-    """Read a scan written by :func:`write_scan`.
+    """Read a scan written by :func:`write_scan` (a vine or a panicle scan, told by the
+    ``kind`` of its scan.json).
 
     Parameters
     ----------
@@ -117,13 +196,32 @@ def read_scan(folder: str | Path, *, labels: bool = True) -> Scan:
         Also read class/instance maps, true depth and disparity when present.
     """
     folder = Path(folder)
+    index = _read_index(folder)
+    kind = index.get("kind", "vine")
+    frames = [_read_frame(folder / "frames" / name, name, labels=labels) for name in index["frames"]]
+    truth = None
+    if kind == "panicle" and (folder / PANICLE_TRUTH).is_file():
+        truth = read_panicle_truth(folder / PANICLE_TRUTH)
+    elif kind == "vine" and (folder / "ground_truth.npz").is_file():
+        truth = read_ground_truth(folder / "ground_truth.npz")
+    return Scan(index.get("name", folder.name), frames, truth, index.get("metadata", {}), kind=kind)
+
+
+def scan_kind(folder: str | Path) -> str:
+    """What a phenoskel scan folder holds, from its scan.json: "vine" (also for files written
+    before the field existed) or "panicle"."""
+    return _read_index(Path(folder)).get("kind", "vine")
+
+
+def _read_index(folder: Path) -> dict:
     index = read_json(folder / "scan.json")
     if not isinstance(index, dict) or index.get("format") != FORMAT:
-        raise ValueError(f"{folder / 'scan.json'}: not a {FORMAT} index (format field is {index.get('format')!r})")
-    frames = [_read_frame(folder / "frames" / name, name, labels=labels) for name in index["frames"]]
-    truth_path = folder / "ground_truth.npz"
-    truth = read_ground_truth(truth_path) if truth_path.is_file() else None
-    return Scan(index.get("name", folder.name), frames, truth, index.get("metadata", {}))
+        format_field = index.get("format") if isinstance(index, dict) else None
+        raise ValueError(f"{folder / 'scan.json'}: not a {FORMAT} index (format field is {format_field!r})")
+    kind = index.get("kind", "vine")
+    if kind not in SCAN_KINDS:
+        raise ValueError(f"{folder / 'scan.json'}: unknown scan kind {kind!r} (expected one of {SCAN_KINDS})")
+    return index
 
 
 def read_ground_truth(path: str | Path) -> VineGroundTruth:
@@ -149,7 +247,9 @@ def read_ground_truth(path: str | Path) -> VineGroundTruth:
 
 
 def dataset_row(scan: Scan) -> dict:
-    """The dataset-table row of one scan."""
+    """The dataset-table row of one scan (vine or panicle columns, by ``scan.kind``)."""
+    if scan.kind == "panicle":
+        return panicle_dataset_row(scan)
     truth, meta = scan.ground_truth, scan.metadata
     gt_meta = truth.metadata if truth is not None else {}
     return {
@@ -167,10 +267,35 @@ def dataset_row(scan: Scan) -> dict:
     }
 
 
-def write_dataset_table(rows: list[dict], path: str | Path) -> None:
-    """Write the dataset table (``DATASET_COLUMNS``) as CSV, atomically."""
+def panicle_dataset_row(scan: Scan) -> dict:
+    """The dataset-table row (``PANICLE_DATASET_COLUMNS``) of one panicle scan."""
+    truth = scan.ground_truth
+    if not isinstance(truth, PanicleGroundTruth):
+        raise ValueError(f"scan {scan.name!r}: a panicle dataset row needs a PanicleGroundTruth")
+    meta = truth.metadata
+    return {
+        "scan": scan.name,
+        "seed": meta.get("seed", ""),
+        "species": truth.species,
+        "background": scan.metadata.get("background", meta.get("background", "")),
+        "frames": len(truth.view_names),
+        "seed_count": truth.seed_count,
+        "visible_seeds": truth.visible_seeds,
+        "hidden_seeds": truth.hidden_seeds,
+        "counted_seeds": truth.counted_seeds,
+        "seed_weight_g": round(truth.seed_weight_g, 3),
+        "panicle_weight_g": round(truth.panicle_weight_g, 3),
+        "thousand_kernel_weight_g": round(meta["thousand_kernel_weight_g"], 2) if "thousand_kernel_weight_g" in meta else "",
+        "head_length_m": round(meta["head_length_m"], 4) if "head_length_m" in meta else "",
+        "label": meta.get("label", ""),
+    }
+
+
+def write_dataset_table(rows: list[dict], path: str | Path, *, columns: tuple[str, ...] = DATASET_COLUMNS) -> None:
+    """Write the dataset table as CSV, atomically: ``DATASET_COLUMNS`` (vines) by default,
+    ``PANICLE_DATASET_COLUMNS`` for panicles."""
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=DATASET_COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     writer.writerows(rows)
     atomic.write_text(path, buffer.getvalue())
@@ -302,3 +427,58 @@ def _unpack_branches(data, prefix: str) -> list[Branch]:
         Branch(points[a:b], radii[a:b], int(parent[i]), int(source[i]))
         for i, (a, b) in enumerate(zip(offsets[:-1], offsets[1:]))
     ]
+
+
+_PANICLE_ARRAYS = ("seed_centres", "seed_rotations", "seed_semi_axes", "seed_mass_g", "glume_cover", "lost",
+                   "view_poses", "camera_matrix")
+
+
+def _write_panicle_truth(truth: PanicleGroundTruth, path: Path) -> None:
+    import json
+
+    arrays = {name: np.asarray(getattr(truth, name)) for name in _PANICLE_ARRAYS}
+    arrays["seed_ids"] = truth.seed_ids.astype(np.int64)
+    arrays["image_size"] = np.array(truth.image_size, dtype=np.int64)
+    arrays["view_names"] = np.array(truth.view_names, dtype=str)
+    if truth.seed_pixels is not None:
+        arrays["seed_pixels"] = np.asarray(truth.seed_pixels, dtype=np.uint32)
+    if truth.visible is not None:
+        arrays["visible"] = np.asarray(truth.visible, dtype=bool)
+    summary = {
+        "species": truth.species,
+        "seed_count": truth.seed_count,
+        "visible_seeds": truth.visible_seeds,
+        "counted_seeds": truth.counted_seeds,
+        "husks_counted": truth.husks_counted,
+        "seed_weight_g": truth.seed_weight_g,
+        "panicle_weight_g": truth.panicle_weight_g,
+    }
+    arrays["summary_json"] = np.array(json.dumps(summary))
+    arrays["metadata_json"] = np.array(json.dumps(truth.metadata))
+    with atomic.atomic_path(path) as tmp:
+        np.savez_compressed(tmp, **arrays)
+
+
+def read_panicle_truth(path: str | Path) -> PanicleGroundTruth:
+    """Read a ``panicle_truth.npz`` (see docs/scan_format.md)."""
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: panicle ground-truth file not found")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            summary = json.loads(str(data["summary_json"]))
+            return PanicleGroundTruth(
+                species=summary["species"],
+                **{name: data[name] for name in _PANICLE_ARRAYS},
+                husks_counted=int(summary["husks_counted"]),
+                panicle_weight_g=float(summary["panicle_weight_g"]),
+                view_names=[str(v) for v in data["view_names"]],
+                image_size=tuple(int(v) for v in data["image_size"]),
+                seed_pixels=data["seed_pixels"] if "seed_pixels" in data else None,
+                visible=data["visible"] if "visible" in data else None,
+                metadata=json.loads(str(data["metadata_json"])),
+            )
+    except (KeyError, ValueError, OSError) as exc:
+        raise ValueError(f"{path}: not a readable panicle ground-truth file ({exc})") from None
