@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 
 import typer
@@ -11,6 +13,9 @@ from phenoskel.cli._common import user_errors
 app = typer.Typer(help="Generate synthetic scans with exact ground truth.", no_args_is_help=True)
 
 LIGHTING_CHOICES = ("night", "day", "mixed")
+# What decides a panicle of a dataset, and the option that sets it.
+_RECIPE_OPTIONS = {"panicle_seed": "--seed", "species": "--species", "background": "--background",
+                   "resolution": "--resolution", "views_per_ring": "--views-per-ring"}
 
 
 @app.command("vines")
@@ -76,6 +81,115 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
             progress.advance(task)
     write_dataset_table(rows, out / "dataset.csv")
     typer.echo(f"{made} vines written, {skipped} already complete; table {out / 'dataset.csv'}")
+
+
+@app.command("panicles")
+def panicles(
+    out: Path = typer.Option(..., "--out", help="Dataset folder (created; complete panicles in it are skipped)."),
+    count: int = typer.Option(100, "--count", help="Number of panicles; the thesis scanned 100 (Sec. 3.2)."),
+    seed: int = typer.Option(0, "--seed", help="Dataset seed; panicle i gets a seed derived from (seed, i)."),
+    resolution: str = typer.Option("720x540", "--resolution", help="Image size WxH, or 'full' for 1440x1080."),
+    species: str = typer.Option("all", "--species", help="A species preset, or 'all' to cycle through the 10."),
+    background: str = typer.Option("lab", "--background", help="lab (black cloth, flash) or field (stalks, leaves, daylight)."),
+    views_per_ring: int = typer.Option(75, "--views-per-ring", help="Stereo pairs per ring (two rings; 75 gives the thesis's ~150)."),
+) -> None:
+    """Generate COUNT sorghum panicles, each scanned on the UR5 double ring (150 stereo pairs).
+
+    Writes OUT/panicle_0000 ... in the phenoskel scan format (docs/scan_format.md) with the
+    exact seed truth (panicle_truth.npz), a contact_sheet.png per panicle, and OUT/dataset.csv
+    with seed counts and weights. With --species all, panicle i is species i mod 10, so 100
+    panicles are 10 per species.
+    """
+    with user_errors():
+        _generate_panicles(out, count=count, seed=seed, resolution=resolution, species=species, background=background,
+                           views_per_ring=views_per_ring)
+
+
+def _generate_panicles(
+    out: Path, *, count: int, seed: int, resolution: str, species: str, background: str, views_per_ring: int
+) -> None:
+    from dataclasses import replace
+
+    import numpy as np
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from phenoskel.datasets.io import read_json
+    from phenoskel.datasets.synthetic import PANICLE_DATASET_COLUMNS, is_complete_scan, write_dataset_table
+    from phenoskel.synth.panicles import BACKGROUNDS, SPECIES, PanicleConfig, generate_panicle
+    from phenoskel.synth.ring_rig import RingRigConfig, write_panicle_scan
+
+    if count < 1:
+        raise ValueError(f"--count must be at least 1, got {count}")
+    if seed < 0:
+        raise ValueError(f"--seed must be non-negative, got {seed}")
+    if species != "all" and species not in SPECIES:
+        raise ValueError(f"--species: unknown species {species!r}; choose 'all' or one of {', '.join(SPECIES)}")
+    if background not in BACKGROUNDS:
+        raise ValueError(f"--background must be one of {', '.join(BACKGROUNDS)}, got {background!r}")
+    if views_per_ring < 1:
+        raise ValueError(f"--views-per-ring must be at least 1, got {views_per_ring}")
+    rig_config = _rig_config(resolution, RingRigConfig)
+    if views_per_ring != rig_config.views_per_ring:
+        rig_config = replace(rig_config, views_per_ring=views_per_ring)
+    _prepare_out(out, r"panicle_\d{4,}(\.partial)?")
+    names = list(SPECIES)
+    columns = (TextColumn("panicles"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    made = skipped = 0
+    rows = []
+    with Progress(*columns) as progress:
+        task = progress.add_task("panicles", total=count)
+        for index in range(count):
+            name = f"panicle_{index:04d}"
+            folder = out / name
+            panicle_seed = int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+            recipe = {
+                "panicle_seed": panicle_seed,
+                "species": names[index % len(names)] if species == "all" else species,
+                "background": background,
+                "resolution": [rig_config.width, rig_config.height],
+                "views_per_ring": rig_config.views_per_ring,
+            }
+            if is_complete_scan(folder):
+                metadata = read_json(folder / "scan.json").get("metadata", {})
+                differs = [key for key, value in recipe.items() if metadata.get(key) != value]
+                if differs:
+                    option = _RECIPE_OPTIONS[differs[0]]
+                    raise ValueError(f"{folder}: was generated with another {option}; use a new --out folder")
+                rows.append(metadata["row"])
+                skipped += 1
+            else:
+                config = PanicleConfig(species=recipe["species"], background=background, label=str((index + 1) % 1000))
+                panicle = generate_panicle(config, seed=panicle_seed)
+                scan = write_panicle_scan(panicle, folder, rig_config, seed=panicle_seed, metadata=recipe)
+                rows.append(scan.metadata["row"])
+                made += 1
+            progress.advance(task)
+    write_dataset_table(rows, out / "dataset.csv", columns=PANICLE_DATASET_COLUMNS)
+    typer.echo(f"{made} panicles written, {skipped} already complete; table {out / 'dataset.csv'}")
+
+
+def _prepare_out(out: Path, own: str) -> None:
+    """Create ``--out`` or check that it is a dataset of this generator: an unwritable path or a
+    folder holding anything else fails before anything is written."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a folder")
+    if out.is_dir():
+        foreign = sorted(p.name for p in out.iterdir()
+                         if not (p.name.startswith(".") or p.name == "dataset.csv" or re.fullmatch(own, p.name)))
+        if foreign:
+            raise ValueError(f"--out {out}: not empty and not a dataset of this command (holds {foreign[0]!r}); "
+                             "use an empty or new folder")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"--out {out}: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {out}: {parent} is not writable")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--out {out}: cannot create the folder ({exc.strerror or exc})") from None
 
 
 def _rig_config(resolution: str, config_type):

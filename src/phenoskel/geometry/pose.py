@@ -73,7 +73,9 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"transform_points: expected (N, 3) points, got shape {points.shape}")
     T = np.asarray(T, dtype=float)
-    return points @ T[:3, :3].T + T[:3, 3]
+    # einsum, not ``points @ R.T``: a (N, 3) x (3, 3) product through a multi-threaded BLAS
+    # costs 2-4 times more on busy cores (renderers transform every vertex once per view).
+    return np.einsum("ij,nj->ni", T[:3, :3], points) + T[:3, 3]
 
 
 def rotation_from_axis_angle(rotvec: np.ndarray) -> np.ndarray:

@@ -98,17 +98,17 @@ class SpeciesPreset:
 
 _PRESETS = (
     SpeciesPreset("kafir_compact", "kafir grain type: compact cylindrical head, white grain", "cylindrical",
-                  0.26, 0.034, 0.85, 2400, (4.2, 3.4, 2.6), 1.32, "white", "straw", 0.45, 0.35),
+                  0.26, 0.029, 0.85, 2400, (4.2, 3.4, 2.6), 1.32, "white", "straw", 0.45, 0.35),
     SpeciesPreset("caudatum_red", "caudatum: semi-compact oval head, red grain in red glumes", "oval",
                   0.24, 0.042, 0.65, 2200, (4.4, 3.5, 2.7), 1.30, "red", "red", 0.6, 0.4),
     SpeciesPreset("durra_dense", "durra: very compact short oval head, large white grain", "oval",
-                  0.18, 0.038, 1.0, 2800, (4.4, 3.6, 2.8), 1.36, "white", "straw", 0.75, 0.45),
+                  0.18, 0.034, 1.0, 2800, (4.4, 3.6, 2.8), 1.36, "white", "straw", 0.75, 0.45),
     SpeciesPreset("guinea_open", "guinea: open conical head on long drooping branches, white grain", "conical",
                   0.32, 0.085, 0.12, 1300, (4.0, 3.2, 2.4), 1.27, "white", "straw", 0.7, 0.55),
     SpeciesPreset("bicolor_loose", "bicolor: loose conical head, brown grain in black glumes", "conical",
                   0.22, 0.070, 0.25, 1100, (4.1, 3.1, 2.5), 1.28, "brown", "black", 0.8, 0.6),
     SpeciesPreset("milo_bronze", "milo grain type: compact cylindrical head, bronze grain", "cylindrical",
-                  0.25, 0.036, 0.9, 2600, (4.3, 3.5, 2.6), 1.33, "bronze", "straw", 0.35, 0.3),
+                  0.25, 0.030, 0.9, 2600, (4.3, 3.5, 2.6), 1.33, "bronze", "straw", 0.35, 0.3),
     SpeciesPreset("grain_hybrid_red", "grain hybrid: long semi-compact cylindrical head, red grain", "cylindrical",
                   0.30, 0.044, 0.65, 3200, (4.3, 3.4, 2.6), 1.31, "red", "red", 0.4, 0.3),
     SpeciesPreset("sweet_brown", "sweet sorghum: semi-open oval head, brown grain in purple glumes", "oval",
@@ -116,7 +116,7 @@ _PRESETS = (
     SpeciesPreset("forage_tall", "forage type: tall semi-open cylindrical head, many red seeds", "cylindrical",
                   0.36, 0.052, 0.5, 4000, (4.0, 3.2, 2.5), 1.30, "red", "purple", 0.55, 0.4),
     SpeciesPreset("dwarf_white", "dwarf grain type: short compact conical head, large white grain", "conical",
-                  0.15, 0.032, 0.8, 1000, (4.5, 3.6, 2.8), 1.35, "white", "straw", 0.3, 0.3),
+                  0.15, 0.027, 0.8, 1000, (4.5, 3.6, 2.8), 1.35, "white", "straw", 0.3, 0.3),
 )
 SPECIES: dict[str, SpeciesPreset] = {p.name: p for p in _PRESETS}
 
@@ -421,7 +421,8 @@ def _branches(config, rng, rachis: _Rachis, length: float, radius: float, preset
             out = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
             droop = loose * rng.uniform(0.3, 0.8)  # open heads' branches bend down under the grain
             primary = _curve(base, out, angle, droop, branch_length, 6)
-            branches.append(_Branch(primary, config.branch_radius * 1.2, 0.4, n_primary))
+            # Compact heads carry their grain on the outer part of short branches: a closed surface.
+            branches.append(_Branch(primary, config.branch_radius * 1.2, 0.3 + 0.3 * preset.compactness, n_primary))
             _secondaries(config, rng, primary, branch_length, n_primary, loose, branches)
             n_primary += 1
     return branches

@@ -140,13 +140,20 @@ def ring_views(
     return views
 
 
+# The flash's linear value on a white surface facing it at 1 m. The panicle is 0.25-0.35 m from
+# the camera: a white seed (albedo 0.78) there lands near grey 190-220, not saturated.
+FLASH_POWER = 0.05
+
+
 def lighting_for(background: str):
     """The renderer's Lighting: flash only in the lab, flash and daylight in the field."""
     from phenoskel.render.lighting import Lighting
 
     if background not in ("lab", "field"):
         raise ValueError(f"background must be 'lab' or 'field', got {background!r}")
-    return Lighting.night() if background == "lab" else Lighting.day()
+    if background == "lab":
+        return Lighting.night(flash_power=FLASH_POWER)
+    return Lighting.day(flash_power=FLASH_POWER, sun_intensity=0.3, sky_ambient=0.1)
 
 
 def render_panicle_frames(
@@ -251,8 +258,9 @@ def write_panicle_scan(
 ) -> Scan:
     """Render one panicle and write its scan folder, frame by frame (``<folder>.partial``,
     renamed when complete). Returns the Scan without its frames (``frames`` is empty) but
-    with the completed ground truth and metadata."""
-    from phenoskel.datasets.synthetic import ScanWriter
+    with the completed ground truth and metadata; ``metadata["row"]`` (also in scan.json) is
+    its dataset-table row."""
+    from phenoskel.datasets.synthetic import ScanWriter, panicle_dataset_row
 
     folder = Path(folder)
     rig = ring_rig(config)
@@ -265,6 +273,7 @@ def write_panicle_scan(
             sheet.add(frame)
             writer.add_frame(frame)
         scan = Scan(name or folder.name, [], collector.finish(), meta, kind="panicle")
+        scan.metadata["row"] = panicle_dataset_row(scan)
         writer.finish(scan, contact_sheet=sheet.image())
     return scan
 
