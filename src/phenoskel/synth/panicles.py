@@ -93,7 +93,7 @@ class SpeciesPreset:
     def thousand_kernel_weight_g(self) -> float:
         """Mass of 1,000 mean seeds (ellipsoids of ``seed_size_mm`` at ``density``), grams."""
         length, width, thickness = self.seed_size_mm
-        return float(np.pi / 6.0 * length * width * thickness * 1e-3 * self.density)
+        return float(np.pi / 6.0 * length * width * thickness * self.density)  # mg per seed = g per 1,000
 
 
 _PRESETS = (
