@@ -112,6 +112,17 @@ def test_compact_and_open_heads_differ_as_documented():
         assert z.max() <= preset.head_length * 1.25 and z.min() > -0.03
 
 
+def test_seeds_of_a_dense_head_barely_overlap():
+    from scipy.spatial import cKDTree
+
+    truth = generate_panicle(PanicleConfig(species="durra_dense"), seed=0).ground_truth
+    assert 1000 <= truth.seed_count <= 4000
+    radius = truth.seed_semi_axes.mean(axis=1)
+    d, i = cKDTree(truth.seed_centres).query(truth.seed_centres, k=2)
+    closeness = d[:, 1] / (radius + radius[i[:, 1]])
+    assert np.mean(closeness < 0.8) < 0.01
+
+
 def test_counts_and_weights_add_up(panicle):
     truth = panicle.ground_truth
     preset = SPECIES["durra_dense"]
