@@ -407,3 +407,14 @@ def test_cli_rejects_foreign_or_unwritable_out(tmp_path):
     for out in (blocker, blocker / "sub"):
         result = runner.invoke(app, CLI + ["--out", str(out), "--count", "1"])
         assert result.exit_code == 2 and "--out" in result.output and "not a folder" in result.output
+
+
+def test_vine_readers_refuse_panicle_scans(tmp_path, panicle):
+    from phenoskel.segmentation.data import find_labelled_images
+    from phenoskel.vine.pipeline import load_scan
+
+    write_panicle_scan(panicle, tmp_path / "p", RingRigConfig(width=64, height=48, views_per_ring=1), seed=0)
+    with pytest.raises(ValueError, match="panicle scan"):
+        load_scan(tmp_path / "p")
+    with pytest.raises(ValueError, match="panicle scan"):
+        find_labelled_images(tmp_path / "p")

@@ -115,6 +115,9 @@ def scan_frames(scan: Path) -> list[tuple[str, Path]]:
 
 
 def _find_scan_frames(scan: Path) -> list[LabelledImage]:
+    kind = json.loads((scan / "scan.json").read_text()).get("kind", "vine")
+    if kind != "vine":  # other crops' class maps use other class ids
+        raise ValueError(f"{scan / 'scan.json'}: a {kind} scan; cane segmentation trains on vine scans")
     samples = []
     for frame, folder in scan_frames(scan):
         if not (folder / "class.png").is_file():

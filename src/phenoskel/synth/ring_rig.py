@@ -203,11 +203,14 @@ class _TruthCollector:
         self.pixels: list[np.ndarray] = []
 
     def add(self, frame: Frame) -> None:
+        self.add_mask(frame.name, frame.T_world_left_true, frame.instance_map)
+
+    def add_mask(self, name: str, T_world_left: np.ndarray, mask: np.ndarray) -> None:
         from phenoskel.synth.seed_visibility import seed_pixel_counts
 
-        self.names.append(frame.name)
-        self.poses.append(frame.T_world_left_true)
-        self.pixels.append(seed_pixel_counts(frame.instance_map, self.truth.seed_count).astype(np.uint32))
+        self.names.append(name)
+        self.poses.append(T_world_left)
+        self.pixels.append(seed_pixel_counts(mask, self.truth.seed_count).astype(np.uint32))
 
     def finish(self) -> PanicleGroundTruth:
         from dataclasses import replace

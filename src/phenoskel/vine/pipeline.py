@@ -326,8 +326,13 @@ def load_scan(path: str | os.PathLike):
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: scan folder not found")
-    reader = read_scan if (path / "scan.json").is_file() else read_folder
-    return reader(path)
+    if (path / "scan.json").is_file():
+        from phenoskel.datasets import scan_kind
+
+        if scan_kind(path) != "vine":
+            raise ValueError(f"{path / 'scan.json'}: a {scan_kind(path)} scan; the vine pipeline reads vine scans")
+        return read_scan(path)
+    return read_folder(path)
 
 
 def _registration_points(fd: FrameData, config: VinePipelineConfig) -> np.ndarray:
