@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from phenoskel.synth.panicles import SPECIES, PanicleConfig, generate_panicle
-from phenoskel.synth.ring_rig import FULL_WIDTH, RingRigConfig, lighting_for, ring_rig, write_panicle_scan
+from phenoskel.synth.ring_rig import FULL_WIDTH, RingRigConfig, lighting_for, ring_rig
 from phenoskel.synth.seed_visibility import seed_visibility
 
 

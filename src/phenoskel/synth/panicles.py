@@ -26,7 +26,7 @@ Examples
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -154,6 +154,7 @@ class PanicleConfig:
     peduncle_radius: float = 0.0045
     label: str | None = None  # digits printed on the stem tag; None: drawn from the seed
     glume_scale: float = 1.15  # glumes wrap the seed this much larger than the kernel
+    sterile_spikelet_size: tuple[float, float, float] = (0.85, 0.35, 0.35)  # of the seed's semi-axes
     # Hand count (Sec. 3.2): fraction of seeds lost before counting, husks counted per seed.
     lost_rate: tuple[float, float] = (0.003, 0.02)
     husk_rate: tuple[float, float] = (0.002, 0.012)
@@ -329,11 +330,6 @@ def seed_template() -> tuple[np.ndarray, np.ndarray]:
     tri = vertices[triangles]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
     return vertices * np.sqrt(4.0 * np.pi / area), triangles
-
-
-def with_species(config: PanicleConfig, species: str) -> PanicleConfig:
-    """``config`` with another species preset."""
-    return replace(config, species=species)
 
 
 # --- architecture -------------------------------------------------------------------------
@@ -548,15 +544,14 @@ def _build_meshes(config, rng, preset, rachis, branches, seeds: _Seeds, length, 
         look = Appearance(albedo=tuple(np.clip(colour * tint[i], 0, 1)), texture="seed_coat", texture_scale=0.0012,
                           texture_strength=0.18)
         meshes.append(Mesh(vertices[i], template_tris, SEED, i + 1, look))
-    glumes = _glume_mesh(config, seeds)
-    if glumes is not None:
-        glume_look = Appearance(albedo=GLUME_COLOURS[preset.glume_colour], texture="bark", texture_scale=0.0015,
-                                texture_strength=0.3)
-        meshes.append(Mesh(*glumes, GLUME, 0, glume_look))
+    glume_vertices, glume_triangles, sterile_volume = _glume_mesh(config, seeds)
+    glume_look = Appearance(albedo=GLUME_COLOURS[preset.glume_colour], texture="bark", texture_scale=0.0015,
+                            texture_strength=0.3)
+    meshes.append(Mesh(glume_vertices, glume_triangles, GLUME, 0, glume_look))
     chaff = Appearance(albedo=(0.52, 0.48, 0.30), texture="bark", texture_scale=0.003, texture_strength=0.25)
     tubes = [tube_mesh(rachis.points, np.linspace(config.rachis_radius, 0.5 * config.rachis_radius, len(rachis.points)),
                        class_id=BRANCH, sides=6)]
-    chaff_volume = _tube_volume(rachis.points, config.rachis_radius * 0.75)
+    chaff_volume = _tube_volume(rachis.points, config.rachis_radius * 0.75) + sterile_volume * 0.5  # husks are light
     for b in branches:
         tubes.append(tube_mesh(b.points, np.linspace(b.radius, 0.6 * b.radius, len(b.points)), class_id=BRANCH, sides=4))
         chaff_volume += _tube_volume(b.points, 0.8 * b.radius)
@@ -573,21 +568,40 @@ def _build_meshes(config, rng, preset, rachis, branches, seeds: _Seeds, length, 
     return meshes, chaff_volume, centre
 
 
-def _glume_mesh(config, seeds: _Seeds) -> tuple[np.ndarray, np.ndarray] | None:
-    """One cup per glumed seed: the part of a slightly larger ellipsoid round the seed that
-    covers ``glume_cover`` of its length from the pedicel end (the two glumes together)."""
+def _glume_mesh(config, seeds: _Seeds) -> tuple[np.ndarray, np.ndarray, float]:
+    """Husks round the seeds: a cup per glumed seed (the part of a slightly larger ellipsoid
+    round the seed that covers ``glume_cover`` of its length from the pedicel end: the two
+    glumes together), and beside every seed its stalked sterile spikelet, a narrow closed
+    husk (sorghum_facts.md: spikelets come in pairs). Returns vertices, triangles and the
+    sterile spikelets' volume in cm^3."""
     which = np.flatnonzero(seeds.glume_cover > 0)
-    if which.size == 0:
-        return None
-    spokes, rings = 8, 2
+    cup = _ellipsoid_part(seeds.centres[which], seeds.rotations[which],
+                          seeds.semi_axes[which] * config.glume_scale, seeds.glume_cover[which], spokes=8, rings=2)
+    # The sterile spikelet: as long as the seed, a third as wide, beside it along its width
+    # axis and leaning away from it.
+    semi = seeds.semi_axes * np.array(config.sterile_spikelet_size)
+    lean = np.radians(15.0)
+    e1, e2, e3 = (seeds.rotations[:, :, k] for k in range(3))
+    f1 = np.cos(lean) * e1 + np.sin(lean) * e2
+    f2 = np.cos(lean) * e2 - np.sin(lean) * e1
+    rotations = np.stack([f1, f2, e3], axis=2)
+    centres = seeds.centres + e2 * (seeds.semi_axes[:, 1:2] + semi[:, 1:2] + 0.0002) - e1 * (0.25 * seeds.semi_axes[:, :1])
+    sterile = _ellipsoid_part(centres, rotations, semi, np.ones(len(centres)), spokes=6, rings=3)
+    volume = float(4.0 / 3.0 * np.pi * np.prod(semi, axis=1).sum() * 1e6)
+    return np.concatenate([cup[0], sterile[0]]), np.concatenate([cup[1], sterile[1] + len(cup[0])]), volume
+
+
+def _ellipsoid_part(centres, rotations, semi_axes, cover, *, spokes: int, rings: int) -> tuple[np.ndarray, np.ndarray]:
+    """Meshes of the part of each ellipsoid from its -x pole to ``cover`` of its length (1: all
+    of it), ``rings`` rings of ``spokes`` vertices after the pole, merged."""
+    n = len(centres)
     omega = 2 * np.pi * np.arange(spokes) / spokes
     k = np.arange(1, rings + 1) / rings
-    x = -1.0 + 2.0 * seeds.glume_cover[which, None] * k[None, :]  # (G, rings), along the length
+    x = -1.0 + 2.0 * np.asarray(cover)[:, None] * k[None, :]  # (n, rings), along the length
     rho = np.sqrt(np.maximum(1.0 - x**2, 0.0))
     ring = np.stack([np.repeat(x[:, :, None], spokes, 2), rho[:, :, None] * np.cos(omega), rho[:, :, None] * np.sin(omega)], -1)
-    local = np.concatenate([np.tile([[-1.0, 0.0, 0.0]], (len(which), 1, 1)), ring.reshape(len(which), -1, 3)], axis=1)
-    local = local * (seeds.semi_axes[which, None, :] * config.glume_scale)
-    verts = seeds.centres[which, None, :] + np.einsum("nij,nvj->nvi", seeds.rotations[which], local)
+    local = np.concatenate([np.tile([[-1.0, 0.0, 0.0]], (n, 1, 1)), ring.reshape(n, -1, 3)], axis=1)
+    verts = centres[:, None, :] + np.einsum("nij,nvj->nvi", rotations, local * semi_axes[:, None, :])
     tris = [[0, 1 + j, 1 + (j + 1) % spokes] for j in range(spokes)]
     for r in range(rings - 1):
         for j in range(spokes):
@@ -595,7 +609,7 @@ def _glume_mesh(config, seeds: _Seeds) -> tuple[np.ndarray, np.ndarray] | None:
             tris += [[a, a + spokes, b + spokes], [a, b + spokes, b]]
     tris = np.array(tris)
     per = verts.shape[1]
-    all_tris = (tris[None] + per * np.arange(len(which))[:, None, None]).reshape(-1, 3)
+    all_tris = (tris[None] + per * np.arange(n)[:, None, None]).reshape(-1, 3)
     return verts.reshape(-1, 3), all_tris
 
 
