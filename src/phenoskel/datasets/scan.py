@@ -8,8 +8,9 @@ scans a PanicleGroundTruth: every seed's centre, axes and mass, and which seeds 
 (Sec. 3.2).
 
 Class ids of the vine label maps (Sec. 4.1): 0 background, 1 cane, 2 cordon, 3 post, 4 leaf,
-5 sign. Panicle label maps: 0 background, 1 seed, 2 glume, 3 branch (rachis, branches,
-pedicels), 4 stem (peduncle), 5 label tag, 6 field (neighbouring stalks and leaves).
+5 sign. Panicle label maps: 0 background, 1 seed, 2 glume (glumes and sterile spikelets),
+3 branch (rachis, branches, pedicels), 4 stem (peduncle), 5 label tag, 6 field (neighbouring
+stalks and leaves).
 """
 
 from __future__ import annotations

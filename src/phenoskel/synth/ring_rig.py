@@ -291,14 +291,15 @@ class PanicleContactSheet:
 
     def add(self, frame: Frame) -> None:
         ring, _, index = frame.name.rpartition("_")
+        # The ring's length is known only at the end: keep a small tile of every frame.
         self.frames.setdefault(ring, []).append((int(index) if index.isdigit() else 0, self._tile(frame)))
 
     def image(self) -> np.ndarray:
         rows = []
         for ring in sorted(self.frames, key=lambda r: RINGS.index(r) if r in RINGS else 9):
-            tiles = self.frames[ring]
-            step = max(1, len(tiles) // self.per_ring)
-            keep = [t for i, t in tiles[::step][: self.per_ring]]
+            tiles = [t for _, t in sorted(self.frames[ring], key=lambda item: item[0])]
+            count = min(self.per_ring, len(tiles))
+            keep = [tiles[int(k * len(tiles) / count)] for k in range(count)]  # evenly round the ring
             keep += [np.zeros_like(keep[0])] * (self.per_ring - len(keep))
             rows.append(np.hstack(keep))
         if not rows:
