@@ -309,15 +309,15 @@ class PanicleContactSheet:
     def _tile(self, frame: Frame) -> np.ndarray:
         import cv2
 
-        image = frame.left.astype(np.float32)
-        if frame.instance_map is not None:
-            ids = frame.instance_map.astype(np.int64)
-            hit = ids > 0
-            colour = seed_colours(ids[hit])
-            image[hit] = (1 - self.alpha) * image[hit] + self.alpha * colour
         h, w = frame.left.shape[:2]
-        tile = cv2.resize(image.astype(np.uint8), (self.tile_width, max(1, round(h * self.tile_width / w))),
-                          interpolation=cv2.INTER_AREA)
+        size = (self.tile_width, max(1, round(h * self.tile_width / w)))
+        # Shrink first, then tint: a tile costs a fraction of tinting the whole image.
+        tile = cv2.resize(frame.left, size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        if frame.instance_map is not None:
+            ids = cv2.resize(frame.instance_map, size, interpolation=cv2.INTER_NEAREST).astype(np.int64)
+            hit = ids > 0
+            tile[hit] = (1 - self.alpha) * tile[hit] + self.alpha * seed_colours(ids[hit])
+        tile = tile.astype(np.uint8)
         cv2.putText(tile, frame.name, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
         return tile
 
