@@ -25,6 +25,7 @@ COMMANDS = {
     "seg eval": lambda src: ["seg", "eval", str(src)],
     "seg predict": lambda src: ["seg", "predict", str(src)],
     "synth vines": lambda src: ["synth", "vines", "--count", "1"],
+    "synth panicles": lambda src: ["synth", "panicles", "--count", "1"],
     "sorghum seeds train": lambda src: ["sorghum", "seeds", "train", str(src)],
     "sorghum seeds eval": lambda src: ["sorghum", "seeds", "eval", str(src)],
     "sorghum seeds predict": lambda src: ["sorghum", "seeds", "predict", str(src)],
@@ -85,7 +86,7 @@ def test_every_command_refuses_a_foreign_folder(command, force, foreign, tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["my_folder"]  # nothing written beside it
 
 
-@pytest.mark.parametrize("command", sorted(set(COMMANDS) - {"synth vines", "demo"}))
+@pytest.mark.parametrize("command", sorted(set(COMMANDS) - {"synth vines", "synth panicles", "demo"}))
 def test_every_command_refuses_its_input_and_folders_around_or_inside_it(command, tmp_path):
     source = tmp_path / "data"
     (source / "frames").mkdir(parents=True)
