@@ -34,8 +34,7 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
     import numpy as np
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from phenoskel.datasets.io import read_json
-    from phenoskel.datasets.synthetic import dataset_row, is_complete_scan, write_dataset_table, write_scan
+    from phenoskel.datasets.synthetic import dataset_row, is_complete_scan, read_scan_index, write_dataset_table, write_scan
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
     from phenoskel.synth.vines import generate_vine
 
@@ -60,7 +59,7 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
             if lighting == "mixed":
                 light = ("night", "day")[int(np.random.default_rng(vine_seed).integers(2))]
             if is_complete_scan(folder):
-                metadata = read_json(folder / "scan.json").get("metadata", {})
+                metadata = read_scan_index(folder).metadata
                 if metadata.get("vine_seed") != vine_seed:
                     raise ValueError(f"{folder}: was generated with another --seed; use a new --out folder")
                 rows.append(metadata["row"])

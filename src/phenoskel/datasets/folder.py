@@ -27,10 +27,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
-from phenoskel.datasets.io import read_calibration, read_image, read_json, read_label, read_pose
+from phenoskel.datasets.io import parse_pose, read_calibration, read_class_map, read_disparity, read_image, read_json
 from phenoskel.datasets.scan import Frame, Scan, frame_from_files
+from phenoskel.datasets.schema import confine
 
 LAB_PAIRS = (("cams01", 0, 1), ("cams23", 2, 3))
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
@@ -69,32 +68,41 @@ def read_folder(folder: str | Path, *, name: str | None = None) -> Scan:
 def _calibration_path(folder: Path) -> Path:
     for candidate in ("calibration.json", "calibration.yaml", "calibration.yml"):
         if (folder / candidate).is_file():
-            return folder / candidate
+            return confine(folder, candidate)
     raise FileNotFoundError(f"{folder / 'calibration.json'}: calibration file not found (nor .yaml/.yml)")
+
+
+def _poses(folder: Path) -> tuple[Path, dict]:
+    path = confine(folder, "poses.json")
+    poses = read_json(path, what="poses file")
+    if not isinstance(poses, dict):
+        raise ValueError(f"{path}: expected a JSON object of poses by frame name, got {type(poses).__name__}")
+    return path, poses
 
 
 def _generic_frames(folder: Path) -> list[Frame]:
     calibration = _calibration_path(folder)
     rig = read_calibration(calibration)
-    poses_path = folder / "poses.json"
-    poses = read_json(poses_path)
+    poses_path, poses = _poses(folder)
     if not (folder / "left").is_dir():
         raise FileNotFoundError(f"{folder / 'left'}: folder of left images not found")
     frames = []
-    for left_path in _images(folder / "left"):
+    for left_path in _images(folder, "left"):
         stem = left_path.stem
         if stem not in poses:
             raise ValueError(f"{poses_path}: no pose for frame {stem!r}")
+        files = {"left": left_path, "right": _same_name(folder, "right", left_path)}
+        optional = _optional(folder, files, class_map=f"labels/{stem}.png", disparity=f"disparity/{stem}.npy")
         frames.append(
             frame_from_files(
                 calibration,
+                files=files,
                 name=stem,
                 left=read_image(left_path),
-                right=read_image(_same_name(folder / "right", left_path)),
+                right=read_image(files["right"]),
                 rig=rig,
-                T_world_left=read_pose(poses_path, stem),
-                class_map=_optional_label(folder / "labels" / f"{stem}.png"),
-                disparity=_optional_npy(folder / "disparity" / f"{stem}.npy"),
+                T_world_left=parse_pose(poses[stem], f"{poses_path} [{stem!r}]"),
+                **optional,
             )
         )
     return frames
@@ -102,56 +110,56 @@ def _generic_frames(folder: Path) -> list[Frame]:
 
 def _lab_frames(folder: Path) -> list[Frame]:
     calibration = _calibration_path(folder)
-    poses_path = folder / "poses.json"
-    poses = read_json(poses_path)
+    poses_path, poses = _poses(folder)
     frames = []
     for pair, left_cam, right_cam in LAB_PAIRS:
-        left_dir = folder / f"rectified_cam{left_cam}_images"
-        if not left_dir.is_dir():
+        left_dir = f"rectified_cam{left_cam}_images"
+        if not (folder / left_dir).is_dir():
             continue
         rig = read_calibration(calibration, pair)
-        if pair not in poses:
-            raise ValueError(f"{poses_path}: no poses for pair {pair!r}")
-        for left_path in _images(left_dir):
+        if not isinstance(poses.get(pair), dict):
+            raise ValueError(f"{poses_path}: no poses for pair {pair!r} (expected {{\"{pair}\": {{\"<i>\": 4x4, ...}}}})")
+        for left_path in _images(folder, left_dir):
             index = left_path.stem
             if index not in poses[pair]:
                 raise ValueError(f"{poses_path}: no pose for {pair} image {index!r}")
+            files = {"left": left_path, "right": _same_name(folder, f"rectified_cam{right_cam}_images", left_path)}
+            optional = _optional(folder, files, class_map=f"labels_cam{left_cam}/{index}.png",
+                                 disparity=f"disparities_{pair}/{index}.npy")
             frames.append(
                 frame_from_files(
                     calibration,
+                    files=files,
                     name=f"{pair}_{index}",
                     left=read_image(left_path),
-                    right=read_image(_same_name(folder / f"rectified_cam{right_cam}_images", left_path)),
+                    right=read_image(files["right"]),
                     rig=rig,
-                    T_world_left=np.array(poses[pair][index], dtype=float),
-                    class_map=_optional_label(folder / f"labels_cam{left_cam}" / f"{index}.png"),
-                    disparity=_optional_npy(folder / f"disparities_{pair}" / f"{index}.npy"),
+                    T_world_left=parse_pose(poses[pair][index], f"{poses_path} [{pair!r}][{index!r}]"),
+                    **optional,
                 )
             )
     return frames
 
 
-def _images(folder: Path) -> list[Path]:
-    files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
+def _images(folder: Path, sub: str) -> list[Path]:
+    files = [confine(folder, f"{sub}/{p.name}") for p in (folder / sub).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
     # Numeric names (0.png, 1.png, ..., 10.png) sort by number, others by name.
     return sorted(files, key=lambda p: (0, int(p.stem), "") if p.stem.isdigit() else (1, 0, p.stem))
 
 
-def _same_name(folder: Path, left_path: Path) -> Path:
-    path = folder / left_path.name
+def _same_name(folder: Path, sub: str, left_path: Path) -> Path:
+    path = folder / sub / left_path.name
     if not path.is_file():
         raise FileNotFoundError(f"{path}: right image for {left_path} not found")
-    return path
+    return confine(folder, f"{sub}/{left_path.name}")
 
 
-def _optional_label(path: Path) -> np.ndarray | None:
-    return read_label(path) if path.is_file() else None
-
-
-def _optional_npy(path: Path) -> np.ndarray | None:
-    if not path.is_file():
-        return None
-    try:
-        return np.load(path, allow_pickle=False).astype(np.float32)
-    except (ValueError, OSError) as exc:
-        raise ValueError(f"{path}: not a readable .npy disparity ({exc})") from None
+def _optional(folder: Path, files: dict, **relative: str) -> dict:
+    """Read the optional class map and disparity that exist; record their files in ``files``."""
+    readers = {"class_map": read_class_map, "disparity": read_disparity}
+    arrays = {}
+    for field, name in relative.items():
+        if (folder / name).is_file():
+            files[field] = confine(folder, name)
+            arrays[field] = readers[field](files[field])
+    return arrays

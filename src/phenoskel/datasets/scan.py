@@ -21,7 +21,14 @@ CLASS_NAMES = ("background", "cane", "cordon", "post", "leaf", "sign")
 
 
 class FrameSizeError(ValueError):
-    """An image or label map of a frame does not have the image size of the frame's rig."""
+    """An image or label map of a frame does not have the image size of the frame's rig.
+
+    ``field`` is the Frame field at fault, ``expected`` the rig's (H, W), ``got`` its shape.
+    """
+
+    def __init__(self, message: str, *, field: str = "", expected: tuple = (), got: tuple = ()) -> None:
+        super().__init__(message)
+        self.field, self.expected, self.got = field, tuple(expected), tuple(got)
 
 
 @dataclass
@@ -67,12 +74,14 @@ class Frame:
             image = getattr(self, label)
             if image.ndim != 3 or image.shape[:2] != shape or image.shape[2] != 3:
                 raise FrameSizeError(
-                    f"Frame {self.name!r}: {label} image must be {shape + (3,)} to match the rig, got {image.shape}"
+                    f"Frame {self.name!r}: {label} image must be {shape + (3,)} to match the rig, got {image.shape}",
+                    field=label, expected=shape, got=image.shape,
                 )
         for label in ("class_map", "instance_map", "depth", "disparity"):
             array = getattr(self, label)
             if array is not None and array.shape != shape:
-                raise FrameSizeError(f"Frame {self.name!r}: {label} must be {shape}, got {array.shape}")
+                raise FrameSizeError(f"Frame {self.name!r}: {label} must be {shape}, got {array.shape}",
+                                     field=label, expected=shape, got=array.shape)
         self.T_world_left = check_pose(self.T_world_left, name=f"Frame {self.name!r} pose prior")
         if self.T_world_left_true is not None:
             self.T_world_left_true = check_pose(self.T_world_left_true, name=f"Frame {self.name!r} true pose")
@@ -83,20 +92,35 @@ class Frame:
         return self.rig.right_pose(self.T_world_left)
 
 
-def frame_from_files(calibration: str | Path, **fields) -> Frame:
-    """Build a :class:`Frame` read from files; a size mismatch names the calibration file.
+def frame_from_files(calibration: str | Path, *, files: dict | None = None, **fields) -> Frame:
+    """Build a :class:`Frame` read from files; a size mismatch names the file at fault.
 
-    Loaders use this so that images of one size with a calibration of another fail with a
-    message that says which calibration to fix.
+    ``files`` maps Frame fields (``"left"``, ``"class_map"``, ...) to the files they were
+    read from. A left or right image that disagrees with the calibration names both files and
+    both sizes; a label map, depth or disparity of another size than the images names its
+    own file and both sizes.
     """
     try:
         return Frame(**fields)
     except FrameSizeError as exc:
+        files = files or {}
         camera = fields["rig"].camera
+        got = f"{exc.got[1]}x{exc.got[0]}" if len(exc.got) >= 2 else str(exc.got)
+        source = files.get(exc.field)
+        if exc.field in ("left", "right") or source is None:
+            image = f" {source}" if source is not None else ""
+            raise ValueError(
+                f"{calibration}: calibration image size {camera.width}x{camera.height} does not match "
+                f"frame {fields.get('name')!r}: its {exc.field} image{image} is {got}"
+            ) from None
+        what = _FIELD_WORDS.get(exc.field, exc.field)
         raise ValueError(
-            f"{calibration}: calibration image size {camera.width}x{camera.height} does not match "
-            f"frame {fields.get('name')!r} ({exc})"
+            f"{source}: {what} is {got} but the images of frame {fields.get('name')!r} are "
+            f"{camera.width}x{camera.height}"
         ) from None
+
+
+_FIELD_WORDS = {"class_map": "class map", "instance_map": "instance map", "depth": "depth map", "disparity": "disparity map"}
 
 
 @dataclass

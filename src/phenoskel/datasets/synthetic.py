@@ -46,18 +46,22 @@ from phenoskel import atomic
 from phenoskel.datasets.io import (
     calibration_dict,
     read_calibration,
+    read_class_map,
+    read_disparity,
     read_image,
     read_json,
     read_label,
     read_pose,
+    read_text,
     write_json,
     write_png,
     write_pose,
 )
 from phenoskel.datasets.scan import Branch, Frame, Scan, VineGroundTruth, frame_from_files
+from phenoskel.datasets.schema import SCAN_FORMAT, SCAN_VERSION, DatasetRow, ScanIndex, confine, validate
 
-FORMAT = "phenoskel.scan"
-VERSION = 1
+FORMAT = SCAN_FORMAT
+VERSION = SCAN_VERSION
 DATASET_TABLE = "dataset.csv"
 DATASET_COLUMNS = (
     "scan",
@@ -115,20 +119,44 @@ def read_scan(folder: str | Path, *, labels: bool = True) -> Scan:
     folder : path
     labels : bool
         Also read class/instance maps, true depth and disparity when present.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``scan.json`` or a file of a listed frame is missing.
+    ValueError
+        When ``scan.json`` does not follow :class:`~phenoskel.datasets.schema.ScanIndex`, a
+        frame name leads outside the scan, or a frame's file is unreadable; the message names
+        the file (and the field).
     """
     folder = Path(folder)
-    index = read_json(folder / "scan.json")
-    if not isinstance(index, dict) or index.get("format") != FORMAT:
-        raise ValueError(f"{folder / 'scan.json'}: not a {FORMAT} index (format field is {index.get('format')!r})")
-    frames = [_read_frame(folder / "frames" / name, name, labels=labels) for name in index["frames"]]
-    truth_path = folder / "ground_truth.npz"
+    index = read_scan_index(folder)
+    frames = [_read_frame(path, name, labels=labels) for name, path in scan_frame_folders(folder, index)]
+    truth_path = confine(folder, "ground_truth.npz")
     truth = read_ground_truth(truth_path) if truth_path.is_file() else None
-    return Scan(index.get("name", folder.name), frames, truth, index.get("metadata", {}))
+    return Scan(index.name or folder.name, frames, truth, index.metadata)
+
+
+def read_scan_index(folder: str | Path) -> ScanIndex:
+    """The validated ``scan.json`` of the scan folder ``folder``."""
+    path = Path(folder) / "scan.json"
+    return validate(ScanIndex, read_json(path, what="scan index (scan.json)"), path)
+
+
+def scan_frame_folders(folder: str | Path, index: ScanIndex | None = None) -> list[tuple[str, Path]]:
+    """(frame name, frame folder) of every frame of the scan, each confined to the scan."""
+    folder = Path(folder)
+    index = index if index is not None else read_scan_index(folder)
+    source = folder / "scan.json"
+    return [(name, confine(folder, f"frames/{name}", source=source, field=f"frames[{k}]"))
+            for k, name in enumerate(index.frames)]
 
 
 def read_ground_truth(path: str | Path) -> VineGroundTruth:
     """Read a ``ground_truth.npz`` (see :func:`write_scan`)."""
     import json
+
+    import zipfile
 
     path = Path(path)
     if not path.is_file():
@@ -144,8 +172,8 @@ def read_ground_truth(path: str | Path) -> VineGroundTruth:
                 float(data["pruning_weight_true_kg"]),
                 json.loads(str(data["metadata_json"])),
             )
-    except (KeyError, ValueError, OSError) as exc:
-        raise ValueError(f"{path}: not a readable ground-truth file ({exc})") from None
+    except (KeyError, ValueError, OSError, EOFError, TypeError, IndexError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not a readable ground-truth file ({type(exc).__name__}: {exc})") from None
 
 
 def dataset_row(scan: Scan) -> dict:
@@ -177,12 +205,29 @@ def write_dataset_table(rows: list[dict], path: str | Path) -> None:
 
 
 def read_dataset_table(root: str | Path) -> list[dict]:
-    """Rows of ``<root>/dataset.csv`` as dicts of strings."""
+    """Rows of ``<root>/dataset.csv`` as dicts of strings.
+
+    Every row is checked against :class:`~phenoskel.datasets.schema.DatasetRow`: ``scan``
+    must be a plain folder name, the numeric columns empty or numbers. Errors name the file,
+    the row (1 = the first line after the header) and the column.
+    """
     path = Path(root) / DATASET_TABLE
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: dataset table not found")
-    with path.open(newline="") as handle:
-        return list(csv.DictReader(handle))
+    text = read_text(path, what="dataset table")
+    try:
+        reader = csv.DictReader(io.StringIO(text, newline=""))
+        if reader.fieldnames is None:
+            raise ValueError(f"{path}: empty file; expected a header line with the columns {', '.join(DATASET_COLUMNS)}")
+        if "scan" not in reader.fieldnames:
+            raise ValueError(f"{path}: no 'scan' column (header is {reader.fieldnames[:12]})")
+        rows = []
+        for number, row in enumerate(reader, start=1):
+            if None in row:
+                raise ValueError(f"{path}: row {number}: more cells than the header has columns")
+            validate(DatasetRow, row, path, context=f"row {number}: column ")
+            rows.append(row)
+    except csv.Error as exc:
+        raise ValueError(f"{path}: not a readable CSV table (line {reader.line_num}: {exc})") from None
+    return rows
 
 
 def make_contact_sheet(scan: Scan, *, columns: int = 7, tile_width: int = 220, alpha: float = 0.45) -> np.ndarray:
@@ -236,24 +281,28 @@ def _write_frame(frame: Frame, folder: Path) -> None:
 def _read_frame(folder: Path, name: str, *, labels: bool) -> Frame:
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: frame folder not found")
+    file = lambda file_name: confine(folder, file_name)  # noqa: E731  (symlinks must stay in the scan)
+    files = {"left": file("left.png"), "right": file("right.png")}
     optional = {}
     if labels:
-        if (folder / "class.png").is_file():
-            optional["class_map"] = read_label(folder / "class.png")
-        if (folder / "instance.png").is_file():
-            optional["instance_map"] = read_label(folder / "instance.png", dtype=np.uint16)
-        if (folder / "depth.png").is_file():
-            optional["depth"] = depth_from_mm(read_label(folder / "depth.png", dtype=np.uint16))
-        if (folder / "disparity.npy").is_file():
-            optional["disparity"] = np.load(folder / "disparity.npy").astype(np.float32)
-    true_pose = read_pose(folder / "pose_true.json") if (folder / "pose_true.json").is_file() else None
+        readers = {"class_map": ("class.png", read_class_map),
+                   "instance_map": ("instance.png", lambda p: read_label(p, dtype=np.uint16)),
+                   "depth": ("depth.png", lambda p: depth_from_mm(read_label(p, dtype=np.uint16))),
+                   "disparity": ("disparity.npy", read_disparity)}
+        for field, (file_name, reader) in readers.items():
+            if (folder / file_name).is_file():
+                files[field] = file(file_name)
+                optional[field] = reader(files[field])
+    true_pose = read_pose(file("pose_true.json")) if (folder / "pose_true.json").is_file() else None
+    calibration = file("calibration.json")
     return frame_from_files(
-        folder / "calibration.json",
+        calibration,
+        files=files,
         name=name,
-        left=read_image(folder / "left.png"),
-        right=read_image(folder / "right.png"),
-        rig=read_calibration(folder / "calibration.json"),
-        T_world_left=read_pose(folder / "pose_prior.json"),
+        left=read_image(files["left"]),
+        right=read_image(files["right"]),
+        rig=read_calibration(calibration),
+        T_world_left=read_pose(file("pose_prior.json")),
         T_world_left_true=true_pose,
         **optional,
     )

@@ -21,7 +21,6 @@ them. Each frame's ``left.png`` with its ``class.png`` is one labelled image nam
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -107,11 +106,11 @@ def scan_folders(root: Path) -> list[Path]:
 
 
 def scan_frames(scan: Path) -> list[tuple[str, Path]]:
-    """(frame name, frame folder) of every frame listed in ``scan/scan.json``."""
-    index = json.loads((scan / "scan.json").read_text())
-    if not isinstance(index, dict) or "frames" not in index:
-        raise ValueError(f"{scan / 'scan.json'} has no 'frames' list")
-    return [(str(name), scan / "frames" / str(name)) for name in index["frames"]]
+    """(frame name, frame folder) of every frame listed in ``scan/scan.json``, each confined
+    to the scan (:func:`phenoskel.datasets.schema.confine`)."""
+    from phenoskel.datasets.synthetic import scan_frame_folders
+
+    return scan_frame_folders(scan)
 
 
 def _find_scan_frames(scan: Path) -> list[LabelledImage]:
@@ -124,10 +123,16 @@ def _find_scan_frames(scan: Path) -> list[LabelledImage]:
 
 
 def _read_groups(path: Path) -> dict[str, str]:
+    import io
+
+    from phenoskel.datasets.io import read_text
+
     if not path.is_file():
         return {}
-    with path.open(newline="") as f:
-        rows = [row for row in csv.reader(f) if row and not row[0].startswith("#")]
+    try:
+        rows = [row for row in csv.reader(io.StringIO(read_text(path), newline="")) if row and not row[0].startswith("#")]
+    except csv.Error as exc:
+        raise ValueError(f"{path}: not a readable CSV file ({exc})") from None
     bad = [row for row in rows if len(row) != 2]
     if bad:
         raise ValueError(f"{path}: every line must be '<name>,<vine id>', got {bad[0]}")
