@@ -32,8 +32,15 @@ def _root(
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
+    debug: bool = typer.Option(
+        False, "--debug", help="Show the full traceback of any error instead of a one-line message."
+    ),
 ) -> None:
-    """phenoskel command line."""
+    """phenoskel command line.
+
+    Exit codes: 0 done, 2 a problem with the input (one line names the file and what is
+    wrong), 1 a bug in phenoskel (the traceback is saved to a log file in the temporary folder).
+    """
 
 
 app.command("demo")(demo.demo)

@@ -1,4 +1,4 @@
-"""Helpers shared by the CLI modules: turn expected errors into a one-line message."""
+"""Helpers shared by the CLI modules: one-line user errors, bug reports, warnings."""
 
 from __future__ import annotations
 
@@ -7,16 +7,82 @@ import sys
 
 import typer
 
+USER_ERROR = 2  # the input is wrong: one line says which file and what
+INTERNAL_ERROR = 1  # a bug in phenoskel: a short message and where the traceback went
+INTERRUPTED = 130
+
 
 @contextlib.contextmanager
 def user_errors():
-    """Print ``phenoskel: error: ...`` and exit 2 for errors caused by the user's input.
+    """Turn exceptions into messages and exit codes; ``phenoskel --debug`` shows tracebacks.
 
-    ``ValueError``, ``FileNotFoundError`` and ``OSError`` raised by phenoskel carry messages
-    that name the file and what is wrong; a traceback would only hide that.
+    - ``ValueError`` and ``OSError`` (``FileNotFoundError`` included) are user errors: every
+      reader of phenoskel raises them with a message naming the file and what is wrong, so
+      ``phenoskel: error: <message>`` and exit code 2 say all there is to say.
+    - Any other exception is a bug: ``phenoskel: internal error: <type>: <message>``, the
+      traceback written to a log file in the system's temporary folder (never beside the
+      user's data), and exit code 1.
+    - Ctrl-C exits with 130 and one line.
     """
     try:
         yield
-    except (ValueError, OSError) as exc:
-        typer.echo(f"phenoskel: error: {exc}", err=True)
-        sys.exit(2)
+    except (typer.Exit, typer.Abort, SystemExit):
+        raise
+    except Exception as exc:
+        import click
+
+        if isinstance(exc, click.ClickException) or _debug():
+            raise
+        if isinstance(exc, (ValueError, OSError)):
+            typer.echo(f"phenoskel: error: {_one_line(exc)}", err=True)
+            sys.exit(USER_ERROR)
+        log = _write_traceback(exc)
+        typer.echo(f"phenoskel: internal error: {type(exc).__name__}: {_one_line(exc)}", err=True)
+        where = f"the traceback is in {log}" if log is not None else "the traceback could not be saved"
+        typer.echo(f"phenoskel: this is a bug in phenoskel, not in your input; {where} "
+                   "(phenoskel --debug ... prints it here)", err=True)
+        sys.exit(INTERNAL_ERROR)
+    except KeyboardInterrupt:
+        if _debug():
+            raise
+        typer.echo("phenoskel: interrupted", err=True)
+        sys.exit(INTERRUPTED)
+
+
+def warn(message: str) -> None:
+    """Print ``phenoskel: warning: <message>`` on stderr: the answer is likely wrong."""
+    typer.echo(f"phenoskel: warning: {message}", err=True)
+
+
+def _debug() -> bool:
+    """True when the root command got ``--debug``."""
+    import click
+
+    context = click.get_current_context(silent=True)
+    return bool(context is not None and context.find_root().params.get("debug"))
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if text else type(exc).__name__
+
+
+def _write_traceback(exc: BaseException):
+    """Write the traceback to ``<tmp>/phenoskel-<time>-<pid>.log``; its path, or None."""
+    import os
+    import tempfile
+    import time
+    import traceback
+    from pathlib import Path
+
+    from phenoskel import __version__
+    from phenoskel.atomic import write_text
+
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    path = Path(tempfile.gettempdir()) / f"phenoskel-{stamp}-{os.getpid()}.log"
+    text = (f"phenoskel {__version__}, Python {sys.version.split()[0]}\n"
+            f"command: {' '.join(sys.argv)}\n\n" + "".join(traceback.format_exception(exc)))
+    try:
+        return write_text(path, text)
+    except OSError:
+        return None

@@ -11,6 +11,9 @@ def demo(
     out: Path = typer.Option(Path("results/demo"), "--out", help="Output folder."),
 ) -> None:
     """Run the demo on generated data and print where the results are."""
-    from phenoskel.demo import run_demo
+    from phenoskel.cli._common import user_errors
 
-    run_demo(out)
+    with user_errors():
+        from phenoskel.demo import run_demo
+
+        run_demo(out)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from phenoskel.cli._common import user_errors
+from phenoskel.cli._common import user_errors, warn
 
 
 def skeletonize(
@@ -15,18 +15,26 @@ def skeletonize(
     config: Path = typer.Option(None, "--config", help="JSON or YAML file of SkeletonConfig fields."),
     thesis: bool = typer.Option(False, "--thesis", help="Start from SkeletonConfig.thesis() (no cylinder fit, no bridging)."),
     png: bool = typer.Option(True, "--png/--no-png", help="Write the three-view PNG."),
+    drop_nonfinite: bool = typer.Option(
+        False, "--drop-nonfinite", help="Skip points with NaN or infinite coordinates (organised PCD files mark missing pixels so) instead of refusing the cloud."
+    ),
 ) -> None:
     """Skeletonize a plant point cloud (thesis Sec. 5.3.2) and write the skeleton exports."""
     with user_errors():
-
         from phenoskel.atomic import write_json
         from phenoskel.pointcloud import read_cloud
         from phenoskel.vine.skeleton import SkeletonConfig, skeletonize as run, write_skeleton
+        from phenoskel.vine.skeleton.checks import cloud_warnings
 
         values = _read_config(config) if config is not None else {}
         base = SkeletonConfig.thesis() if thesis else SkeletonConfig()
-        settings = SkeletonConfig.from_dict({**base.to_dict(), **values})
-        points = read_cloud(cloud).points
+        try:
+            settings = SkeletonConfig.from_dict({**base.to_dict(), **values})
+        except (TypeError, ValueError) as exc:  # a field of the wrong type fails a comparison
+            raise ValueError(f"{config}: bad skeleton config: {exc}") from None
+        points = read_cloud(cloud, nonfinite="drop" if drop_nonfinite else "error").points
+        for message in cloud_warnings(points, settings):
+            warn(f"{cloud}: {message}")
         skeleton = run(points, settings)
         paths = write_skeleton(skeleton, out, png=png)
         write_json(out / "skeleton_config.json", settings.to_dict())
@@ -45,22 +53,20 @@ def skeletonize(
 
 
 def _read_config(path: Path) -> dict:
-    import json
+    from phenoskel.datasets.io import json_from_text, read_text
 
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such config file")
-    text = path.read_text()
+    text = read_text(path, what="config file")
     if path.suffix.lower() in (".yaml", ".yml"):
         try:
             import yaml
         except ImportError as exc:
             raise ValueError(f"{path}: reading YAML needs PyYAML (pip install pyyaml); or use JSON") from exc
-        values = yaml.safe_load(text) or {}
-    else:
         try:
-            values = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON: {exc}") from exc
+            values = yaml.safe_load(text) or {}
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
+    else:
+        values = json_from_text(text, path)
     if not isinstance(values, dict):
         raise ValueError(f"{path}: the config must be a mapping of SkeletonConfig fields")
     return values

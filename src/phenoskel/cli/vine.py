@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from phenoskel.cli._common import user_errors
+from phenoskel.cli._common import user_errors, warn
 
 app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=True)
 
@@ -97,10 +97,14 @@ def pruning_weight(
 
         data = pruning.read_table(table)
         if model is not None:
-            _apply_model(pruning.PruningModel.load(model), data, out)
+            saved = pruning.PruningModel.load(model)
+            data, dropped = pruning.complete_rows(data, saved.features)
+            _warn_dropped(table, dropped)
+            _apply_model(saved, data, out)
             return
         config = pruning.PruningConfig(folds=folds, seed=seed)
         report = pruning.pruning_report(data, config=config)
+        _warn_dropped(table, report.rows_dropped)
         typer.echo(f"{report.rows_used} vines ({len(report.rows_dropped)} left out for missing values), "
                    f"{config.folds} random 70/30 splits\n")
         typer.echo(pruning.format_table_5_1(report.methods))
@@ -116,6 +120,12 @@ def pruning_weight(
         if save_model is not None:
             report.model.save(save_model)
             typer.echo(f"model: {save_model}")
+
+
+def _warn_dropped(table: Path, dropped: list[str]) -> None:
+    if dropped:
+        shown = ", ".join(dropped[:10]) + (f" and {len(dropped) - 10} more" if len(dropped) > 10 else "")
+        warn(f"{table}: {len(dropped)} rows left out for missing or non-finite values: {shown}")
 
 
 def _apply_model(model, data, out: Path | None) -> None:

@@ -55,7 +55,7 @@ def read_cloud(path: str | os.PathLike, *, nonfinite: str = "error") -> PointClo
     if bad.any() and nonfinite == "error":
         raise ValueError(
             f"{path}: {int(bad.sum())} of {len(points)} points are NaN or infinite "
-            "(pass nonfinite='drop' / --drop-nonfinite to skip them)"
+            "(phenoskel skeletonize --drop-nonfinite or read_cloud(..., nonfinite='drop') skips them)"
         )
     return PointCloud.from_arrays(points, colors, attributes, drop_nonfinite=True)
 

@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from phenoskel import atomic
+from phenoskel.datasets.schema import SegmentationModelMeta, validate
 from phenoskel.segmentation import CLASS_NAMES, IGNORE_INDEX
 from phenoskel.segmentation.augment import AugmentConfig
 from phenoskel.segmentation.data import CropDataset, LabelledImage, read_pair, split_by_vine
@@ -335,30 +336,63 @@ def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainCo
 def load_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
     """Rebuild a network from ``path`` (.pt state_dict) and its ``.json``; returns (model, meta).
 
-    The model is in eval mode on ``device``.
+    The model is in eval mode on ``device``. The ``.json`` is checked against
+    :class:`phenoskel.datasets.schema.SegmentationModelMeta`; a weights file that is not a
+    plain state_dict (damaged, or carrying pickled code) is refused by name.
     """
     path = Path(path)
     meta_path = path.with_suffix(".json")
     for p in (path, meta_path):
         if not p.is_file():
             raise FileNotFoundError(f"checkpoint file {p} does not exist")
-    meta = json.loads(meta_path.read_text())
-    for key in ("model", "num_classes", "model_kwargs"):
-        if key not in meta:
-            raise ValueError(f"checkpoint metadata {meta_path} lacks {key!r}")
-    model = build_model(meta["model"], meta["num_classes"], **meta["model_kwargs"])
+    meta = read_model_meta(meta_path)
+    checked = validate(SegmentationModelMeta, meta, meta_path)
+    kwargs = checked.model_kwargs.model_dump(exclude_none=True)
+    try:
+        model = build_model(checked.model, checked.num_classes, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{meta_path}: cannot build the model it describes ({exc})") from None
     _load_weights(model, path, mismatch=f"weights {path} do not match the model described in {meta_path}")
     return model.to(resolve_device(device)).eval(), meta
+
+
+def read_model_meta(path: str | Path) -> dict:
+    """The ``.json`` beside a checkpoint, validated; returns the parsed dict."""
+    from phenoskel.datasets.io import read_json
+
+    meta = read_json(path, what="checkpoint metadata")
+    validate(SegmentationModelMeta, meta, path)
+    return meta
+
+
+def load_weights_file(path: str | Path, *, map_location="cpu") -> dict:
+    """``torch.load(path, weights_only=True)``: tensors and plain containers only, never code.
+
+    Anything torch cannot load that way (a damaged file, a file carrying pickled objects,
+    something else with a ``.pt`` name) raises a one-line ``ValueError`` naming the file.
+    Loading such a file with ``weights_only=False`` would run whatever code it carries.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint file {path} does not exist")
+    try:
+        state = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception:  # torch raises UnpicklingError, RuntimeError, EOFError, ... for a bad file
+        raise ValueError(f"{path}: not a phenoskel checkpoint, or damaged (it does not load as plain tensors)") from None
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: not a phenoskel checkpoint (holds a {type(state).__name__}, not a dict of tensors)")
+    return state
 
 
 def _load_weights(model: torch.nn.Module, path: Path, *, mismatch: str) -> None:
     """Load a plain state_dict (``weights_only``: no pickled code); ``mismatch`` leads the error
     raised when it does not fit ``model``."""
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    state = load_weights_file(path)
     try:
         model.load_state_dict(state)
-    except RuntimeError as exc:
-        raise ValueError(f"{mismatch}: {exc}") from None
+    except (RuntimeError, TypeError, AttributeError, ValueError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{mismatch}: {reason}") from None
 
 
 def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch: int, history: list, best: dict, ema=None) -> None:
@@ -376,14 +410,21 @@ def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch:
 
 
 def _load_resume_state(path: Path, model, optimizer, config: TrainConfig, device, ema=None) -> tuple[int, list, dict]:
-    state = torch.load(path, map_location=device, weights_only=True)
-    if json.loads(state["config"]) != json.loads(json.dumps(config.to_dict())):
+    state = load_weights_file(path, map_location=device)
+    try:
+        same = json.loads(state["config"]) == json.loads(json.dumps(config.to_dict()))
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"{path}: not a phenoskel resume state (no readable training config)") from None
+    if not same:
         raise ValueError(f"{path} was written with a different training config; use another output folder or resume=False")
-    model.load_state_dict(state["model"])
-    if ema is not None:
-        ema.load_state_dict(state["ema"])
-    optimizer.load_state_dict(state["optimizer"])
-    return int(state["epoch"]), json.loads(state["history"]), json.loads(state["best"])
+    try:
+        model.load_state_dict(state["model"])
+        if ema is not None:
+            ema.load_state_dict(state["ema"])
+        optimizer.load_state_dict(state["optimizer"])
+        return int(state["epoch"]), json.loads(state["history"]), json.loads(state["best"])
+    except (KeyError, TypeError, ValueError, RuntimeError):
+        raise ValueError(f"{path}: damaged resume state; delete it or use --no-resume") from None
 
 
 def _progress(total: int, done: int, *, enabled: bool):

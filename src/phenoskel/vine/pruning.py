@@ -14,7 +14,6 @@ Tables are pandas DataFrames with one row per vine, one column per feature (see
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -39,10 +38,15 @@ class PruningConfig:
     test_fraction: float = 0.3  # "(70/30) train/test split", Sec. 5.5.2
     seed: int = 0
     target: str = "pruning_weight"  # kg
+    # Fewer complete rows than this per fitted parameter (each variable and the intercept)
+    # and Table 5.1 reports noise: refused (ours; the thesis fitted 5 variables to 144 vines).
+    min_rows_per_parameter: int = 5
 
     def __post_init__(self) -> None:
         if self.folds < 1 or not 0 < self.test_fraction < 1:
             raise ValueError("PruningConfig: need folds >= 1 and 0 < test_fraction < 1")
+        if self.min_rows_per_parameter < 0:
+            raise ValueError("PruningConfig: min_rows_per_parameter must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -75,16 +79,14 @@ class PruningModel:
         }
 
     @classmethod
-    def from_dict(cls, data: dict) -> PruningModel:
-        try:
-            model = cls(tuple(data["features"]), np.asarray(data["mean"], float), np.asarray(data["std"], float),
-                        np.asarray(data["coef"], float), float(data["intercept"]))
-        except (KeyError, TypeError) as exc:
-            raise ValueError(f"not a pruning-weight model: missing or bad field {exc}") from None
-        n = len(model.features)
-        if not (model.mean.shape == model.std.shape == model.coef.shape == (n,)):
-            raise ValueError("not a pruning-weight model: mean, std and coef must have one value per feature")
-        return model
+    def from_dict(cls, data: dict, *, source: str = "pruning-weight model") -> PruningModel:
+        """The model of a :meth:`to_dict` mapping, checked against
+        :class:`phenoskel.datasets.schema.PruningModelFile`; errors start with ``source``."""
+        from phenoskel.datasets.schema import PruningModelFile, validate
+
+        checked = validate(PruningModelFile, data, source)
+        return cls(tuple(checked.features), np.asarray(checked.mean, float), np.asarray(checked.std, float),
+                   np.asarray(checked.coef, float), float(checked.intercept))
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the model as JSON, atomically."""
@@ -92,17 +94,12 @@ class PruningModel:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> PruningModel:
+        from phenoskel.datasets.io import read_json
+
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"pruning-weight model {path} does not exist")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"pruning-weight model {path} is not valid JSON: {exc}") from None
-        try:
-            return cls.from_dict(data)
-        except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
+        return cls.from_dict(read_json(path, what="pruning-weight model"), source=str(path))
 
 
 @dataclass(frozen=True)
@@ -204,7 +201,14 @@ def pruning_report(table, features: Sequence[str] | None = None, *, config: Prun
     thesis_row = features != THESIS_FEATURES and set(_column_names(table)).issuperset(THESIS_FEATURES)
     needed = list(dict.fromkeys([*features, *sum(BASELINES.values(), ()), *_lasso_features(table, features),
                                  *(THESIS_FEATURES if thesis_row else ())]))
-    table, dropped = _complete_rows(table, needed + [config.target])
+    table, dropped = complete_rows(table, needed + [config.target])
+    parameters = len(features) + 1
+    if len(table) < config.min_rows_per_parameter * parameters:
+        raise ValueError(
+            f"pruning_report: {len(table)} complete rows for a model of {parameters} parameters ({len(features)} variables "
+            f"and the intercept); need at least {config.min_rows_per_parameter * parameters} "
+            f"({config.min_rows_per_parameter} rows per parameter, docs/vine_pipeline.md), or R^2 reports noise"
+        )
     methods = {"Ours": evaluate(table, features, config=config)}
     if thesis_row:
         methods["Ours, thesis variables"] = evaluate(table, THESIS_FEATURES, config=config)
@@ -336,7 +340,12 @@ def _target(table, target: str) -> np.ndarray:
     return y
 
 
-def _complete_rows(table, columns: Sequence[str]):
+def complete_rows(table, columns: Sequence[str]):
+    """``(rows of table with a finite value in every column, names of the other rows)``.
+
+    Fitting and applying a model both leave such rows out (and name them); a row is named by
+    its ``scan`` column, else its index.
+    """
     missing = [c for c in columns if c not in table.columns]
     if missing:
         raise ValueError(f"table has no column(s) {missing}")
@@ -346,17 +355,55 @@ def _complete_rows(table, columns: Sequence[str]):
 
 
 def read_table(path: str | os.PathLike):
-    """Read a phenotype table (CSV or Parquet) into a DataFrame."""
+    """Read a phenotype table (CSV or Parquet) into a DataFrame.
+
+    The feature columns (:data:`~phenoskel.vine.features.ALL_FEATURES`) and
+    ``pruning_weight`` must hold numbers; empty cells are missing values. Errors name the
+    file, the column and the row (1 = the first row after the header).
+    """
     import pandas as pd
 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"phenotype table {path} does not exist")
-    if path.suffix.lower() in (".parquet", ".pq"):
-        return pd.read_parquet(path)
-    if path.suffix.lower() == ".csv":
-        return pd.read_csv(path)
-    raise ValueError(f"phenotype table {path}: expected a .csv or .parquet file")
+    suffix = path.suffix.lower()
+    if suffix not in (".parquet", ".pq", ".csv"):
+        raise ValueError(f"phenotype table {path}: expected a .csv or .parquet file")
+    try:
+        if suffix == ".csv":
+            import io
+
+            from phenoskel.datasets.io import read_text
+
+            table = pd.read_csv(io.StringIO(read_text(path, what="phenotype table")))
+        else:
+            table = pd.read_parquet(path)
+    except pd.errors.EmptyDataError:
+        raise ValueError(f"{path}: empty table; expected a header line with the columns (scan, features, pruning_weight)") from None
+    except (OSError, ValueError) as exc:
+        if str(path) in str(exc):
+            raise
+        raise ValueError(f"{path}: not a readable {suffix[1:]} table ({' '.join(str(exc).split())[:200]})") from None
+    except Exception as exc:  # pyarrow raises its own types for a damaged Parquet file
+        raise ValueError(f"{path}: not a readable {suffix[1:]} table ({type(exc).__name__}: {exc})") from None
+    return _numeric_columns(table, path)
+
+
+def _numeric_columns(table, path: Path):
+    """``table`` with its feature and target columns as floats; text in them names the cell."""
+    import pandas as pd
+
+    for column in (*ALL_FEATURES, "pruning_weight"):
+        if column not in table.columns or pd.api.types.is_numeric_dtype(table[column]):
+            continue
+        numbers = pd.to_numeric(table[column], errors="coerce")
+        bad = numbers.isna() & table[column].notna()
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            scan = f" (scan {table['scan'].iloc[row]})" if "scan" in table.columns else ""
+            raise ValueError(f"{path}: column {column}, row {row + 1}{scan}: expected a number, got {table[column].iloc[row]!r}")
+        table[column] = numbers.astype(float)
+    return table
 
 
 def write_report(report: PruningReport, table, out: str | os.PathLike, *, config: PruningConfig | None = None) -> dict:
@@ -365,7 +412,7 @@ def write_report(report: PruningReport, table, out: str | os.PathLike, *, config
     config = config or PruningConfig()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    table, _ = _complete_rows(table, list(report.model.features) + [config.target])
+    table, _ = complete_rows(table, list(report.model.features) + [config.target])
     predicted = cross_validated_predictions(table, report.model.features, target=config.target, seed=config.seed)
     plot_residuals(table[config.target].to_numpy(float), predicted, out / "residuals.png",
                    title="Linear model, out-of-fold (5-fold)")
