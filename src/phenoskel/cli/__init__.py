@@ -10,6 +10,7 @@ import typer
 
 from phenoskel import __version__
 from phenoskel.cli import demo, seg, skeleton, synth, vine
+from phenoskel.cli._common import set_debug
 
 app = typer.Typer(
     name="phenoskel",
@@ -41,6 +42,7 @@ def _root(
     Exit codes: 0 done, 2 a problem with the input (one line names the file and what is
     wrong), 1 a bug in phenoskel (the traceback is saved to a log file in the temporary folder).
     """
+    set_debug(debug)
 
 
 app.command("demo")(demo.demo)

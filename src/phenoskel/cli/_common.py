@@ -11,6 +11,14 @@ USER_ERROR = 2  # the input is wrong: one line says which file and what
 INTERNAL_ERROR = 1  # a bug in phenoskel: a short message and where the traceback went
 INTERRUPTED = 130
 
+# ``phenoskel --debug``: set by the root command for the one command it runs.
+_options = {"debug": False}
+
+
+def set_debug(debug: bool) -> None:
+    """Show tracebacks (True) or one-line messages (False) in :func:`user_errors`."""
+    _options["debug"] = bool(debug)
+
 
 @contextlib.contextmanager
 def user_errors():
@@ -26,12 +34,10 @@ def user_errors():
     """
     try:
         yield
-    except (typer.Exit, typer.Abort, SystemExit):
+    except (typer.Exit, typer.Abort, typer.TyperException, SystemExit):
         raise
     except Exception as exc:
-        import click
-
-        if isinstance(exc, click.ClickException) or _debug():
+        if _options["debug"]:
             raise
         if isinstance(exc, (ValueError, OSError)):
             typer.echo(f"phenoskel: error: {_one_line(exc)}", err=True)
@@ -43,7 +49,7 @@ def user_errors():
                    "(phenoskel --debug ... prints it here)", err=True)
         sys.exit(INTERNAL_ERROR)
     except KeyboardInterrupt:
-        if _debug():
+        if _options["debug"]:
             raise
         typer.echo("phenoskel: interrupted", err=True)
         sys.exit(INTERRUPTED)
@@ -52,14 +58,6 @@ def user_errors():
 def warn(message: str) -> None:
     """Print ``phenoskel: warning: <message>`` on stderr: the answer is likely wrong."""
     typer.echo(f"phenoskel: warning: {message}", err=True)
-
-
-def _debug() -> bool:
-    """True when the root command got ``--debug``."""
-    import click
-
-    context = click.get_current_context(silent=True)
-    return bool(context is not None and context.find_root().params.get("debug"))
 
 
 def _one_line(exc: BaseException) -> str:

@@ -167,8 +167,10 @@ def _read_pcd(path: Path):
         if len(raw) - offset < need:
             raise ValueError(f"PCD body is truncated: {len(raw) - offset} bytes, need {need}")
         data = np.frombuffer(raw, dtype=dtype, count=npoints, offset=offset)
+    elif kind == "binary_compressed":
+        data = _pcd_compressed_body(raw, offset, npoints, dtype)
     else:
-        raise ValueError(f"PCD DATA {kind!r} is not supported (use ascii or binary)")
+        raise ValueError(f"PCD DATA {kind!r} is not supported (use ascii, binary or binary_compressed)")
     for axis in "xyz":
         if axis not in names:
             raise ValueError(f"PCD has no '{axis}' field (has {', '.join(names)})")
@@ -182,6 +184,45 @@ def _read_pcd(path: Path):
     skip = {"x", "y", "z", "rgb", "rgba"}
     attributes = {n: np.array(data[n]) for n, c in zip(names, counts) if n not in skip and c == 1}
     return points, colors, attributes
+
+
+def _pcd_compressed_body(raw: bytes, offset: int, npoints: int, dtype: np.dtype) -> np.ndarray:
+    """PCL's ``binary_compressed`` body: two uint32 sizes, then LZF-compressed fields, each
+    field's values stored together (x of every point, then y, ...)."""
+    if len(raw) - offset < 8:
+        raise ValueError("PCD binary_compressed body has no size header")
+    packed, size = (int(v) for v in np.frombuffer(raw, dtype="<u4", count=2, offset=offset))
+    need = npoints * dtype.itemsize
+    if size != need:
+        raise ValueError(f"PCD binary_compressed body unpacks to {size} bytes, header says {npoints} points x {dtype.itemsize} bytes")
+    if len(raw) - offset - 8 < packed:
+        raise ValueError(f"PCD body is truncated: {len(raw) - offset - 8} compressed bytes, need {packed}")
+    if size > _LZF_MAX_RATIO * packed + 64:  # an LZF back reference unpacks 3 bytes to at most 264
+        raise ValueError(f"PCD binary_compressed body claims {size} bytes from {packed}: not LZF data")
+    body = _lzf_decompress(np.frombuffer(raw, dtype=np.uint8, count=packed, offset=offset + 8), size)
+    data = np.empty(npoints, dtype=dtype)
+    start = 0
+    for name in dtype.names:
+        field = dtype.fields[name][0]
+        length = npoints * field.itemsize
+        data[name] = np.frombuffer(body[start:start + length].tobytes(), dtype=field.base).reshape((npoints, *field.shape))
+        start += length
+    return data
+
+
+_LZF_MAX_RATIO = 88
+
+
+def _lzf_decompress(packed: np.ndarray, size: int) -> np.ndarray:
+    """LZF (liblzf's format, used by PCL) -> ``size`` bytes; ValueError for corrupt data."""
+    from phenoskel.pointcloud._lzf import lzf_decompress
+
+    out, written = lzf_decompress(packed, size)
+    if written < 0:
+        raise ValueError(f"PCD binary_compressed body is corrupt (LZF data breaks at byte {-written - 1})")
+    if written != size:
+        raise ValueError(f"PCD binary_compressed body unpacks to {written} bytes, expected {size}")
+    return out
 
 
 def _write_pcd(path: Path, cloud: PointCloud, ascii: bool) -> None:

@@ -380,12 +380,11 @@ def read_table(path: str | os.PathLike):
             table = pd.read_parquet(path)
     except pd.errors.EmptyDataError:
         raise ValueError(f"{path}: empty table; expected a header line with the columns (scan, features, pruning_weight)") from None
-    except (OSError, ValueError) as exc:
-        if str(path) in str(exc):
-            raise
-        raise ValueError(f"{path}: not a readable {suffix[1:]} table ({' '.join(str(exc).split())[:200]})") from None
-    except Exception as exc:  # pyarrow raises its own types for a damaged Parquet file
-        raise ValueError(f"{path}: not a readable {suffix[1:]} table ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # pandas and pyarrow raise many types for a damaged file
+        if isinstance(exc, (OSError, ValueError)) and str(exc).startswith(f"{path}: "):
+            raise  # read_text's own message
+        reason = " ".join(str(exc).replace(str(path), "").split())[:200]
+        raise ValueError(f"{path}: not a readable {suffix[1:]} table ({reason})") from None
     return _numeric_columns(table, path)
 
 
