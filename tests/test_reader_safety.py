@@ -151,7 +151,8 @@ def test_segmentation_model_json_schema(tmp_path):
     weights.write_bytes(DEFAULT_CHECKPOINT.read_bytes())
     meta = json.loads(DEFAULT_CHECKPOINT.with_suffix(".json").read_text())
     for change, message in [({"num_classes": "six"}, r"num_classes: expected a whole number, got 'six'"),
-                            ({"model_kwargs": {"width": 10**7}}, r"model_kwargs\.width: input should be less than or equal to 512"),
+                            ({"model_kwargs": {"width": 10**7}}, r"model_kwargs\.width: input should be less than or equal to 4096"),
+                            ({"model_kwargs": {"width": 512, "depth": 4}}, r"model_kwargs: width x 2\^depth: expected at most 4096"),
                             ({"model_kwargs": {"colour": 1}}, r"model_kwargs\.colour: unknown field"),
                             ({"model": "resnet"}, r"m\.json: cannot build the model it describes \(unknown model 'resnet'")]:
         (tmp_path / "m.json").write_text(json.dumps({**meta, **change}))

@@ -211,13 +211,13 @@ def _read_yaml(path: Path) -> dict:
     read_text(path, what="calibration file")  # names the file when it is not UTF-8
     try:
         storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:  # OpenCV's parser raises on malformed YAML
+    except (cv2.error, SystemError) as exc:  # OpenCV's parser raises on malformed YAML
         raise ValueError(f"{path}: not a readable OpenCV YAML file ({_cv_reason(exc)})") from None
     if not storage.isOpened():
         raise ValueError(f"{path}: not a readable OpenCV YAML file")
     try:
         return {key: _yaml_node(storage.getNode(key)) for key in storage.root().keys()}
-    except (cv2.error, RecursionError) as exc:
+    except (cv2.error, SystemError, RecursionError) as exc:
         raise ValueError(f"{path}: not a readable OpenCV YAML file ({_cv_reason(exc)})") from None
     finally:
         storage.release()

@@ -36,6 +36,9 @@ SCAN_FORMAT = "phenoskel.scan"
 SCAN_VERSION = 1
 PRUNING_MODEL_KIND = "phenoskel.pruning_weight.zscored_linear"
 MAX_IMAGE_SIDE = 100_000  # pixels; a larger calibration is a typo, not a camera
+# Channels of a segmentation network's deepest level (width x 2^depth for the UNet): the
+# GPU preset has 512; 4096 keeps a hostile model file from asking for gigabytes of weights.
+MAX_LEVEL_CHANNELS = 4096
 
 
 class SchemaError(ValueError):
@@ -315,8 +318,15 @@ class SegmentationModelKwargs(_Schema):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    width: Annotated[Whole, Field(ge=1, le=512)] | None = None
+    width: Annotated[Whole, Field(ge=1, le=MAX_LEVEL_CHANNELS)] | None = None
     depth: Annotated[Whole, Field(ge=1, le=8)] | None = None
+
+    @model_validator(mode="after")
+    def _bounded(self) -> SegmentationModelKwargs:
+        channels = (self.width or 8) * 2 ** (self.depth or 4)
+        if channels > MAX_LEVEL_CHANNELS:
+            _fail("channels", f"width x 2^depth: expected at most {MAX_LEVEL_CHANNELS} channels in the deepest level", channels)
+        return self
 
 
 class SegmentationModelMeta(_Schema):

@@ -156,8 +156,6 @@ def read_ground_truth(path: str | Path) -> VineGroundTruth:
     """Read a ``ground_truth.npz`` (see :func:`write_scan`)."""
     import json
 
-    import zipfile
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: ground-truth file not found")
@@ -172,7 +170,7 @@ def read_ground_truth(path: str | Path) -> VineGroundTruth:
                 float(data["pruning_weight_true_kg"]),
                 json.loads(str(data["metadata_json"])),
             )
-    except (KeyError, ValueError, OSError, EOFError, TypeError, IndexError, zipfile.BadZipFile) as exc:
+    except Exception as exc:  # zip, zlib, numpy and the arrays' own checks raise many types for a bad file
         raise ValueError(f"{path}: not a readable ground-truth file ({type(exc).__name__}: {exc})") from None
 
 

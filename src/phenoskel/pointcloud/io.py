@@ -51,13 +51,19 @@ def read_cloud(path: str | os.PathLike, *, nonfinite: str = "error") -> PointClo
         points, colors, attributes = reader(path)
     except Exception as exc:  # parsers (plyfile, numpy, laspy) raise many types for a bad file
         raise ValueError(f"{path}: cannot read point cloud: {exc}") from exc
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3 or points.dtype.kind not in "fiu":
+        raise ValueError(f"{path}: expected (N, 3) numeric point coordinates, got shape {points.shape} {points.dtype}")
     bad = ~np.isfinite(points).all(axis=1)
     if bad.any() and nonfinite == "error":
         raise ValueError(
             f"{path}: {int(bad.sum())} of {len(points)} points are NaN or infinite "
             "(phenoskel skeletonize --drop-nonfinite or read_cloud(..., nonfinite='drop') skips them)"
         )
-    return PointCloud.from_arrays(points, colors, attributes, drop_nonfinite=True)
+    try:
+        return PointCloud.from_arrays(points, colors, attributes, drop_nonfinite=True)
+    except (ValueError, TypeError, IndexError) as exc:  # colours or attributes of another length or kind
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def write_cloud(path: str | os.PathLike, cloud: PointCloud, *, ascii: bool = False) -> None:
@@ -154,7 +160,9 @@ def _read_pcd(path: Path):
                       for n, s, t, c in zip(names, sizes, types, counts)])
     kind = header["DATA"][0].lower()
     if kind == "ascii":
-        table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # an empty body is checked against POINTS below
+            table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)
         if table.shape != (npoints, sum(counts)):
             raise ValueError(f"PCD body has shape {table.shape}, header says {npoints} points x {sum(counts)} values")
         data = np.empty(npoints, dtype=dtype)
@@ -302,7 +310,15 @@ def _read_las(path: Path):
         import laspy
     except ImportError as exc:
         raise ValueError("reading LAS/LAZ needs the optional extra: pip install 'phenoskel[las]'") from exc
-    las = laspy.read(str(path))
+    with laspy.open(str(path)) as reader:
+        header = reader.header
+        if path.suffix.lower() == ".las":  # LAZ points are compressed: their size is unknown here
+            need = header.offset_to_point_data + header.point_count * header.point_format.size
+            if need > path.stat().st_size:
+                # laspy would allocate the header's count first: a few flipped bits ask for gigabytes
+                raise ValueError(f"LAS header says {header.point_count} points ({need} bytes) but the file has "
+                                 f"{path.stat().st_size} bytes")
+        las = reader.read()
     points = np.stack([las.x, las.y, las.z], axis=1).astype(np.float64)
     colors = None
     if {"red", "green", "blue"} <= set(las.point_format.dimension_names):

@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from phenoskel import atomic
-from phenoskel.datasets.schema import SegmentationModelMeta, validate
+from phenoskel.datasets.schema import MAX_LEVEL_CHANNELS, SegmentationModelMeta, validate
 from phenoskel.segmentation import CLASS_NAMES, IGNORE_INDEX
 from phenoskel.segmentation.augment import AugmentConfig
 from phenoskel.segmentation.data import CropDataset, LabelledImage, read_pair, split_by_vine
@@ -74,6 +74,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.val_every < 1:
             raise ValueError(f"TrainConfig: epochs and val_every must be >= 1, got {self.epochs} and {self.val_every}")
+        if not 1 <= self.width * 2**self.unet_depth <= MAX_LEVEL_CHANNELS:
+            # checkpoints of wider networks would be refused when loaded
+            raise ValueError(f"TrainConfig: width x 2^unet_depth must be 1..{MAX_LEVEL_CHANNELS}, got {self.width} x 2^{self.unet_depth}")
 
     def to_dict(self) -> dict:
         return asdict(self)
