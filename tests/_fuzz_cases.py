@@ -501,14 +501,35 @@ def cases(reader: Reader) -> st.SearchStrategy[bytes]:
     return st.one_of(*kinds)
 
 
-def run_case(reader: Reader, data: bytes) -> str | None:
-    """Run ``reader`` on ``data``; None when it kept the contract, else what went wrong."""
+class _Hang(BaseException):
+    """Raised by the alarm of :func:`run_case`: a reader ran past its time limit."""
+
+
+def _alarm(signum, frame):
+    raise _Hang()
+
+
+def run_case(reader: Reader, data: bytes, *, time_limit: float = 30.0) -> str | None:
+    """Run ``reader`` on ``data``; None when it kept the contract, else what went wrong.
+
+    A reader still running after ``time_limit`` seconds is a failure too (a header that
+    makes it loop); the limit needs SIGALRM, so it holds on Unix in the main thread.
+    """
+    import signal
+    import threading
+
+    timed = hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
     with tempfile.TemporaryDirectory(prefix="phenoskel-fuzz-") as tmp:
         case = Path(tmp)
         (case / reader.file_name).write_bytes(data)
         target = reader.target(case)
+        previous = signal.signal(signal.SIGALRM, _alarm) if timed else None
+        if timed:
+            signal.setitimer(signal.ITIMER_REAL, time_limit)
         try:
             reader.call(case)
+        except _Hang:
+            return f"hang: still reading after {time_limit:g} s"
         except (ValueError, OSError) as exc:
             message = str(exc)
             if str(target) not in message:
@@ -517,4 +538,8 @@ def run_case(reader: Reader, data: bytes) -> str | None:
                 return f"{type(exc).__name__} over several lines: {message[:300]}"
         except Exception as exc:  # noqa: BLE001 - the contract allows no other exception
             return f"{type(exc).__name__}: {str(exc)[:300]}"
+        finally:
+            if timed:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+                signal.signal(signal.SIGALRM, previous)
     return None

@@ -310,6 +310,7 @@ def _read_las(path: Path):
         import laspy
     except ImportError as exc:
         raise ValueError("reading LAS/LAZ needs the optional extra: pip install 'phenoskel[las]'") from exc
+    _check_las_counts(path)
     with laspy.open(str(path)) as reader:
         header = reader.header
         if path.suffix.lower() == ".las":  # LAZ points are compressed: their size is unknown here
@@ -326,6 +327,24 @@ def _read_las(path: Path):
         colors = (rgb >> 8).astype(np.uint8) if rgb.max(initial=0) > 255 else rgb.astype(np.uint8)
     attributes = {"class": np.asarray(las.classification)} if "classification" in las.point_format.dimension_names else {}
     return points, colors, attributes
+
+
+def _check_las_counts(path: Path) -> None:
+    """Refuse record counts the file cannot hold: laspy reads (and appends) as many variable-
+    length records as the header says, past the end of the file, so a few flipped bits of a
+    header make it loop over billions of empty records."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(375)
+    if len(head) < 227 or head[:4] != b"LASF":
+        raise ValueError("not a LAS file (no LASF header)")
+    vlrs = int.from_bytes(head[100:104], "little")
+    if vlrs * 54 > size:  # a VLR header alone is 54 bytes
+        raise ValueError(f"LAS header says {vlrs} variable-length records but the file has {size} bytes")
+    if head[25] >= 4 and len(head) >= 247:
+        evlrs = int.from_bytes(head[243:247], "little")
+        if evlrs * 60 > size:  # an extended VLR header is 60 bytes
+            raise ValueError(f"LAS header says {evlrs} extended variable-length records but the file has {size} bytes")
 
 
 _READERS = {".ply": _read_ply, ".pcd": _read_pcd, ".xyz": _read_xyz, ".txt": _read_xyz,
