@@ -89,6 +89,7 @@ def run_batch(
         raise ValueError(f"workers must be >= 1, got {workers}")
     config = config or VinePipelineConfig()
     scans = find_scans(dataset)
+    _measured_weights(Path(dataset))  # a bad dataset.csv fails now, not after every scan ran
     if only is not None:
         unknown = sorted(set(only) - {s.name for s in scans})
         if unknown:
@@ -179,17 +180,23 @@ def _flatten(phenotypes: dict) -> dict:
 
 
 def _measured_weights(dataset: Path) -> dict[str, float]:
-    """Pruning weights (kg) from ``dataset.csv`` when it has them."""
-    import pandas as pd
+    """Pruning weights (kg) from ``dataset.csv`` when it has them (validated by
+    :func:`phenoskel.datasets.read_dataset_table`: errors name the row and column)."""
+    from phenoskel.datasets import read_dataset_table
+    from phenoskel.datasets.schema import DatasetRow, validate
 
     path = dataset / "dataset.csv"
     if not path.is_file():
         return {}
-    table = pd.read_csv(path)
-    column = next((c for c in ("pruning_weight_kg", "pruning_weight") if c in table.columns), None)
-    if column is None or "scan" not in table.columns:
-        return {}
-    return {str(s): float(w) for s, w in zip(table["scan"], table[column]) if pd.notna(w)}
+    weights = {}
+    for number, row in enumerate(read_dataset_table(dataset), start=1):
+        column = "pruning_weight_kg" if "pruning_weight_kg" in row else "pruning_weight"
+        checked = validate(DatasetRow, {"scan": row["scan"], "pruning_weight_kg": row.get(column) or ""}, path,
+                           context=f"row {number}: column {column}: ")
+        weight = checked.pruning_weight_kg
+        if weight is not None and weight == weight:  # NaN: not measured
+            weights[row["scan"]] = weight
+    return weights
 
 
 def _write_table(table, out: Path) -> None:
