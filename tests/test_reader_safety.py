@@ -271,7 +271,7 @@ def test_pruning_table_text_in_a_number_column_names_file_row_and_column(tmp_pat
 
     path = tmp_path / "phenotypes.csv"
     path.write_text("scan,cane_voxels,pruning_weight\nvine_0,100,1.0\nvine_1,lots,1.2\n")
-    with pytest.raises(ValueError, match=r"phenotypes\.csv: column cane_voxels, row 2 \(scan vine_1\): expected a number, got 'lots'"):
+    with pytest.raises(ValueError, match=r"phenotypes\.csv: column cane_voxels, row 2 \(scan 'vine_1'\): expected a number, got 'lots'"):
         read_table(path)
     path.write_text("")
     with pytest.raises(ValueError, match=r"phenotypes\.csv: empty table"):

@@ -56,13 +56,13 @@ def user_errors():
 
 
 def warn(message: str) -> None:
-    """Print ``phenoskel: warning: <message>`` on stderr: the answer is likely wrong."""
-    typer.echo(f"phenoskel: warning: {message}", err=True)
+    """Print ``phenoskel: warning: <message>`` on stderr, on one line: the answer is likely wrong."""
+    typer.echo(f"phenoskel: warning: {_one_line(message)}", err=True)
 
 
-def _one_line(exc: BaseException) -> str:
+def _one_line(exc: BaseException | str) -> str:
     text = " ".join(str(exc).split())
-    return text if text else type(exc).__name__
+    return text if text or isinstance(exc, str) else type(exc).__name__
 
 
 def _write_traceback(exc: BaseException):

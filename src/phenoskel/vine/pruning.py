@@ -399,7 +399,7 @@ def _numeric_columns(table, path: Path):
         bad = numbers.isna() & table[column].notna()
         if bad.any():
             row = int(np.flatnonzero(bad.to_numpy())[0])
-            scan = f" (scan {table['scan'].iloc[row]})" if "scan" in table.columns else ""
+            scan = f" (scan {table['scan'].iloc[row]!r})" if "scan" in table.columns else ""
             raise ValueError(f"{path}: column {column}, row {row + 1}{scan}: expected a number, got {table[column].iloc[row]!r}")
         table[column] = numbers.astype(float)
     return table
