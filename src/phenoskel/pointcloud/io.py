@@ -84,6 +84,7 @@ def write_cloud(path: str | os.PathLike, cloud: PointCloud, *, ascii: bool = Fal
 def _read_ply(path: Path):
     from plyfile import PlyData
 
+    _check_ply_counts(path)
     ply = PlyData.read(str(path))
     if "vertex" not in ply:
         raise ValueError("no 'vertex' element")
@@ -101,6 +102,37 @@ def _read_ply(path: Path):
             break
     attributes = {n: np.asarray(v[n]) for n in names if n not in used and v[n].ndim == 1}
     return points, colors, attributes
+
+
+_PLY_SIZES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2, "uint16": 2,
+              "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _check_ply_counts(path: Path) -> None:
+    """Refuse element counts the file cannot hold before plyfile allocates them: it sizes its
+    arrays from the header, and parses list properties element by element, so a count of a
+    hundred million in a small file takes gigabytes and minutes."""
+    with open(path, "rb") as f:
+        head = f.read(65536)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return  # plyfile gives the reason
+    body = path.stat().st_size - head.find(b"\n", end) - 1
+    text = head[:end].decode("ascii", errors="replace").split("\n")
+    binary = any(line.split()[:2] in (["format", "binary_little_endian"], ["format", "binary_big_endian"]) for line in text)
+    need, count, name = 0, 0, ""
+    for line in text + ["element end 0"]:
+        words = line.split()
+        if words[:1] == ["element"] and len(words) >= 3:
+            need += count * (element_bytes if binary else 2 * max(properties, 1)) if name else 0
+            name, properties, element_bytes = words[1], 0, 0
+            count = int(words[2]) if words[2].isdigit() else 0
+        elif words[:1] == ["property"] and len(words) >= 3:
+            properties += 1
+            kind = words[2] if words[1] == "list" else words[1]  # a list holds at least its length
+            element_bytes += _PLY_SIZES.get(kind, 1)
+    if need > body:
+        raise ValueError(f"PLY header asks for at least {need} bytes of elements but the file holds {body} after its header")
 
 
 def _write_ply(path: Path, cloud: PointCloud, ascii: bool) -> None:
