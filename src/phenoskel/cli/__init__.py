@@ -10,6 +10,7 @@ import typer
 
 from phenoskel import __version__
 from phenoskel.cli import demo, seg, skeleton, sorghum, synth, vine
+from phenoskel.cli._common import set_debug
 
 app = typer.Typer(
     name="phenoskel",
@@ -32,8 +33,16 @@ def _root(
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
+    debug: bool = typer.Option(
+        False, "--debug", help="Show the full traceback of any error instead of a one-line message."
+    ),
 ) -> None:
-    """phenoskel command line."""
+    """phenoskel command line.
+
+    Exit codes: 0 done, 2 a problem with the input (one line names the file and what is
+    wrong), 1 a bug in phenoskel (the traceback is saved to a log file in the temporary folder).
+    """
+    set_debug(debug)
 
 
 app.command("demo")(demo.demo)

@@ -38,8 +38,7 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
     import numpy as np
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from phenoskel.datasets.io import read_json
-    from phenoskel.datasets.synthetic import dataset_row, is_complete_scan, write_dataset_table, write_scan
+    from phenoskel.datasets.synthetic import dataset_row, is_complete_scan, read_scan_index, write_dataset_table, write_scan
     from phenoskel.outputs import resumable_folder
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
     from phenoskel.synth.vines import generate_vine
@@ -65,7 +64,7 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
             if lighting == "mixed":
                 light = ("night", "day")[int(np.random.default_rng(vine_seed).integers(2))]
             if is_complete_scan(folder):
-                metadata = read_json(folder / "scan.json").get("metadata", {})
+                metadata = read_scan_index(folder).metadata
                 if metadata.get("vine_seed") != vine_seed:
                     raise ValueError(f"{folder}: was generated with another --seed; use a new --out folder")
                 rows.append(metadata["row"])
@@ -115,8 +114,7 @@ def _generate_panicles(
     import numpy as np
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from phenoskel.datasets.io import read_json
-    from phenoskel.datasets.synthetic import PANICLE_DATASET_COLUMNS, is_complete_scan, write_dataset_table
+    from phenoskel.datasets.synthetic import PANICLE_DATASET_COLUMNS, is_complete_scan, read_scan_index, write_dataset_table
     from phenoskel.outputs import resumable_folder
     from phenoskel.synth.panicles import BACKGROUNDS, SPECIES, PanicleConfig, generate_panicle
     from phenoskel.synth.ring_rig import RingRigConfig, write_panicle_scan
@@ -153,7 +151,7 @@ def _generate_panicles(
                 "views_per_ring": rig_config.views_per_ring,
             }
             if is_complete_scan(folder):
-                metadata = read_json(folder / "scan.json").get("metadata", {})
+                metadata = read_scan_index(folder).metadata
                 differs = [key for key, value in recipe.items() if metadata.get(key) != value]
                 if differs:
                     option = _RECIPE_OPTIONS[differs[0]]

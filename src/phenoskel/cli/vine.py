@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from phenoskel.cli._common import user_errors
+from phenoskel.cli._common import user_errors, warn
 
 app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=True)
 
@@ -110,10 +110,14 @@ def pruning_weight(
             check_out_file(save_model, inputs=[table, model], option="--save-model")
         data = pruning.read_table(table)
         if model is not None:
-            _apply_model(pruning.PruningModel.load(model), data, out, inputs=[table, model], force=force)
+            saved = pruning.PruningModel.load(model)
+            data, dropped = pruning.complete_rows(data, saved.features)
+            _warn_dropped(table, dropped)
+            _apply_model(saved, data, out, inputs=[table, model], force=force)
             return
         config = pruning.PruningConfig(folds=folds, seed=seed)
         report = pruning.pruning_report(data, config=config)
+        _warn_dropped(table, report.rows_dropped)
         typer.echo(f"{report.rows_used} vines ({len(report.rows_dropped)} left out for missing values), "
                    f"{config.folds} random 70/30 splits\n")
         typer.echo(pruning.format_table_5_1(report.methods))
@@ -135,6 +139,12 @@ def pruning_weight(
 
 
 _PRUNING_COMMAND = "vine pruning-weight"
+
+
+def _warn_dropped(table: Path, dropped: list[str]) -> None:
+    if dropped:
+        shown = ", ".join(dropped[:10]) + (f" and {len(dropped) - 10} more" if len(dropped) > 10 else "")
+        warn(f"{table}: {len(dropped)} rows left out for missing or non-finite values: {shown}")
 
 
 def _apply_model(model, data, out: Path | None, *, inputs, force: bool) -> None:

@@ -51,13 +51,19 @@ def read_cloud(path: str | os.PathLike, *, nonfinite: str = "error") -> PointClo
         points, colors, attributes = reader(path)
     except Exception as exc:  # parsers (plyfile, numpy, laspy) raise many types for a bad file
         raise ValueError(f"{path}: cannot read point cloud: {exc}") from exc
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3 or points.dtype.kind not in "fiu":
+        raise ValueError(f"{path}: expected (N, 3) numeric point coordinates, got shape {points.shape} {points.dtype}")
     bad = ~np.isfinite(points).all(axis=1)
     if bad.any() and nonfinite == "error":
         raise ValueError(
             f"{path}: {int(bad.sum())} of {len(points)} points are NaN or infinite "
-            "(pass nonfinite='drop' / --drop-nonfinite to skip them)"
+            "(phenoskel skeletonize --drop-nonfinite or read_cloud(..., nonfinite='drop') skips them)"
         )
-    return PointCloud.from_arrays(points, colors, attributes, drop_nonfinite=True)
+    try:
+        return PointCloud.from_arrays(points, colors, attributes, drop_nonfinite=True)
+    except (ValueError, TypeError, IndexError) as exc:  # colours or attributes of another length or kind
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def write_cloud(path: str | os.PathLike, cloud: PointCloud, *, ascii: bool = False) -> None:
@@ -78,6 +84,7 @@ def write_cloud(path: str | os.PathLike, cloud: PointCloud, *, ascii: bool = Fal
 def _read_ply(path: Path):
     from plyfile import PlyData
 
+    _check_ply_counts(path)
     ply = PlyData.read(str(path))
     if "vertex" not in ply:
         raise ValueError("no 'vertex' element")
@@ -95,6 +102,37 @@ def _read_ply(path: Path):
             break
     attributes = {n: np.asarray(v[n]) for n in names if n not in used and v[n].ndim == 1}
     return points, colors, attributes
+
+
+_PLY_SIZES = {"char": 1, "int8": 1, "uchar": 1, "uint8": 1, "short": 2, "int16": 2, "ushort": 2, "uint16": 2,
+              "int": 4, "int32": 4, "uint": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _check_ply_counts(path: Path) -> None:
+    """Refuse element counts the file cannot hold before plyfile allocates them: it sizes its
+    arrays from the header, and parses list properties element by element, so a count of a
+    hundred million in a small file takes gigabytes and minutes."""
+    with open(path, "rb") as f:
+        head = f.read(65536)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return  # plyfile gives the reason
+    body = path.stat().st_size - head.find(b"\n", end) - 1
+    text = head[:end].decode("ascii", errors="replace").split("\n")
+    binary = any(line.split()[:2] in (["format", "binary_little_endian"], ["format", "binary_big_endian"]) for line in text)
+    need, count, name = 0, 0, ""
+    for line in text + ["element end 0"]:
+        words = line.split()
+        if words[:1] == ["element"] and len(words) >= 3:
+            need += count * (element_bytes if binary else 2 * max(properties, 1)) if name else 0
+            name, properties, element_bytes = words[1], 0, 0
+            count = int(words[2]) if words[2].isdigit() else 0
+        elif words[:1] == ["property"] and len(words) >= 3:
+            properties += 1
+            kind = words[2] if words[1] == "list" else words[1]  # a list holds at least its length
+            element_bytes += _PLY_SIZES.get(kind, 1)
+    if need > body:
+        raise ValueError(f"PLY header asks for at least {need} bytes of elements but the file holds {body} after its header")
 
 
 def _write_ply(path: Path, cloud: PointCloud, ascii: bool) -> None:
@@ -154,7 +192,9 @@ def _read_pcd(path: Path):
                       for n, s, t, c in zip(names, sizes, types, counts)])
     kind = header["DATA"][0].lower()
     if kind == "ascii":
-        table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # an empty body is checked against POINTS below
+            table = np.loadtxt(raw[offset:].decode("ascii").splitlines(), ndmin=2)
         if table.shape != (npoints, sum(counts)):
             raise ValueError(f"PCD body has shape {table.shape}, header says {npoints} points x {sum(counts)} values")
         data = np.empty(npoints, dtype=dtype)
@@ -167,8 +207,10 @@ def _read_pcd(path: Path):
         if len(raw) - offset < need:
             raise ValueError(f"PCD body is truncated: {len(raw) - offset} bytes, need {need}")
         data = np.frombuffer(raw, dtype=dtype, count=npoints, offset=offset)
+    elif kind == "binary_compressed":
+        data = _pcd_compressed_body(raw, offset, npoints, dtype)
     else:
-        raise ValueError(f"PCD DATA {kind!r} is not supported (use ascii or binary)")
+        raise ValueError(f"PCD DATA {kind!r} is not supported (use ascii, binary or binary_compressed)")
     for axis in "xyz":
         if axis not in names:
             raise ValueError(f"PCD has no '{axis}' field (has {', '.join(names)})")
@@ -182,6 +224,45 @@ def _read_pcd(path: Path):
     skip = {"x", "y", "z", "rgb", "rgba"}
     attributes = {n: np.array(data[n]) for n, c in zip(names, counts) if n not in skip and c == 1}
     return points, colors, attributes
+
+
+def _pcd_compressed_body(raw: bytes, offset: int, npoints: int, dtype: np.dtype) -> np.ndarray:
+    """PCL's ``binary_compressed`` body: two uint32 sizes, then LZF-compressed fields, each
+    field's values stored together (x of every point, then y, ...)."""
+    if len(raw) - offset < 8:
+        raise ValueError("PCD binary_compressed body has no size header")
+    packed, size = (int(v) for v in np.frombuffer(raw, dtype="<u4", count=2, offset=offset))
+    need = npoints * dtype.itemsize
+    if size != need:
+        raise ValueError(f"PCD binary_compressed body unpacks to {size} bytes, header says {npoints} points x {dtype.itemsize} bytes")
+    if len(raw) - offset - 8 < packed:
+        raise ValueError(f"PCD body is truncated: {len(raw) - offset - 8} compressed bytes, need {packed}")
+    if size > _LZF_MAX_RATIO * packed + 64:  # an LZF back reference unpacks 3 bytes to at most 264
+        raise ValueError(f"PCD binary_compressed body claims {size} bytes from {packed}: not LZF data")
+    body = _lzf_decompress(np.frombuffer(raw, dtype=np.uint8, count=packed, offset=offset + 8), size)
+    data = np.empty(npoints, dtype=dtype)
+    start = 0
+    for name in dtype.names:
+        field = dtype.fields[name][0]
+        length = npoints * field.itemsize
+        data[name] = np.frombuffer(body[start:start + length].tobytes(), dtype=field.base).reshape((npoints, *field.shape))
+        start += length
+    return data
+
+
+_LZF_MAX_RATIO = 88
+
+
+def _lzf_decompress(packed: np.ndarray, size: int) -> np.ndarray:
+    """LZF (liblzf's format, used by PCL) -> ``size`` bytes; ValueError for corrupt data."""
+    from phenoskel.pointcloud._lzf import lzf_decompress
+
+    out, written = lzf_decompress(packed, size)
+    if written < 0:
+        raise ValueError(f"PCD binary_compressed body is corrupt (LZF data breaks at byte {-written - 1})")
+    if written != size:
+        raise ValueError(f"PCD binary_compressed body unpacks to {written} bytes, expected {size}")
+    return out
 
 
 def _write_pcd(path: Path, cloud: PointCloud, ascii: bool) -> None:
@@ -261,7 +342,16 @@ def _read_las(path: Path):
         import laspy
     except ImportError as exc:
         raise ValueError("reading LAS/LAZ needs the optional extra: pip install 'phenoskel[las]'") from exc
-    las = laspy.read(str(path))
+    _check_las_counts(path)
+    with laspy.open(str(path)) as reader:
+        header = reader.header
+        if path.suffix.lower() == ".las":  # LAZ points are compressed: their size is unknown here
+            need = header.offset_to_point_data + header.point_count * header.point_format.size
+            if need > path.stat().st_size:
+                # laspy would allocate the header's count first: a few flipped bits ask for gigabytes
+                raise ValueError(f"LAS header says {header.point_count} points ({need} bytes) but the file has "
+                                 f"{path.stat().st_size} bytes")
+        las = reader.read()
     points = np.stack([las.x, las.y, las.z], axis=1).astype(np.float64)
     colors = None
     if {"red", "green", "blue"} <= set(las.point_format.dimension_names):
@@ -269,6 +359,24 @@ def _read_las(path: Path):
         colors = (rgb >> 8).astype(np.uint8) if rgb.max(initial=0) > 255 else rgb.astype(np.uint8)
     attributes = {"class": np.asarray(las.classification)} if "classification" in las.point_format.dimension_names else {}
     return points, colors, attributes
+
+
+def _check_las_counts(path: Path) -> None:
+    """Refuse record counts the file cannot hold: laspy reads (and appends) as many variable-
+    length records as the header says, past the end of the file, so a few flipped bits of a
+    header make it loop over billions of empty records."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(375)
+    if len(head) < 227 or head[:4] != b"LASF":
+        raise ValueError("not a LAS file (no LASF header)")
+    vlrs = int.from_bytes(head[100:104], "little")
+    if vlrs * 54 > size:  # a VLR header alone is 54 bytes
+        raise ValueError(f"LAS header says {vlrs} variable-length records but the file has {size} bytes")
+    if head[25] >= 4 and len(head) >= 247:
+        evlrs = int.from_bytes(head[243:247], "little")
+        if evlrs * 60 > size:  # an extended VLR header is 60 bytes
+            raise ValueError(f"LAS header says {evlrs} extended variable-length records but the file has {size} bytes")
 
 
 _READERS = {".ply": _read_ply, ".pcd": _read_pcd, ".xyz": _read_xyz, ".txt": _read_xyz,
