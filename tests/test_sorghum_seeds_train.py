@@ -179,7 +179,7 @@ def test_cli_bad_inputs_are_one_clear_line(data, tmp_path):
     shutil.copy(tmp_path / "cane.json", tmp_path / "bad.json")
     meta = json.loads((tmp_path / "bad.json").read_text())
     (tmp_path / "bad.json").write_text(json.dumps({**meta, "task": "sorghum_seeds", "model": "seed_unet", "num_classes": 4, "model_kwargs": {"width": 2, "depth": 1}}))
-    _one_line_error(runner.invoke(app, [*seeds, "predict", str(data), "--checkpoint", str(bad), "--out", str(tmp_path / "p")]), "bad.pt", "corrupt")
+    _one_line_error(runner.invoke(app, [*seeds, "predict", str(data), "--checkpoint", str(bad), "--out", str(tmp_path / "p")]), "bad.pt", "damaged")
     (tmp_path / "bad.json").write_text("{ not json")
     _one_line_error(runner.invoke(app, [*seeds, "predict", str(data), "--checkpoint", str(bad), "--out", str(tmp_path / "p")]), "bad.json", "not valid JSON")
     _one_line_error(runner.invoke(app, [*seeds, "predict", str(data), "--checkpoint", str(tmp_path / "none.pt")]), "none.pt", "does not exist")
@@ -213,3 +213,19 @@ def test_every_command_has_help():
     for command in ("train", "eval", "predict"):
         result = runner.invoke(app, ["sorghum", "seeds", command, "--help"])
         assert result.exit_code == 0 and "Usage" in result.output
+
+
+def test_cane_loader_refuses_a_seed_checkpoint(tmp_path):
+    from phenoskel.segmentation.models import build_model
+    from phenoskel.segmentation.train import CANE_TASK, TrainConfig, load_checkpoint, save_checkpoint
+    from phenoskel.sorghum.seed_model import save_seed_checkpoint
+
+    kwargs = {"width": 2, "depth": 1}
+    seed = save_seed_checkpoint(build_model("seed_unet", 4, **kwargs), tmp_path / "seeds.pt", model_name="seed_unet",
+                                model_kwargs=kwargs, train_config={})
+    with pytest.raises(ValueError, match="not a cane segmentation model") as info:
+        load_checkpoint(seed)
+    assert "seeds.pt" in str(info.value)
+    cane = save_checkpoint(build_model("unet", 6, width=2, depth=1), tmp_path / "cane.pt", config=TrainConfig(width=2, unet_depth=1))
+    assert json.loads(cane.with_suffix(".json").read_text())["task"] == CANE_TASK
+    load_checkpoint(cane)  # its own task loads

@@ -333,6 +333,7 @@ class SegmentationModelKwargs(_Schema):
 class SegmentationModelMeta(_Schema):
     """The ``.json`` beside a segmentation ``.pt`` (:func:`phenoskel.segmentation.train.save_checkpoint`)."""
 
+    task: str | None = None
     model: str
     num_classes: Annotated[Whole, Field(ge=1, le=255)]
     model_kwargs: SegmentationModelKwargs

@@ -114,7 +114,9 @@ def scan_frames(scan: Path) -> list[tuple[str, Path]]:
 
 
 def _find_scan_frames(scan: Path) -> list[LabelledImage]:
-    kind = json.loads((scan / "scan.json").read_text()).get("kind", "vine")
+    from phenoskel.datasets.synthetic import scan_kind
+
+    kind = scan_kind(scan)
     if kind != "vine":  # other crops' class maps use other class ids
         raise ValueError(f"{scan / 'scan.json'}: a {kind} scan; cane segmentation trains on vine scans")
     samples = []

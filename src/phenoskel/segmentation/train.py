@@ -314,6 +314,9 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+CANE_TASK = "cane_segmentation"  # recorded in every checkpoint's .json; seed models carry "sorghum_seeds"
+
+
 def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainConfig, metrics: dict | None = None) -> Path:
     """Write ``path`` (a plain ``state_dict``) and ``path`` with suffix ``.json`` atomically.
 
@@ -325,6 +328,7 @@ def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainCo
     with atomic.atomic_path(path) as tmp:
         torch.save(state, tmp)
     meta = {
+        "task": CANE_TASK,
         "model": config.model,
         "num_classes": config.num_classes,
         "model_kwargs": config.model_kwargs(),
@@ -350,6 +354,9 @@ def load_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torch.nn.
             raise FileNotFoundError(f"checkpoint file {p} does not exist")
     meta = read_model_meta(meta_path)
     checked = validate(SegmentationModelMeta, meta, meta_path)
+    if checked.task not in (None, CANE_TASK):  # None: written before checkpoints named their task
+        raise ValueError(f"checkpoint {path} is a {checked.task!r} model, not a cane segmentation model "
+                         f"(its {meta_path.name} has task {checked.task!r})")
     kwargs = checked.model_kwargs.model_dump(exclude_none=True)
     try:
         model = build_model(checked.model, checked.num_classes, **kwargs)

@@ -10,7 +10,6 @@ task and are recognised by their class names.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -87,22 +86,21 @@ def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torc
     ValueError
         If the JSON is not valid, records another task, or the weights are corrupt or do not fit.
     """
-    from phenoskel.segmentation.train import resolve_device
+    from phenoskel.datasets.io import read_json
+    from phenoskel.segmentation.train import load_weights_file, resolve_device
 
     path = Path(path)
     meta_path = path.with_suffix(".json")
     for p in (path, meta_path):
         if not p.is_file():
             raise FileNotFoundError(f"checkpoint file {p} does not exist")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"checkpoint metadata {meta_path} is not valid JSON ({exc})") from None
+    meta = read_json(meta_path, what="checkpoint metadata")
     if not isinstance(meta, dict):
         raise ValueError(f"checkpoint metadata {meta_path} is not a JSON object")
     task = meta.get("task")
     if task != TASK:
-        what = f"a {task!r} model" if task else f"a cane segmentation model (classes {meta.get('class_names', '?')})"
+        cane = task in (None, "cane_segmentation")  # None: a cane checkpoint written before tasks were recorded
+        what = f"a cane segmentation model (classes {meta.get('class_names', '?')})" if cane else f"a {task!r} model"
         raise ValueError(f"checkpoint {path} is {what}, not a sorghum seed model (its {meta_path.name} has no task {TASK!r})")
     for key in ("model", "model_kwargs"):
         if key not in meta:
@@ -111,12 +109,7 @@ def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torc
         model = build_model(meta["model"], SEED_CHANNELS, **meta["model_kwargs"])
     except (TypeError, ValueError) as exc:
         raise ValueError(f"checkpoint metadata {meta_path} describes no buildable model: {exc}") from None
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types (pickle, zip, EOF) for a damaged file
-        raise ValueError(f"checkpoint weights {path} are corrupt or not a torch state_dict ({type(exc).__name__})") from None
-    if not isinstance(state, dict):
-        raise ValueError(f"checkpoint weights {path} are not a state_dict")
+    state = load_weights_file(path)
     try:
         model.load_state_dict(state)
     except RuntimeError as exc:
