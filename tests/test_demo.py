@@ -1,4 +1,5 @@
-"""The demo writes its stereo pictures and labelled cloud, and runs the vine pipeline."""
+"""The demo writes its stereo pictures and labelled cloud, runs the vine pipeline and scores the
+seeds of a generated panicle."""
 
 import json
 
@@ -7,10 +8,12 @@ import numpy as np
 from phenoskel.demo import run_demo
 from phenoskel.pointcloud import read_cloud
 from phenoskel.synth.rig import SliderRigConfig
+from phenoskel.synth.ring_rig import RingRigConfig
 
 
 def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, capsys):
-    run_demo(tmp_path, vine_rig=SliderRigConfig(width=204, height=170, positions=2))
+    run_demo(tmp_path, vine_rig=SliderRigConfig(width=204, height=170, positions=2),
+             panicle_rig=RingRigConfig(width=360, height=270, views_per_ring=1))
     stereo = tmp_path / "stereo"
     for name in ("left.png", "right.png", "disparity.png", "labels.png", "cloud.ply"):
         assert (stereo / name).stat().st_size > 0, name
@@ -25,3 +28,10 @@ def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, capsys)
     assert len(list((result / "figures").glob("overlay_*.png"))) == 4
     printed = capsys.readouterr().out
     assert str(tmp_path.resolve()) in printed and str((result / "phenotypes.json").resolve()) in printed
+
+    sorghum = tmp_path / "sorghum"
+    scores = json.loads((sorghum / "seeds" / "scores.json").read_text())
+    assert scores["images"] == 2 and scores["tp"] + scores["fn"] > 100  # both views scored against their seeds
+    assert 0.0 <= scores["instance_f1"] <= 1.0
+    assert (sorghum / "scan" / "panicle_truth.npz").is_file() and (sorghum / "scan" / "contact_sheet.png").is_file()
+    assert str((sorghum / "seeds").resolve()) in printed and "panicle truth:" in printed

@@ -316,8 +316,13 @@ def test_instance_checks_name_the_source():
     mask = np.zeros((40, 40), np.uint8)
     for c in range(4, 40, 8):
         mask[18:22, c : c + 3] = 255  # a binary mask of many seeds
-    with pytest.raises(ValueError, match="separate pieces"):
+    with pytest.raises(ValueError, match="mask.png: 1 of 1 ids are split"):
         check_instances(mask, source="mask.png")
+    occluded = ok.astype(np.uint16)
+    occluded[:, 10] = 0  # a pedicel in front of seed 1 cuts it in two: still an instance map
+    occluded[:, 8] = 0
+    occluded[:, 12] = 0
+    assert check_instances(occluded).max() == 2
     with pytest.raises(ValueError, match="integer"):
         check_instances(ok.astype(float))
     with pytest.raises(ValueError, match="single-channel"):

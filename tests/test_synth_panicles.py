@@ -309,7 +309,7 @@ def test_scan_round_trip_and_kind_in_the_index(tmp_path, panicle):
     assert scan_kind(tmp_path / "old") == "vine" and read_scan(tmp_path / "old").kind == "vine"
     index["kind"] = "tomato"
     (tmp_path / "old" / "scan.json").write_text(json.dumps(index))
-    with pytest.raises(ValueError, match="unknown scan kind"):
+    with pytest.raises(ValueError, match="kind: input should be .vine. or .panicle."):
         read_scan(tmp_path / "old")
     with pytest.raises(ValueError, match="kind"):
         Scan("x", [], kind="tomato")

@@ -1,4 +1,4 @@
-"""The demo: the main job of phenoskel on generated data, in two parts.
+"""The demo: the main job of phenoskel on generated data, in three parts.
 
 1. ``stereo/``: a small synthetic vine seen by the flash stereo camera (Fig. 4.3b), SGBM
    disparity (Sec. 5.3.1), points carrying the pixel labels, and a check against true depth.
@@ -6,6 +6,10 @@
    pairs), run through the whole vine pipeline of Fig. 5.2: segmentation with the shipped
    UNet (Ch. 4), stereo, registration, fusion, skeleton (Sec. 5.3.2), reprojection IoU
    (Sec. 5.4.1) and the pruning-weight features (Sec. 5.5.1), checked against the truth.
+3. ``sorghum/``: one procedural sorghum panicle scanned on the UR5 double ring (Sec. 3.2, a
+   reduced ring of views to keep the demo short) with its exact seed truth, and seed instance
+   segmentation (Sec. 3.3.1) of its images scored against that truth (the classical baseline;
+   no seed network ships yet).
 
     phenoskel demo --out results/demo
 """
@@ -20,13 +24,18 @@ DEMO_SEED = 0
 COMMAND = "demo"
 
 
-def run_demo(out: Path, *, vine_rig=None, force: bool = False) -> None:
-    """Run both parts of the demo into ``out/stereo`` and ``out/vine`` and say where they are.
+DEMO_PANICLE_SPECIES = "dwarf_white"  # the smallest preset: the demo stays within its few minutes
+DEMO_VIEWS_PER_RING = 8  # of the rig's 75: enough to show both rings and the seed truth
+
+
+def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False) -> None:
+    """Run the three parts of the demo into ``out/stereo``, ``out/vine`` and ``out/sorghum``
+    and say where they are.
 
     ``out`` is new, empty or an earlier demo result (replaced when the demo completes; see
     :func:`phenoskel.outputs.result_folder`); ``force`` also replaces another command's
-    result. ``vine_rig`` (a ``SliderRigConfig``) overrides the slider rig, e.g. a tiny one in
-    tests.
+    result. ``vine_rig`` (a ``SliderRigConfig``) and ``panicle_rig`` (a ``RingRigConfig``)
+    override the rigs, e.g. tiny ones in tests.
     """
     from phenoskel.outputs import check_out, result_folder
 
@@ -34,6 +43,7 @@ def run_demo(out: Path, *, vine_rig=None, force: bool = False) -> None:
     with result_folder(out, command=COMMAND, force=force) as folder:
         stereo_demo(folder / "stereo", shown=final / "stereo")
         vine_demo(folder / "vine", rig=vine_rig, shown=final / "vine")
+        sorghum_demo(folder / "sorghum", rig=panicle_rig, shown=final / "sorghum")
     print(f"demo results: {final}")
 
 
@@ -128,6 +138,37 @@ def vine_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
     print(f"overlays (Fig. 5.9): {result_dir / 'figures'}")
     print(f"skeleton (PLY, CSV, SWC, PNG): {result_dir / 'skeleton'}")
     print(f"phenotypes: {result_dir / 'phenotypes.json'}")
+
+
+def sorghum_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
+    """Generate and scan one panicle, segment its seeds and score them against the truth;
+    print where the results are (under ``shown``, where ``out`` ends up; ``out`` by default)."""
+    from phenoskel.sorghum.seed_data import find_seed_images
+    from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter
+    from phenoskel.sorghum.seed_metrics import write_seed_report
+    from phenoskel.synth.panicles import PanicleConfig, generate_panicle
+    from phenoskel.synth.ring_rig import RingRigConfig, write_panicle_scan
+
+    out = Path(out)
+    rig = rig or RingRigConfig(views_per_ring=DEMO_VIEWS_PER_RING)
+    print(f"generating one {DEMO_PANICLE_SPECIES} panicle and scanning it on the double ring "
+          f"({2 * rig.views_per_ring} stereo pairs) ...", flush=True)
+    panicle = generate_panicle(PanicleConfig(species=DEMO_PANICLE_SPECIES, label="1"), seed=DEMO_SEED)
+    scan = write_panicle_scan(panicle, out / "scan", rig, seed=DEMO_SEED, name="demo_panicle")
+    row = scan.metadata["row"]
+    print(f"panicle truth: {row['seed_count']} seeds ({row['visible_seeds']} visible in some view, "
+          f"{row['hidden_seeds']} hidden), {row['seed_weight_g']:.1f} g of seed, hand count {row['counted_seeds']}")
+
+    print("segmenting the seeds of every image (classical baseline, Sec. 3.3.1) ...", flush=True)
+    evaluation = evaluate_seeds(find_seed_images(out / "scan"), make_segmenter("baseline"))
+    scores = evaluation.scores
+    write_seed_report(scores, out / "seeds", extra={"method": "baseline", "scan": "demo_panicle"}, title="baseline")
+    print(f"seed instances against the truth masks: F1@IoU0.5 {scores.instance_f1:.3f} (precision {scores.precision:.3f}, "
+          f"recall {scores.recall:.3f}), count error {scores.count_mae:.1f} seeds per image, "
+          f"{evaluation.seconds_per_image:.2f} s per image")
+    shown = Path(shown or out).resolve()
+    print(f"panicle scan (images, seed masks, poses, truth, contact sheet): {shown / 'scan'}")
+    print(f"seed scores and figures: {shown / 'seeds'}")
 
 
 def demo_scene(rng: np.random.Generator):

@@ -21,9 +21,10 @@ Frames are read one at a time when needed, not a whole scan at once (85 frames o
 stereo pairs would need ~800 MB).
 
 An instance map is checked when it is read: single channel, integer, the image's size, and
-its ids must look like seeds: an id covering more than ``max_instance_fraction`` of the image
-or split into more than ``max_parts`` separate pieces is a class map or a binary mask, not
-seed instances.
+its ids must look like seeds: an id covering more than ``max_instance_fraction`` of the image,
+or a map where most ids fall into more than ``max_parts`` separate pieces, is a class map or a
+binary mask, not seed instances. A single seed in a few pieces is normal: a pedicel or a husk
+in front of it cuts its visible part.
 """
 
 from __future__ import annotations
@@ -158,8 +159,9 @@ def check_instances(
     Raises
     ------
     ValueError
-        Naming ``source``, if it is not a 2-D integer array or an id covers more than
-        ``max_instance_fraction`` of the image or falls into more than ``max_parts`` pieces.
+        Naming ``source``, if it is not a 2-D integer array, an id covers more than
+        ``max_instance_fraction`` of the image, or most ids fall into more than ``max_parts``
+        pieces.
 
     Examples
     --------
@@ -187,15 +189,14 @@ def check_instances(
             f"that is a class map or a mask, not seed instances (one id per seed, 0 = no seed)"
         )
     slices = ndimage.find_objects(instances.astype(np.int32))
-    for i, box in enumerate(slices, start=1):
-        if box is None:
-            continue
-        _, parts = ndimage.label(instances[box] == i)
-        if parts > max_parts:
-            raise ValueError(
-                f"{source}: id {i} is split into {parts} separate pieces; seed instance maps need one id per seed "
-                f"(is it a binary mask or a class map?)"
-            )
+    pieces = {i: ndimage.label(instances[box] == i)[1] for i, box in enumerate(slices, start=1) if box is not None}
+    scattered = [i for i, parts in pieces.items() if parts > max_parts]
+    if len(scattered) > 0.5 * len(pieces):
+        worst = max(scattered, key=pieces.get)
+        raise ValueError(
+            f"{source}: {len(scattered)} of {len(pieces)} ids are split into more than {max_parts} pieces "
+            f"(id {worst} into {pieces[worst]}); seed instance maps need one id per seed (is it a binary mask or a class map?)"
+        )
     return instances.astype(np.int32)
 
 
