@@ -248,22 +248,29 @@ def read_ground_truth(path: str | Path) -> VineGroundTruth:
     """Read a ``ground_truth.npz`` (see :func:`write_scan`)."""
     import json
 
+    def build(data) -> VineGroundTruth:
+        return VineGroundTruth(
+            _unpack_branches(data, "cane"),
+            _unpack_branches(data, "cordon"),
+            float(data["pruning_weight_kg"]),
+            float(data["pruning_weight_true_kg"]),
+            json.loads(str(data["metadata_json"])),
+        )
+
+    return _read_truth_npz(path, build, what="ground-truth file")
+
+
+def _read_truth_npz(path: str | Path, build, *, what: str):
+    """``build(np.load(path))``; any failure of a missing, damaged or foreign file is one
+    ValueError (FileNotFoundError when missing) naming the file."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: ground-truth file not found")
+        raise FileNotFoundError(f"{path}: {what} not found")
     try:
         with np.load(path, allow_pickle=False) as data:
-            canes = _unpack_branches(data, "cane")
-            cordon = _unpack_branches(data, "cordon")
-            return VineGroundTruth(
-                canes,
-                cordon,
-                float(data["pruning_weight_kg"]),
-                float(data["pruning_weight_true_kg"]),
-                json.loads(str(data["metadata_json"])),
-            )
+            return build(data)
     except Exception as exc:  # zip, zlib, numpy and the arrays' own checks raise many types for a bad file
-        raise ValueError(f"{path}: not a readable ground-truth file ({type(exc).__name__}: {exc})") from None
+        raise ValueError(f"{path}: not a readable {what} ({type(exc).__name__}: {exc})") from None
 
 
 def dataset_row(scan: Scan) -> dict:
@@ -504,22 +511,18 @@ def read_panicle_truth(path: str | Path) -> PanicleGroundTruth:
     """Read a ``panicle_truth.npz`` (see docs/scan_format.md)."""
     import json
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: panicle ground-truth file not found")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            summary = json.loads(str(data["summary_json"]))
-            return PanicleGroundTruth(
-                species=summary["species"],
-                **{name: data[name] for name in _PANICLE_ARRAYS},
-                husks_counted=int(summary["husks_counted"]),
-                panicle_weight_g=float(summary["panicle_weight_g"]),
-                view_names=[str(v) for v in data["view_names"]],
-                image_size=tuple(int(v) for v in data["image_size"]),
-                seed_pixels=data["seed_pixels"] if "seed_pixels" in data else None,
-                visible=data["visible"] if "visible" in data else None,
-                metadata=json.loads(str(data["metadata_json"])),
-            )
-    except (KeyError, ValueError, OSError) as exc:
-        raise ValueError(f"{path}: not a readable panicle ground-truth file ({exc})") from None
+    def build(data) -> PanicleGroundTruth:
+        summary = json.loads(str(data["summary_json"]))
+        return PanicleGroundTruth(
+            species=summary["species"],
+            **{name: data[name] for name in _PANICLE_ARRAYS},
+            husks_counted=int(summary["husks_counted"]),
+            panicle_weight_g=float(summary["panicle_weight_g"]),
+            view_names=[str(v) for v in data["view_names"]],
+            image_size=tuple(int(v) for v in data["image_size"]),
+            seed_pixels=data["seed_pixels"] if "seed_pixels" in data else None,
+            visible=data["visible"] if "visible" in data else None,
+            metadata=json.loads(str(data["metadata_json"])),
+        )
+
+    return _read_truth_npz(path, build, what="panicle ground-truth file")

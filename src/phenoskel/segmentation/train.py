@@ -323,10 +323,6 @@ def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainCo
     The JSON holds everything :func:`load_checkpoint` needs to rebuild the network, so the
     weights file can be loaded with ``torch.load(weights_only=True)``.
     """
-    path = Path(path)
-    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    with atomic.atomic_path(path) as tmp:
-        torch.save(state, tmp)
     meta = {
         "task": CANE_TASK,
         "model": config.model,
@@ -336,6 +332,16 @@ def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainCo
         "train_config": config.to_dict(),
         "metrics": metrics or {},
     }
+    return write_checkpoint_files(model, path, meta)
+
+
+def write_checkpoint_files(model: torch.nn.Module, path: str | Path, meta: dict) -> Path:
+    """Write the plain ``state_dict`` of ``model`` to ``path`` and ``meta`` to its ``.json``,
+    each atomically; the checkpoint format of every phenoskel network."""
+    path = Path(path)
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    with atomic.atomic_path(path) as tmp:
+        torch.save(state, tmp)
     atomic.write_json(path.with_suffix(".json"), meta)
     return path
 

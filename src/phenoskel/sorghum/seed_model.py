@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from phenoskel import atomic
 from phenoskel.segmentation.infer import to_tensor
 from phenoskel.segmentation.models import build_model
 from phenoskel.segmentation.models.seed_unet import SEED_CHANNELS
@@ -57,10 +56,8 @@ def save_seed_checkpoint(
     metrics: dict | None = None, extra: dict | None = None,
 ) -> Path:  # fmt: skip
     """Write ``path`` (a plain ``state_dict``) and ``path.with_suffix('.json')`` atomically."""
-    path = Path(path)
-    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    with atomic.atomic_path(path) as tmp:
-        torch.save(state, tmp)
+    from phenoskel.segmentation.train import write_checkpoint_files
+
     meta = {
         "task": TASK,
         "model": model_name,
@@ -72,8 +69,7 @@ def save_seed_checkpoint(
         "metrics": metrics or {},
         **(extra or {}),
     }
-    atomic.write_json(path.with_suffix(".json"), meta)
-    return path
+    return write_checkpoint_files(model, path, meta)
 
 
 def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
