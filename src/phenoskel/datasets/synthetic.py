@@ -42,6 +42,8 @@ from __future__ import annotations
 import csv
 import io
 import shutil
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -124,6 +126,11 @@ class ScanWriter:
     sheet and scan.json (last), then swaps it in for ``folder``. Leaving the ``with`` block on an
     error removes the partial folder.
 
+    Each frame's files are written by a background thread while the caller renders the next
+    one (PNG encoding releases the GIL); at most ``max_pending`` frames wait in memory, and an
+    error in writing one is raised by the next :meth:`add_frame` or by :meth:`finish`. The
+    frame's arrays must not be changed after they are added.
+
     Examples
     --------
     >>> import tempfile
@@ -138,21 +145,35 @@ class ScanWriter:
     'f0'
     """
 
-    def __init__(self, folder: str | Path) -> None:
+    def __init__(self, folder: str | Path, *, max_pending: int = 2) -> None:
+        if max_pending < 1:
+            raise ValueError(f"{folder}: max_pending must be at least 1, got {max_pending}")
         self.folder = Path(folder)
         self.partial = self.folder.with_name(f".{self.folder.name}.partial")  # hidden: never taken for a scan
         self.frame_names: list[str] = []
         self.finished = False
+        self.max_pending = max_pending
+        self._pool: ThreadPoolExecutor | None = None
+        self._pending: deque[Future] = deque()
 
     def __enter__(self) -> ScanWriter:
         if self.partial.exists():
             shutil.rmtree(self.partial)
         (self.partial / "frames").mkdir(parents=True)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="scan-writer")
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
         if exc_type is not None and self.partial.exists():
             shutil.rmtree(self.partial, ignore_errors=True)
+
+    def _drain(self, keep: int) -> None:
+        """Wait until at most ``keep`` frames are still being written; re-raise their errors."""
+        while len(self._pending) > keep:
+            self._pending.popleft().result()
 
     def add_frame(self, frame: Frame) -> None:
         from phenoskel.outputs import safe_output_name
@@ -161,11 +182,16 @@ class ScanWriter:
             raise ValueError(f"{self.folder}: frame name {frame.name!r} cannot be a folder name")
         if frame.name in self.frame_names:
             raise ValueError(f"{self.folder}: frame name {frame.name!r} written twice")
-        _write_frame(frame, self.partial / "frames" / frame.name)
         self.frame_names.append(frame.name)
+        if self._pool is None:  # used without ``with``: write in the caller's thread
+            _write_frame(frame, self.partial / "frames" / frame.name)
+            return
+        self._drain(self.max_pending - 1)
+        self._pending.append(self._pool.submit(_write_frame, frame, self.partial / "frames" / frame.name))
 
     def finish(self, scan: Scan, *, contact_sheet: np.ndarray | None = None) -> Path:
         """Write ``scan``'s ground truth and index (its frames are the ones added), rename."""
+        self._drain(0)
         if isinstance(scan.ground_truth, PanicleGroundTruth):
             _write_panicle_truth(scan.ground_truth, self.partial / PANICLE_TRUTH)
         elif scan.ground_truth is not None:
