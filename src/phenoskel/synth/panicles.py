@@ -98,9 +98,9 @@ class SpeciesPreset:
 
 _PRESETS = (
     SpeciesPreset("kafir_compact", "kafir grain type: compact cylindrical head, white grain", "cylindrical",
-                  0.26, 0.029, 0.85, 2400, (4.2, 3.4, 2.6), 1.32, "white", "straw", 0.45, 0.35),
+                  0.26, 0.025, 0.85, 2800, (4.2, 3.4, 2.6), 1.32, "white", "straw", 0.45, 0.35),
     SpeciesPreset("caudatum_red", "caudatum: semi-compact oval head, red grain in red glumes", "oval",
-                  0.24, 0.042, 0.65, 2200, (4.4, 3.5, 2.7), 1.30, "red", "red", 0.6, 0.4),
+                  0.24, 0.030, 0.65, 2200, (4.4, 3.5, 2.7), 1.30, "red", "red", 0.6, 0.4),
     SpeciesPreset("durra_dense", "durra: very compact short oval head, large white grain", "oval",
                   0.18, 0.034, 1.0, 2800, (4.4, 3.6, 2.8), 1.36, "white", "straw", 0.75, 0.45),
     SpeciesPreset("guinea_open", "guinea: open conical head on long drooping branches, white grain", "conical",
@@ -108,9 +108,9 @@ _PRESETS = (
     SpeciesPreset("bicolor_loose", "bicolor: loose conical head, brown grain in black glumes", "conical",
                   0.22, 0.070, 0.25, 1100, (4.1, 3.1, 2.5), 1.28, "brown", "black", 0.8, 0.6),
     SpeciesPreset("milo_bronze", "milo grain type: compact cylindrical head, bronze grain", "cylindrical",
-                  0.25, 0.030, 0.9, 2600, (4.3, 3.5, 2.6), 1.33, "bronze", "straw", 0.35, 0.3),
+                  0.25, 0.026, 0.9, 3000, (4.3, 3.5, 2.6), 1.33, "bronze", "straw", 0.35, 0.3),
     SpeciesPreset("grain_hybrid_red", "grain hybrid: long semi-compact cylindrical head, red grain", "cylindrical",
-                  0.30, 0.044, 0.65, 3200, (4.3, 3.4, 2.6), 1.31, "red", "red", 0.4, 0.3),
+                  0.30, 0.031, 0.65, 3500, (4.3, 3.4, 2.6), 1.31, "red", "red", 0.4, 0.3),
     SpeciesPreset("sweet_brown", "sweet sorghum: semi-open oval head, brown grain in purple glumes", "oval",
                   0.20, 0.050, 0.4, 1500, (4.0, 3.2, 2.5), 1.29, "brown", "purple", 0.7, 0.5),
     SpeciesPreset("forage_tall", "forage type: tall semi-open cylindrical head, many red seeds", "cylindrical",
@@ -398,6 +398,9 @@ def _branches(config, rng, rachis: _Rachis, length: float, radius: float, preset
     branches: list[_Branch] = []
     offset = rng.uniform(0, 2 * np.pi)
     n_primary = 0
+    # The head's radius is that of its grain: the branch tips stay a pedicel and most of a
+    # kernel inside it.
+    grain = config.pedicel_length + 0.7e-3 * preset.seed_size_mm[0]
     for k, z0 in enumerate(heights):
         count = int(rng.integers(config.branches_per_whorl[0], config.branches_per_whorl[1] + 1))
         offset += 2.39996  # golden angle: whorls interleave
@@ -410,15 +413,17 @@ def _branches(config, rng, rachis: _Rachis, length: float, radius: float, preset
             branch_length = radius / np.sin(angle)
             for _ in range(3):
                 z_tip = min(z0 + branch_length * np.cos(angle), length)
-                reach = radius * float(_envelope(preset.shape, z_tip / length)) * spread
+                reach = radius * float(_envelope(preset.shape, z_tip / length)) * spread - grain
                 branch_length = min(max(reach - config.rachis_radius, 0.004) / np.sin(angle),
                                     max(length - z0, 0.004) / np.cos(angle))
             base = rachis.at(z0)
             out = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
             droop = loose * rng.uniform(0.3, 0.8)  # open heads' branches bend down under the grain
             primary = _curve(base, out, angle, droop, branch_length, 6)
-            # Compact heads carry their grain on the outer part of short branches: a closed surface.
-            branches.append(_Branch(primary, config.branch_radius * 1.2, 0.3 + 0.3 * preset.compactness, n_primary))
+            # Open heads carry their grain on the outer parts of long bare branches; compact
+            # heads' short branches bear it almost from the rachis, so grain fills the head and
+            # the inner seeds lie under the outer ones.
+            branches.append(_Branch(primary, config.branch_radius * 1.2, 0.05 + 0.3 * loose, n_primary))
             _secondaries(config, rng, primary, branch_length, n_primary, loose, branches)
             n_primary += 1
     return branches
@@ -435,7 +440,8 @@ def _curve(base, out, angle, droop, length, n) -> np.ndarray:
 
 def _secondaries(config, rng, primary: np.ndarray, primary_length: float, owner: int, loose: float, out: list) -> None:
     n = max(1, int(round(primary_length / config.secondary_spacing)))
-    for f in np.sort(rng.uniform(0.2, 0.9, n)):
+    # Compact heads have short secondaries close to the rachis as well.
+    for f in np.sort(rng.uniform(0.05 + 0.15 * loose, 0.9, n)):
         k = f * (len(primary) - 1)
         i = min(int(k), len(primary) - 2)
         point = primary[i] + (k - i) * (primary[i + 1] - primary[i])
@@ -502,7 +508,7 @@ def _place_seeds(config, rng, branches: list[_Branch], n: int, preset: SpeciesPr
     return _Seeds(centres, rotations, semi, attach, density, cover, np.clip(centres[:, 2] / head_top, 0, 1))
 
 
-def _push_apart(centres: np.ndarray, radii: np.ndarray, rng, iterations: int = 8, max_shift: float = 0.0025) -> np.ndarray:
+def _push_apart(centres: np.ndarray, radii: np.ndarray, rng, iterations: int = 16, max_shift: float = 0.0035) -> np.ndarray:
     """Move seeds that sit closer than the sum of their ``radii`` apart (half the overlap each
     per pass), at most ``max_shift`` from where they grew, so they stay on their pedicels."""
     origin = centres.copy()
