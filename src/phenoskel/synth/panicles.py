@@ -3,9 +3,10 @@
 One scene is one harvested panicle held upright, as in the lab set-up of Fig. 3.3(b): the
 peduncle (the top of the stalk) with a printed label tag, the rachis (the head's central axis),
 primary branches in whorls along it carrying secondary branches, and the seeds: ellipsoids on
-short pedicels along the outer parts of the branches (the racemes), some held in their glumes.
-Seeds deep inside a compact head are hidden from every view; which seeds a view sees is
-decided by :mod:`phenoskel.synth.seed_visibility` after rendering.
+short pedicels along the branches (the racemes), some held in their glumes. Open heads bear
+grain on the outer parts of long branches; compact heads' short branches bear it almost from
+the rachis, so the grain fills the head and the seeds deep inside are hidden from every view;
+which seeds a view sees is decided by :mod:`phenoskel.synth.seed_visibility` after rendering.
 
 Ten species presets (:data:`SPECIES`) span what breeders grow: compact to open heads, conical,
 cylindrical and oval shapes, heads of 15-36 cm with 1,000-4,000 seeds, white, red, bronze and
@@ -110,7 +111,7 @@ _PRESETS = (
     SpeciesPreset("milo_bronze", "milo grain type: compact cylindrical head, bronze grain", "cylindrical",
                   0.25, 0.026, 0.9, 3000, (4.3, 3.5, 2.6), 1.33, "bronze", "straw", 0.35, 0.3),
     SpeciesPreset("grain_hybrid_red", "grain hybrid: long semi-compact cylindrical head, red grain", "cylindrical",
-                  0.30, 0.031, 0.65, 3500, (4.3, 3.4, 2.6), 1.31, "red", "red", 0.4, 0.3),
+                  0.30, 0.029, 0.65, 3500, (4.3, 3.4, 2.6), 1.31, "red", "red", 0.4, 0.3),
     SpeciesPreset("sweet_brown", "sweet sorghum: semi-open oval head, brown grain in purple glumes", "oval",
                   0.20, 0.050, 0.4, 1500, (4.0, 3.2, 2.5), 1.29, "brown", "purple", 0.7, 0.5),
     SpeciesPreset("forage_tall", "forage type: tall semi-open cylindrical head, many red seeds", "cylindrical",
