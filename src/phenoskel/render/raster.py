@@ -31,7 +31,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from phenoskel.geometry import invert_pose, transform_points
+from phenoskel.geometry import invert_pose
 from phenoskel.render.shading import _jit, _parallel
 
 NEAR = 1e-7  # metres; bounding boxes of triangles crossing the camera plane are cut here
@@ -78,7 +78,11 @@ def first_hits(
     barycentric : (H * W, 2) float32
         Weights of the triangle's 2nd and 3rd vertices at the hit.
     """
-    cam = np.ascontiguousarray(transform_points(invert_pose(T_world_cam), vertices))
+    T_cam_world = invert_pose(T_world_cam)
+    # Every vertex moves into every view's camera: a compiled parallel loop, several times
+    # faster than numpy's einsum or a BLAS product on (V, 3) points.
+    cam = _to_camera(np.ascontiguousarray(vertices), np.ascontiguousarray(T_cam_world[:3, :3], dtype=np.float64),
+                     np.ascontiguousarray(T_cam_world[:3, 3], dtype=np.float64))
     tris = np.ascontiguousarray(triangles, dtype=np.int64)
     boxes = _pixel_boxes(cam, tris, float(fx), float(fy), float(cx), float(cy), int(width), int(height))
     start, order = _band_lists(boxes, int(height), BAND_ROWS)
@@ -89,6 +93,17 @@ def first_hits(
     with nb.parallel_chunksize(1):  # numba's default gives each thread one contiguous block of bands
         _rasterise(cam, tris, boxes, start, order, float(fx), float(fy), float(cx), float(cy), int(width), BAND_ROWS, t, hit, bary)
     return t, hit, bary
+
+
+@_parallel
+def _to_camera(vertices, R, t):
+    """(V, 3) float64 ``R @ v + t`` of every vertex."""
+    cam = np.empty((len(vertices), 3), np.float64)
+    for i in nb.prange(len(vertices)):
+        x, y, z = np.float64(vertices[i, 0]), np.float64(vertices[i, 1]), np.float64(vertices[i, 2])
+        for k in range(3):
+            cam[i, k] = R[k, 0] * x + R[k, 1] * y + R[k, 2] * z + t[k]
+    return cam
 
 
 @_parallel
