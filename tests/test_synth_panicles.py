@@ -126,10 +126,9 @@ def test_seeds_of_a_dense_head_barely_overlap():
 def test_compact_head_hides_more_seeds_than_a_loose_one():
     """Grain fills a compact head, so its inner seeds are seen from no view; an open head's
     seeds hang on spread branches and nearly all are seen."""
-    rig = RingRigConfig(width=360, height=270, views_per_ring=6)
     hidden = {}
-    for name in ("dwarf_white", "bicolor_loose"):
-        truth = scan_panicle(generate_panicle(PanicleConfig(species=name), seed=2), rig, seed=2).ground_truth
+    for name in ("dwarf_white", "bicolor_loose"):  # the smallest heads of each kind, at full seed count
+        truth = scan_panicle(generate_panicle(PanicleConfig(species=name), seed=2), TINY_RIG, seed=2).ground_truth
         assert truth.seed_count >= 1000
         hidden[name] = truth.hidden_seeds / truth.seed_count
     assert hidden["dwarf_white"] > 0.05
