@@ -85,16 +85,7 @@ def check_out(out: str | os.PathLike, *, command: str, inputs: Iterable[Input] =
         raise OutputError(f"--out {given} is the file system root; name a folder for the results")
     if out.exists() and not out.is_dir():
         raise OutputError(f"--out {given} is a file, not a folder; name a folder for the results")
-    for item in inputs:
-        if item is None:
-            continue
-        path = Path(item).expanduser().resolve()
-        if out == path:
-            raise OutputError(f"--out {given} is the input {item}; name another folder for the results")
-        if out in path.parents:
-            raise OutputError(f"--out {given} holds the input {item}; name a folder that does not contain it")
-        if path in out.parents:
-            raise OutputError(f"--out {given} lies inside the input {item}; name a folder outside it")
+    _refuse_inputs(out, given, inputs, option="--out", noun="folder")
     if out.is_dir() and any(out.iterdir()):
         manifest = read_manifest(out)
         if manifest is None:
@@ -179,15 +170,23 @@ def check_out_file(path: str | os.PathLike, *, inputs: Iterable[Input] = (), opt
     path = given.expanduser().resolve()
     if path.is_dir():
         raise OutputError(f"{option} {given} is a folder; name a file")
+    _refuse_inputs(path, given, inputs, option=option, noun="file")
+    return path
+
+
+def _refuse_inputs(target: Path, given: Path, inputs: Iterable[Input], *, option: str, noun: str) -> None:
+    """Refuse an output ``target`` (resolved; ``given`` as typed) that is, holds or lies inside an input."""
     for item in inputs:
         if item is None:
             continue
         source = Path(item).expanduser().resolve()
-        if path == source:
-            raise OutputError(f"{option} {given} is the input {item}; name another file")
-        if source in path.parents:
-            raise OutputError(f"{option} {given} lies inside the input {item}; name a file outside it")
-    return path
+        if target == source:
+            raise OutputError(f"{option} {given} is the input {item}; name another {noun}"
+                              + (" for the results" if noun == "folder" else ""))
+        if target in source.parents:
+            raise OutputError(f"{option} {given} holds the input {item}; name a {noun} that does not contain it")
+        if source in target.parents:
+            raise OutputError(f"{option} {given} lies inside the input {item}; name a {noun} outside it")
 
 
 _UNSAFE = re.compile(r"[\x00-\x1f/\\:]")
