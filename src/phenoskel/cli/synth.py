@@ -36,9 +36,8 @@ def vines(
 
 def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighting: str, force: bool = False) -> None:
     import numpy as np
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from phenoskel.datasets.synthetic import dataset_row, is_complete_scan, read_scan_index, write_dataset_table, write_scan
+    from phenoskel.datasets.synthetic import dataset_row, write_dataset_table, write_scan
     from phenoskel.outputs import resumable_folder
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
     from phenoskel.synth.vines import generate_vine
@@ -51,33 +50,22 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
         raise ValueError(f"--lighting must be one of {', '.join(LIGHTING_CHOICES)}, got {lighting!r}")
     rig_config = _rig_config(resolution, SliderRigConfig)
     shown, out = out, resumable_folder(out, command="synth vines", force=force)
-    columns = (TextColumn("vines"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-    made = skipped = 0
-    rows = []
-    with Progress(*columns) as progress:
-        task = progress.add_task("vines", total=count)
-        for index in range(count):
-            name = f"vine_{index:04d}"
-            folder = out / name
-            vine_seed = int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
-            light = lighting
-            if lighting == "mixed":
-                light = ("night", "day")[int(np.random.default_rng(vine_seed).integers(2))]
-            if is_complete_scan(folder):
-                metadata = read_scan_index(folder).metadata
-                if metadata.get("vine_seed") != vine_seed:
-                    raise ValueError(f"{folder}: was generated with another --seed; use a new --out folder")
-                rows.append(metadata["row"])
-                skipped += 1
-            else:
-                scan = scan_vine(generate_vine(seed=vine_seed), rig_config, seed=vine_seed, lighting=light, name=name)
-                scan.metadata["vine_seed"] = vine_seed
-                scan.metadata["resolution"] = [rig_config.width, rig_config.height]
-                scan.metadata["row"] = dataset_row(scan)
-                write_scan(scan, folder)
-                rows.append(scan.metadata["row"])
-                made += 1
-            progress.advance(task)
+
+    def recipe(index: int, vine_seed: int) -> dict:
+        return {"vine_seed": vine_seed}
+
+    def make(index: int, name: str, folder: Path, vine_seed: int, recipe: dict) -> dict:
+        light = lighting
+        if lighting == "mixed":
+            light = ("night", "day")[int(np.random.default_rng(vine_seed).integers(2))]
+        scan = scan_vine(generate_vine(seed=vine_seed), rig_config, seed=vine_seed, lighting=light, name=name)
+        scan.metadata.update(recipe, resolution=[rig_config.width, rig_config.height])
+        scan.metadata["row"] = dataset_row(scan)
+        write_scan(scan, folder)
+        return scan.metadata["row"]
+
+    rows, made, skipped = _fill_dataset(out, "vine", count=count, seed=seed, recipe=recipe, make=make,
+                                        options={"vine_seed": "--seed"})
     write_dataset_table(rows, out / "dataset.csv")
     typer.echo(f"{made} vines written, {skipped} already complete; table {shown / 'dataset.csv'}")
 
@@ -111,10 +99,7 @@ def _generate_panicles(
 ) -> None:
     from dataclasses import replace
 
-    import numpy as np
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    from phenoskel.datasets.synthetic import PANICLE_DATASET_COLUMNS, is_complete_scan, read_scan_index, write_dataset_table
+    from phenoskel.datasets.synthetic import PANICLE_DATASET_COLUMNS, write_dataset_table
     from phenoskel.outputs import resumable_folder
     from phenoskel.synth.panicles import BACKGROUNDS, SPECIES, PanicleConfig, generate_panicle
     from phenoskel.synth.ring_rig import RingRigConfig, write_panicle_scan
@@ -134,39 +119,61 @@ def _generate_panicles(
         rig_config = replace(rig_config, views_per_ring=views_per_ring)
     out = resumable_folder(out, command="synth panicles", force=force)
     names = list(SPECIES)
-    columns = (TextColumn("panicles"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
-    made = skipped = 0
-    rows = []
-    with Progress(*columns) as progress:
-        task = progress.add_task("panicles", total=count)
+
+    def recipe(index: int, panicle_seed: int) -> dict:
+        return {
+            "panicle_seed": panicle_seed,
+            "species": names[index % len(names)] if species == "all" else species,
+            "background": background,
+            "resolution": [rig_config.width, rig_config.height],
+            "views_per_ring": rig_config.views_per_ring,
+        }
+
+    def make(index: int, name: str, folder: Path, panicle_seed: int, recipe: dict) -> dict:
+        config = PanicleConfig(species=recipe["species"], background=background, label=str((index + 1) % 1000))
+        panicle = generate_panicle(config, seed=panicle_seed)
+        return write_panicle_scan(panicle, folder, rig_config, seed=panicle_seed, metadata=recipe).metadata["row"]
+
+    rows, made, skipped = _fill_dataset(out, "panicle", count=count, seed=seed, recipe=recipe, make=make,
+                                        options=_RECIPE_OPTIONS)
+    write_dataset_table(rows, out / "dataset.csv", columns=PANICLE_DATASET_COLUMNS)
+    typer.echo(f"{made} panicles written, {skipped} already complete; table {out / 'dataset.csv'}")
+
+
+def _fill_dataset(out: Path, kind: str, *, count: int, seed: int, recipe, make, options: dict) -> tuple[list, int, int]:
+    """Generate scans ``<kind>_0000 ...`` into ``out``, skipping complete ones; returns the
+    dataset rows and how many scans were made and skipped.
+
+    Scan ``i`` is seeded from ``(seed, i)``; ``recipe(i, scan_seed)`` is what it is generated
+    from (recorded in its scan.json) and ``make(i, name, folder, scan_seed, recipe)`` writes it
+    and returns its row. A complete scan of another recipe is refused, naming the option
+    (``options``: recipe key -> command-line option) that differs.
+    """
+    import numpy as np
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from phenoskel.datasets.synthetic import is_complete_scan, read_scan_index
+
+    rows, made, skipped = [], 0, 0
+    with Progress(TextColumn(f"{kind}s"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()) as progress:
+        task = progress.add_task(f"{kind}s", total=count)
         for index in range(count):
-            name = f"panicle_{index:04d}"
+            name = f"{kind}_{index:04d}"
             folder = out / name
-            panicle_seed = int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
-            recipe = {
-                "panicle_seed": panicle_seed,
-                "species": names[index % len(names)] if species == "all" else species,
-                "background": background,
-                "resolution": [rig_config.width, rig_config.height],
-                "views_per_ring": rig_config.views_per_ring,
-            }
+            scan_seed = int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+            wanted = recipe(index, scan_seed)
             if is_complete_scan(folder):
                 metadata = read_scan_index(folder).metadata
-                differs = [key for key, value in recipe.items() if metadata.get(key) != value]
+                differs = [key for key, value in wanted.items() if metadata.get(key) != value]
                 if differs:
-                    option = _RECIPE_OPTIONS[differs[0]]
-                    raise ValueError(f"{folder}: was generated with another {option}; use a new --out folder")
+                    raise ValueError(f"{folder}: was generated with another {options[differs[0]]}; use a new --out folder")
                 rows.append(metadata["row"])
                 skipped += 1
             else:
-                config = PanicleConfig(species=recipe["species"], background=background, label=str((index + 1) % 1000))
-                panicle = generate_panicle(config, seed=panicle_seed)
-                scan = write_panicle_scan(panicle, folder, rig_config, seed=panicle_seed, metadata=recipe)
-                rows.append(scan.metadata["row"])
+                rows.append(make(index, name, folder, scan_seed, wanted))
                 made += 1
             progress.advance(task)
-    write_dataset_table(rows, out / "dataset.csv", columns=PANICLE_DATASET_COLUMNS)
-    typer.echo(f"{made} panicles written, {skipped} already complete; table {out / 'dataset.csv'}")
+    return rows, made, skipped
 
 
 def _rig_config(resolution: str, config_type):
