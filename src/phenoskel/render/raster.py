@@ -134,23 +134,43 @@ def _pixel_boxes(cam, triangles, fx, fy, cx, cy, width, height):
     return boxes
 
 
-@_jit
+BAND_CHUNKS = 64  # triangle chunks filled in parallel; any count gives the same lists
+
+
+@_parallel
 def _band_lists(boxes, height, band_rows):
-    """Triangles of each band of ``band_rows`` rows: ``order[start[b]:start[b + 1]]``."""
+    """Triangles of each band of ``band_rows`` rows: ``order[start[b]:start[b + 1]]``.
+
+    A bucket fill in parallel over chunks of triangles: each chunk counts its triangles per
+    band, so it knows where its part of every band starts and fills it without touching
+    another chunk's slots. Within a band the triangles keep their index order (what the
+    z-buffer's tie-breaking sees), whatever the number of threads.
+    """
     bands = (height + band_rows - 1) // band_rows
-    count = np.zeros(bands + 1, np.int64)
-    for j in range(len(boxes)):
-        if boxes[j, 0] <= boxes[j, 1] and boxes[j, 2] <= boxes[j, 3]:
-            for b in range(boxes[j, 0] // band_rows, boxes[j, 1] // band_rows + 1):
-                count[b + 1] += 1
-    start = np.cumsum(count)
-    fill = start[:-1].copy()
-    order = np.empty(start[-1], np.int64)
-    for j in range(len(boxes)):
-        if boxes[j, 0] <= boxes[j, 1] and boxes[j, 2] <= boxes[j, 3]:
-            for b in range(boxes[j, 0] // band_rows, boxes[j, 1] // band_rows + 1):
-                order[fill[b]] = j
-                fill[b] += 1
+    n = len(boxes)
+    chunk = (n + BAND_CHUNKS - 1) // BAND_CHUNKS
+    counts = np.zeros((BAND_CHUNKS, bands), np.int64)
+    for c in nb.prange(BAND_CHUNKS):
+        for j in range(c * chunk, min(n, (c + 1) * chunk)):
+            if boxes[j, 0] <= boxes[j, 1] and boxes[j, 2] <= boxes[j, 3]:
+                for b in range(boxes[j, 0] // band_rows, boxes[j, 1] // band_rows + 1):
+                    counts[c, b] += 1
+    start = np.zeros(bands + 1, np.int64)
+    fill = np.empty((BAND_CHUNKS, bands), np.int64)
+    total = 0
+    for b in range(bands):
+        start[b] = total
+        for c in range(BAND_CHUNKS):
+            fill[c, b] = total
+            total += counts[c, b]
+    start[bands] = total
+    order = np.empty(total, np.int64)
+    for c in nb.prange(BAND_CHUNKS):
+        for j in range(c * chunk, min(n, (c + 1) * chunk)):
+            if boxes[j, 0] <= boxes[j, 1] and boxes[j, 2] <= boxes[j, 3]:
+                for b in range(boxes[j, 0] // band_rows, boxes[j, 1] // band_rows + 1):
+                    order[fill[c, b]] = j
+                    fill[c, b] += 1
     return start, order
 
 
