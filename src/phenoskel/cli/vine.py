@@ -13,6 +13,8 @@ app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=Tru
 _LABELS_HELP = "Class masks: 'model' (segmentation model) or 'given' (the scan's own labels, for ablation)."
 _CHECKPOINT_HELP = "Segmentation checkpoint (.pt with its .json); default: the shipped UNet."
 _MODEL_HELP = "A pruning-weight model saved by 'vine pruning-weight --save-model': adds a predicted weight."
+_CONFIG_HELP = ("Pipeline settings, YAML or JSON, nested like VinePipelineConfig (start from "
+                "'phenoskel config show vine'); options given on the command line override it.")
 _FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
 
 
@@ -20,10 +22,11 @@ _FORCE_HELP = "Also replace --out when it holds another phenoskel command's resu
 def run(
     scan: Path = typer.Argument(..., help="Scan folder (phenoskel scan format or a real-scan folder)."),
     out: Path = typer.Option(..., "--out", help="Results folder: new, empty or an earlier 'vine run' result (replaced atomically)."),
-    labels: str = typer.Option("model", "--labels", help=_LABELS_HELP),
+    labels: str = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
     model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
-    overlays: bool = typer.Option(True, "--overlays/--no-overlays", help="Write a Fig. 5.9 overlay per image."),
+    overlays: bool = typer.Option(None, "--overlays/--no-overlays", help="Write a Fig. 5.9 overlay per image (default: on)."),
+    config_file: Path = typer.Option(None, "--config", help=_CONFIG_HELP),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Run the vine pipeline of Fig. 5.2 on one scan: fused clouds, skeleton, IoU, phenotypes."""
@@ -31,8 +34,8 @@ def run(
         from phenoskel.outputs import check_out
         from phenoskel.vine.pipeline import COMMAND, run_scan
 
-        check_out(out, command=COMMAND, inputs=[scan, checkpoint, model], force=force)
-        config = _config(labels, checkpoint, overlays)
+        check_out(out, command=COMMAND, inputs=[scan, checkpoint, model, config_file], force=force)
+        config = _config(config_file, labels=labels, checkpoint=checkpoint, overlays=overlays)
         result = run_scan(scan, out, config, pruning_model=_load_model(model), force=force)
         p = result.phenotypes
         typer.echo(f"{result.scan}: {p['clusters']} skeleton clusters, mean reprojection IoU {p['iou_mean']:.3f}, "
@@ -42,7 +45,7 @@ def run(
         typer.echo(f"phenotypes: {out / 'phenotypes.json'}")
         typer.echo(f"skeleton:   {out / 'skeleton'}/ (skeleton.ply, segments.csv, skeleton.swc)")
         typer.echo(f"clouds:     {out / 'clouds'}/cane.ply, cordon.ply")
-        if overlays:
+        if config.overlays:
             typer.echo(f"overlays:   {out / 'figures'}/overlay_<frame>.png")
 
 
@@ -51,10 +54,11 @@ def batch(
     dataset: Path = typer.Argument(..., help="Folder of scan folders."),
     out: Path = typer.Option(..., "--out", help="Results folder: one subfolder per scan plus phenotypes.csv/.parquet; new, empty or an earlier 'vine batch' result (resumed)."),
     workers: int = typer.Option(1, "--workers", help="Local processes."),
-    labels: str = typer.Option("model", "--labels", help=_LABELS_HELP),
+    labels: str = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
     model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
-    overlays: bool = typer.Option(True, "--overlays/--no-overlays"),
+    overlays: bool = typer.Option(None, "--overlays/--no-overlays", help="Write a Fig. 5.9 overlay per image (default: on)."),
+    config_file: Path = typer.Option(None, "--config", help=_CONFIG_HELP),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP + " Also recompute scans finished with other settings."),
 ) -> None:
     """Run the pipeline on every scan of DATASET; finished scans are skipped, failures reported."""
@@ -62,8 +66,9 @@ def batch(
         from phenoskel.batch import COMMAND, run_batch
         from phenoskel.outputs import check_out
 
-        check_out(out, command=COMMAND, inputs=[dataset, checkpoint, model], force=force)
-        result = run_batch(dataset, out, config=_config(labels, checkpoint, overlays), workers=workers,
+        check_out(out, command=COMMAND, inputs=[dataset, checkpoint, model, config_file], force=force)
+        config = _config(config_file, labels=labels, checkpoint=checkpoint, overlays=overlays)
+        result = run_batch(dataset, out, config=config, workers=workers,
                            pruning_model=_load_model(model), force=force)
         typer.echo(f"{len(result.computed)} computed, {len(result.skipped)} already finished, {len(result.failed)} failed")
         for name, reason in result.failed.items():
@@ -73,12 +78,18 @@ def batch(
             raise typer.Exit(1)
 
 
-def _config(labels: str, checkpoint: Path | None, overlays: bool):
+def _config(config_file: Path | None, *, labels: str | None, checkpoint: Path | None, overlays: bool | None):
+    """The config file's settings (or the defaults), then the options given on the command line."""
+    import dataclasses
+
+    from phenoskel.config import read_config
     from phenoskel.vine.pipeline import VinePipelineConfig
 
+    config = VinePipelineConfig() if config_file is None else read_config(config_file, VinePipelineConfig)
     if checkpoint is not None and not Path(checkpoint).is_file():
         raise FileNotFoundError(f"segmentation checkpoint {checkpoint} does not exist")
-    return VinePipelineConfig(labels=labels, checkpoint=None if checkpoint is None else str(checkpoint), overlays=overlays)
+    given = {"labels": labels, "checkpoint": None if checkpoint is None else str(checkpoint), "overlays": overlays}
+    return dataclasses.replace(config, **{k: v for k, v in given.items() if v is not None})
 
 
 def _load_model(path: Path | None):
