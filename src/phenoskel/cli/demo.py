@@ -10,7 +10,7 @@ from phenoskel.cli._common import user_errors
 
 
 def demo(
-    out: Path = typer.Option(Path("results/demo"), "--out", help="Output folder: new, empty or an earlier demo result (replaced when the demo completes)."),
+    out: Path = typer.Option(Path("results/demo"), "--out", "-o", help="Output folder: new, empty or an earlier demo result (replaced when the demo completes)."),
     force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
     """Run the demo on generated data and print where the results are."""

@@ -18,7 +18,7 @@ _RECIPE_OPTIONS = {"panicle_seed": "--seed", "species": "--species", "background
 
 @app.command("vines")
 def vines(
-    out: Path = typer.Option(..., "--out", help="Dataset folder: new, empty or an earlier 'synth vines' dataset (complete vines in it are skipped)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Dataset folder: new, empty or an earlier 'synth vines' dataset (complete vines in it are skipped)."),
     count: int = typer.Option(144, "--count", help="Number of vines; the thesis scanned 144 (Sec. 4.2)."),
     seed: int = typer.Option(0, "--seed", help="Dataset seed; vine i gets a seed derived from (seed, i)."),
     resolution: str = typer.Option("612x512", "--resolution", help="Image size WxH, or 'full' for 2448x2048."),
@@ -72,7 +72,7 @@ def _generate_vines(out: Path, *, count: int, seed: int, resolution: str, lighti
 
 @app.command("panicles")
 def panicles(
-    out: Path = typer.Option(..., "--out", help="Dataset folder (created; complete panicles in it are skipped)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Dataset folder (created; complete panicles in it are skipped)."),
     count: int = typer.Option(100, "--count", help="Number of panicles; the thesis scanned 100 (Sec. 3.2)."),
     seed: int = typer.Option(0, "--seed", help="Dataset seed; panicle i gets a seed derived from (seed, i)."),
     resolution: str = typer.Option("720x540", "--resolution", help="Image size WxH, or 'full' for 1440x1080."),

@@ -21,7 +21,7 @@ _FORCE_HELP = "Also replace --out when it holds another phenoskel command's resu
 @app.command("run")
 def run(
     scan: Path = typer.Argument(..., help="Scan folder (phenoskel scan format or a real-scan folder)."),
-    out: Path = typer.Option(..., "--out", help="Results folder: new, empty or an earlier 'vine run' result (replaced atomically)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Results folder: new, empty or an earlier 'vine run' result (replaced atomically)."),
     labels: str = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
     model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
@@ -52,7 +52,7 @@ def run(
 @app.command("batch")
 def batch(
     dataset: Path = typer.Argument(..., help="Folder of scan folders."),
-    out: Path = typer.Option(..., "--out", help="Results folder: one subfolder per scan plus phenotypes.csv/.parquet; new, empty or an earlier 'vine batch' result (resumed)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Results folder: one subfolder per scan plus phenotypes.csv/.parquet; new, empty or an earlier 'vine batch' result (resumed)."),
     workers: int = typer.Option(1, "--workers", help="Local processes."),
     labels: str = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
@@ -103,7 +103,7 @@ def _load_model(path: Path | None):
 @app.command("pruning-weight")
 def pruning_weight(
     table: Path = typer.Argument(..., help="Phenotype table (CSV or Parquet) with a pruning_weight column (kg)."),
-    out: Path = typer.Option(None, "--out", help="Folder for the report, figures and JSON (new, empty or an earlier 'vine pruning-weight' result; replaced atomically)."),
+    out: Path = typer.Option(None, "--out", "-o", help="Folder for the report, figures and JSON (new, empty or an earlier 'vine pruning-weight' result; replaced atomically)."),
     save_model: Path = typer.Option(None, "--save-model", help="Write the model fitted on all rows (JSON)."),
     model: Path = typer.Option(None, "--model", help="Apply a saved model to the table instead of fitting."),
     folds: int = typer.Option(100, "--folds", help="Random 70/30 splits (Sec. 5.5.2: 100)."),
