@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
-from phenoskel.baselines import adtree_skeleton, laplacian_skeleton
+from phenoskel.skeleton.baselines import adtree_skeleton, laplacian_skeleton
 from phenoskel.synth.cane_sampling import sample_cane_surfaces
 from phenoskel.synth.vines import generate_vine, vine_centrelines
-from phenoskel.vine.skeleton import SkeletonConfig, skeletonize
-from phenoskel.vine.skeleton_metrics import score_skeleton
+from phenoskel.skeleton import SkeletonConfig, skeletonize
+from phenoskel.skeleton.metrics import score_skeleton
 
 METRICS = ("f1@5mm", "f1@1cm", "f1@2cm", "median_distance", "radius_error", "components", "junction_f1", "length_ratio")
 

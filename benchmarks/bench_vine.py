@@ -175,9 +175,9 @@ def pruning_section(table, out: Path, *, folds: int) -> dict:
 
 def iou_section(dataset: Path, out: Path, names: list[str], *, laplacian: bool) -> dict:
     """Fig. 5.10: reprojection IoU and clusters of each method on the same fused cane clouds."""
-    from phenoskel.baselines import adtree_skeleton, laplacian_skeleton
+    from phenoskel.skeleton.baselines import adtree_skeleton, laplacian_skeleton
     from phenoskel.pointcloud import read_cloud
-    from phenoskel.vine.skeleton import read_ply
+    from phenoskel.skeleton import read_ply
 
     methods = {"phenoskel": None, "AdTree-style": adtree_skeleton}
     if laplacian:

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from phenoskel.baselines import LaplacianConfig, adtree_skeleton, laplacian_skeleton
+from phenoskel.skeleton.baselines import LaplacianConfig, adtree_skeleton, laplacian_skeleton
 from phenoskel.synth.cane_sampling import sample_cane_surfaces
-from phenoskel.vine.skeleton import Skeleton
-from phenoskel.vine.skeleton_metrics import score_skeleton
+from phenoskel.skeleton import Skeleton
+from phenoskel.skeleton.metrics import score_skeleton
 
 LINE = [np.array([[0, 0, 0.0], [0, 0.0, 0.4]])]
 RADII = [np.full(2, 0.006)]

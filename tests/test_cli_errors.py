@@ -80,8 +80,8 @@ def test_skeletonize_warns_on_a_flat_plane(tmp_path):
 
 
 def test_cloud_warnings_units_and_size():
-    from phenoskel.vine.skeleton import SkeletonConfig
-    from phenoskel.vine.skeleton.checks import cloud_warnings
+    from phenoskel.skeleton import SkeletonConfig
+    from phenoskel.skeleton.checks import cloud_warnings
 
     rng = np.random.default_rng(1)
     vine = rng.normal(0, [0.5, 0.2, 0.4], (2000, 3))  # about 2 m across: a plant in metres

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from phenoskel.vine.skeleton.graph import contract_nodes
+from phenoskel.skeleton.graph import contract_nodes
 
 
 def _noisy(nodes, seed=0):
@@ -61,7 +61,7 @@ def test_zero_iterations_and_single_node_return_the_input():
 
 
 def test_config_stopping_is_an_improvement_and_validated():
-    from phenoskel.vine.skeleton import SkeletonConfig
+    from phenoskel.skeleton import SkeletonConfig
 
     assert SkeletonConfig().contraction_min_spread == 0.003
     assert SkeletonConfig.thesis().contraction_min_spread == 0.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from phenoskel.vine.skeleton import read_ply, skeleton_from_segments, write_skeleton
+from phenoskel.skeleton import read_ply, skeleton_from_segments, write_skeleton
 
 
 def _square_with_tail():

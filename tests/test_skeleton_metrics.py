@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from phenoskel.vine.skeleton import skeleton_from_segments
-from phenoskel.vine.skeleton_metrics import score_skeleton, true_junctions
+from phenoskel.skeleton import skeleton_from_segments
+from phenoskel.skeleton.metrics import score_skeleton, true_junctions
 
 TRUE = [np.array([[0.0, 0, 0], [1.0, 0, 0]])]
 TRUE_R = [np.full(2, 0.005)]

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from phenoskel.synth.cane_sampling import sample_cane_surfaces
-from phenoskel.vine.skeleton import SkeletonConfig, skeletonize
-from phenoskel.vine.skeleton.topology import get_topology
+from phenoskel.skeleton import SkeletonConfig, skeletonize
+from phenoskel.skeleton.topology import get_topology
 
 
 def _cloud(lines, radius, n_points, **kwargs):

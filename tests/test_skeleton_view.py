@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from phenoskel.synth.cane_sampling import sample_cane_surfaces
-from phenoskel.vine.skeleton import SkeletonConfig, skeletonize
-from phenoskel.vine.skeleton.lines import Lines
-from phenoskel.vine.skeleton.view import offset_one_sided_view
+from phenoskel.skeleton import SkeletonConfig, skeletonize
+from phenoskel.skeleton.lines import Lines
+from phenoskel.skeleton.view import offset_one_sided_view
 
 
 def _axis_offset(skeleton):

@@ -25,8 +25,8 @@ def skeletonize(
         from phenoskel.atomic import write_json
         from phenoskel.outputs import check_out, result_folder
         from phenoskel.pointcloud import read_cloud
-        from phenoskel.vine.skeleton import SkeletonConfig, skeletonize as run, write_skeleton
-        from phenoskel.vine.skeleton.checks import cloud_warnings
+        from phenoskel.skeleton import SkeletonConfig, skeletonize as run, write_skeleton
+        from phenoskel.skeleton.checks import cloud_warnings
 
         inputs = [cloud, config]
         check_out(out, command="skeletonize", inputs=inputs, force=force)

@@ -1,1 +1,1 @@
-"""Grapevine analysis (thesis Ch. 5): skeletonization, reprojection IoU, pruning weight."""
+"""Grapevine analysis (thesis Ch. 5): the vine pipeline, reprojection IoU, pruning weight (the skeletonizer is phenoskel.skeleton)."""

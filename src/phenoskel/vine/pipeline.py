@@ -38,7 +38,7 @@ from phenoskel.vine.features import FeatureConfig, pruning_features
 from phenoskel import atomic, outputs
 from phenoskel.datasets.io import write_png
 from phenoskel.vine.reprojection import ReprojectionConfig, overlay_image, reprojection_iou, segments_of
-from phenoskel.vine.skeleton import SkeletonConfig, skeletonize, write_skeleton
+from phenoskel.skeleton import SkeletonConfig, skeletonize, write_skeleton
 
 BACKGROUND, CANE, CORDON, POST = 0, 1, 2, 3  # class ids, Sec. 4.1
 CANE_EDGE = 255  # cane pixels removed by dilation for precision: not cane points, not other classes
@@ -415,7 +415,7 @@ def _clean_cane(cane: PointCloud, config: VinePipelineConfig) -> PointCloud:
 
 
 def _empty_skeleton():
-    from phenoskel.vine.skeleton import skeleton_from_segments
+    from phenoskel.skeleton import skeleton_from_segments
 
     return skeleton_from_segments(np.empty((0, 3)), np.empty((0, 2), int), np.empty(0))
 

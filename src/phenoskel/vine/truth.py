@@ -6,7 +6,7 @@ The thesis had no 3D truth; synthetic scans do. Three checks, one per stage:
   both absolute and after the one rigid motion of the whole scan that no image can observe;
 - fusion: distance of the fused cane points to the true cane surfaces, and how much of the
   true centrelines has a cane point near it;
-- skeleton: :func:`phenoskel.vine.skeleton_metrics.score_skeleton` against the true
+- skeleton: :func:`phenoskel.skeleton.metrics.score_skeleton` against the true
   centrelines.
 """
 
@@ -78,7 +78,7 @@ def cloud_to_truth(
 
 def skeleton_to_truth(skeleton, centrelines: list[np.ndarray], radii: list[np.ndarray]) -> dict[str, float]:
     """The skeletonization issue's ground-truth metrics as a flat dict."""
-    from phenoskel.vine.skeleton_metrics import score_skeleton
+    from phenoskel.skeleton.metrics import score_skeleton
 
     return score_skeleton(skeleton, centrelines, radii).as_row()
 

@@ -12,9 +12,9 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from phenoskel.vine.skeleton import barbs, bridge, cycles, graph, lines, radius, topology, view
-from phenoskel.vine.skeleton.config import SkeletonConfig
-from phenoskel.vine.skeleton.skeleton import Skeleton, skeleton_from_segments
+from phenoskel.skeleton import barbs, bridge, cycles, graph, lines, radius, topology, view
+from phenoskel.skeleton.config import SkeletonConfig
+from phenoskel.skeleton.skeleton import Skeleton, skeleton_from_segments
 
 
 def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Skeleton:

@@ -21,8 +21,8 @@ from scipy.sparse import diags
 from scipy.sparse.linalg import cg
 from scipy.spatial import cKDTree
 
-from phenoskel.vine.skeleton.graph import downsample
-from phenoskel.vine.skeleton.skeleton import Skeleton, skeleton_from_segments
+from phenoskel.skeleton.graph import downsample
+from phenoskel.skeleton.skeleton import Skeleton, skeleton_from_segments
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,11 @@
-"""Grapevine skeletonization (thesis Sec. 5.3.2): cloud -> graph -> MST -> topology -> lines.
+"""Plant skeletonization (thesis Sec. 5.3.2): cloud -> graph -> MST -> topology -> lines.
 
->>> from phenoskel.vine.skeleton import skeletonize, SkeletonConfig, write_skeleton
+>>> from phenoskel.skeleton import skeletonize, SkeletonConfig, write_skeleton
 """
 
-from phenoskel.vine.skeleton.config import SkeletonConfig
-from phenoskel.vine.skeleton.pipeline import skeletonize
-from phenoskel.vine.skeleton.skeleton import (
+from phenoskel.skeleton.config import SkeletonConfig
+from phenoskel.skeleton.pipeline import skeletonize
+from phenoskel.skeleton.skeleton import (
     Skeleton,
     read_ply,
     save_three_views,

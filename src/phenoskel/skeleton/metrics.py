@@ -76,7 +76,7 @@ def score_skeleton(
     --------
     A skeleton lying 3 mm beside a 1 m true line:
 
-    >>> from phenoskel.vine.skeleton import skeleton_from_segments
+    >>> from phenoskel.skeleton import skeleton_from_segments
     >>> sk = skeleton_from_segments(np.array([[0, 0.003, 0], [1, 0.003, 0]]), [[0, 1]], [0.005])
     >>> s = score_skeleton(sk, [np.array([[0.0, 0, 0], [1, 0, 0]])], [np.full(2, 0.005)])
     >>> s.f1[0.005], round(s.median_distance, 4)

@@ -31,7 +31,7 @@ LineObjective = Literal["point_to_line", "cylinder"]
 
 @dataclass(frozen=True)
 class SkeletonConfig:
-    """Parameters of :func:`phenoskel.vine.skeleton.skeletonize`. Lengths in metres.
+    """Parameters of :func:`phenoskel.skeleton.skeletonize`. Lengths in metres.
 
     Examples
     --------

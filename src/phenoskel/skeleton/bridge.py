@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from phenoskel.vine.skeleton.lines import Lines
+from phenoskel.skeleton.lines import Lines
 
 
 def bridge_gaps(lines: Lines, *, max_gap: float, max_angle_deg: float) -> Lines:

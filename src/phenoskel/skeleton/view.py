@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from phenoskel.vine.skeleton.lines import Lines
+from phenoskel.skeleton.lines import Lines
 
 
 def offset_one_sided_view(lines: Lines, point_to_line: np.ndarray, *, view_direction) -> Lines:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import csr_matrix
 
-from phenoskel.vine.skeleton.graph import RootedForest, edge_list
+from phenoskel.skeleton.graph import RootedForest, edge_list
 
 
 def close_mst_cycles(
@@ -37,7 +37,7 @@ def close_mst_cycles(
     --------
     A ring with a 2 cm break: its tips are 2 cm apart but 60 cm apart along the chain.
 
-    >>> from phenoskel.vine.skeleton.graph import (
+    >>> from phenoskel.skeleton.graph import (
     ...     locally_connected_graph, mst_path, root_forest)
     >>> t = np.linspace(0, 2 * np.pi - 0.2, 80)
     >>> nodes = np.column_stack([0.1 * np.cos(t), 0.1 * np.sin(t), 0 * t])

@@ -16,10 +16,10 @@ import numpy as np
 from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.spatial import Delaunay
 
-from phenoskel.vine.skeleton import barbs, topology
-from phenoskel.vine.skeleton.graph import RootedForest, downsample, graph_from_edges
-from phenoskel.vine.skeleton.lines import initial_lines
-from phenoskel.vine.skeleton.skeleton import Skeleton, skeleton_from_segments
+from phenoskel.skeleton import barbs, topology
+from phenoskel.skeleton.graph import RootedForest, downsample, graph_from_edges
+from phenoskel.skeleton.lines import initial_lines
+from phenoskel.skeleton.skeleton import Skeleton, skeleton_from_segments
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from phenoskel.vine.skeleton.graph import RootedForest
+from phenoskel.skeleton.graph import RootedForest
 
 
 def detect_loop_points(closing_edges: np.ndarray, n_nodes: int) -> np.ndarray:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from phenoskel.vine.skeleton.config import SkeletonConfig
+from phenoskel.skeleton.config import SkeletonConfig
 
 MIN_POINTS = 50  # fewer points than this make a handful of voxels, not a plant (ours)
 FLAT_RATIO = 0.01  # thinnest spread / middle spread below this: a plane, not a plant (ours)
