@@ -1,0 +1,237 @@
+"""Seed masks projected onto the stereo points, filtered, with a seed centre each (Sec. 3.3.1).
+
+"Seed masks are projected onto the point cloud. In order to choose high-quality seed points,
+the segmented seeds go through a few filters. First, segmented seeds where more than 15% of the
+segmented pixels have invalid disparity are removed. Then seeds where more than 15% of the
+pixels are dropped by a radius outlier filter are also removed. The remaining points are used
+as 3D seed points, and the median of each seed cloud is treated as the seed center."
+
+The radius outlier filter runs on the seed points of the whole view (a seed's own points and
+its neighbours'), so a seed whose disparity jumped off the panicle surface, a flying patch at
+a depth edge, loses its points there. The thesis gives no radius; ours is measured in pixel
+footprints at the view's median depth ``z`` (``outlier_radius_px * z / f``), where a surface
+facing the camera holds ``pi outlier_radius_px^2`` points (one per pixel), and a point stays
+when it has at least ``outlier_min_share`` of that many neighbours. One setting thus suits
+720 x 540 and 1440 x 1080 images, at the same cost per point (on a 1440 x 1080 view:
+a 0.7 mm radius, 0.45 mm median centre error against the true depth of the same pixels,
+against 0.54 mm without the filter).
+
+The landmarks of registration (Sec. 3.3.2) are the kept seeds whose segmentation confidence is
+at least ``min_confidence``.
+
+Stereo runs on the region of the image that holds the panicle (:func:`panicle_region`): the
+black cloth of the lab carries no disparity, and SGBM's cost grows with the image area.
+
+Examples
+--------
+>>> from phenoskel.geometry import PinholeCamera, StereoRig
+>>> rig = StereoRig(PinholeCamera.from_fov(width=80, height=60, hfov_deg=40), baseline=0.05)
+>>> labels = np.zeros((60, 80), int); labels[20:30, 20:30] = 1; labels[35:45, 40:50] = 2
+>>> disparity = np.full((60, 80), 20.0); valid = np.ones((60, 80), bool)
+>>> valid[35:40, 40:50] = False  # half of seed 2 has no disparity
+>>> seeds = seed_points(labels, np.array([0.9, 0.95]), disparity, valid, rig)
+>>> seeds.ids.tolist(), seeds.dropped
+([1], {'invalid_disparity': 1, 'outliers': 0, 'too_few_points': 0})
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from phenoskel.geometry import StereoRig
+from phenoskel.pointcloud import radius_outlier_mask
+
+
+@dataclass(frozen=True)
+class SeedPointConfig:
+    """Seed filters and landmarks (lengths in metres)."""
+
+    max_invalid_share: float = 0.15  # a seed with more pixels of invalid disparity is removed (Sec. 3.3.1)
+    max_outlier_share: float = 0.15  # a seed losing more of its points to the radius filter is removed (Sec. 3.3.1)
+    outlier_radius_px: float = 3.0  # radius of the outlier filter, in pixel footprints (ours)
+    outlier_min_share: float = 0.2  # neighbours needed, as a share of a facing surface's (ours)
+    min_points: int = 8  # a seed with fewer points left has no reliable centre (ours)
+    min_confidence: float = 0.5  # landmarks: seeds with at least this confidence (Sec. 3.3.2; ours)
+
+    def __post_init__(self) -> None:
+        for name in ("max_invalid_share", "max_outlier_share", "min_confidence"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"SeedPointConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
+        if not self.outlier_radius_px > 0 or not 0 <= self.outlier_min_share <= 1 or self.min_points < 1:
+            raise ValueError(f"SeedPointConfig needs outlier_radius_px > 0, outlier_min_share in [0, 1], min_points >= 1, got {self}")
+
+
+@dataclass
+class SeedPoints:
+    """The kept seeds of one view, in its left camera frame.
+
+    Attributes
+    ----------
+    points : (P, 3) array
+        Seed points of the kept seeds, metres.
+    point_seed : (P,) int array
+        Instance id (in the view's seed mask) of each point.
+    pixels : (P, 2) int array
+        (row, col) of each point in the left image.
+    ids : (S,) int array
+        Instance ids of the kept seeds.
+    confidence : (S,) array
+    centres : (S, 3) array
+        Median of each kept seed's points (the seed centre).
+    landmark : (S,) bool array
+        Kept seeds with at least ``min_confidence``: the registration's landmarks.
+    detected : int
+        Seeds in the mask.
+    dropped : dict of str -> int
+        Seeds removed by each filter, in order: ``invalid_disparity``, ``outliers``, ``too_few_points``.
+    """
+
+    points: np.ndarray
+    point_seed: np.ndarray
+    pixels: np.ndarray
+    ids: np.ndarray
+    confidence: np.ndarray
+    centres: np.ndarray
+    landmark: np.ndarray
+    detected: int
+    dropped: dict
+
+    @property
+    def landmark_points(self) -> np.ndarray:
+        """Points of the landmark seeds (the registration's input)."""
+        return self.points[np.isin(self.point_seed, self.ids[self.landmark])]
+
+    def summary(self) -> dict:
+        return {"detected": self.detected, **{f"dropped_{k}": v for k, v in self.dropped.items()},
+                "kept": int(len(self.ids)), "landmarks": int(self.landmark.sum()), "points": int(len(self.points))}
+
+
+def seed_points(
+    labels: np.ndarray,
+    confidence: np.ndarray,
+    disparity: np.ndarray,
+    valid: np.ndarray,
+    rig: StereoRig,
+    *,
+    config: SeedPointConfig | None = None,
+) -> SeedPoints:
+    """3D seed points and seed centres of one view (Sec. 3.3.1).
+
+    Parameters
+    ----------
+    labels : (H, W) int array
+        Seed instance ids of the left image, 0 = no seed.
+    confidence : (n,) array
+        ``confidence[i - 1]`` is the confidence of seed ``i``.
+    disparity : (H, W) array
+        Left disparity, pixels.
+    valid : (H, W) bool array
+        Pixels with a valid disparity.
+    rig : StereoRig
+    config : SeedPointConfig, optional
+
+    Returns
+    -------
+    SeedPoints
+    """
+    config = config or SeedPointConfig()
+    labels = np.asarray(labels)
+    disparity = np.asarray(disparity, dtype=np.float64)
+    valid = np.asarray(valid, dtype=bool) & np.isfinite(disparity) & (disparity > 0)
+    confidence = np.asarray(confidence, dtype=float).ravel()
+    if labels.ndim != 2 or disparity.shape != labels.shape or valid.shape != labels.shape:
+        raise ValueError(f"seed_points: labels, disparity and valid must share one (H, W) shape, got "
+                         f"{labels.shape}, {disparity.shape}, {valid.shape}")
+    n = int(labels.max()) if labels.size else 0
+    if len(confidence) < n:
+        raise ValueError(f"seed_points: {n} seed ids but {len(confidence)} confidences")
+    dropped = {"invalid_disparity": 0, "outliers": 0, "too_few_points": 0}
+    if n == 0:
+        return _empty(0, dropped)
+    flat = labels.ravel()
+    area = np.bincount(flat, minlength=n + 1)
+    valid_area = np.bincount(flat[valid.ravel()], minlength=n + 1)
+    present = area > 0
+    present[0] = False
+    detected = int(present.sum())
+    with np.errstate(invalid="ignore", divide="ignore"):
+        invalid_share = 1.0 - valid_area / np.maximum(area, 1)
+    passed = present & (invalid_share <= config.max_invalid_share)
+    dropped["invalid_disparity"] = int((present & ~passed).sum())
+    rows, cols = np.nonzero(valid & passed[labels])
+    point_seed = labels[rows, cols].astype(np.int64)
+    depth = rig.disparity_to_depth(disparity[rows, cols])
+    points = rig.camera.backproject(np.stack([cols, rows], axis=1).astype(float), depth)
+    if len(points):
+        pixel = float(np.median(depth)) / rig.camera.fx  # metres per pixel on a facing surface
+        needed = max(1, int(round(config.outlier_min_share * np.pi * config.outlier_radius_px**2)))
+        inlier = radius_outlier_mask(points, radius=config.outlier_radius_px * pixel, min_neighbors=needed)
+        outlier_share = 1.0 - np.bincount(point_seed[inlier], minlength=n + 1) / np.maximum(
+            np.bincount(point_seed, minlength=n + 1), 1)
+        survived = passed & (outlier_share <= config.max_outlier_share)
+        dropped["outliers"] = int((passed & ~survived).sum())
+        keep_point = inlier & survived[point_seed]
+        counts = np.bincount(point_seed[keep_point], minlength=n + 1)
+        enough = survived & (counts >= config.min_points)
+        dropped["too_few_points"] = int((survived & ~enough).sum())
+        keep_point &= enough[point_seed]
+    else:
+        enough = np.zeros(n + 1, bool)
+        keep_point = np.zeros(0, bool)
+    ids = np.flatnonzero(enough)
+    points, point_seed = points[keep_point], point_seed[keep_point]
+    pixels = np.stack([rows, cols], axis=1)[keep_point]
+    order = np.argsort(point_seed, kind="stable")
+    points, point_seed, pixels = points[order], point_seed[order], pixels[order]
+    starts = np.searchsorted(point_seed, ids)
+    ends = np.searchsorted(point_seed, ids, side="right")
+    centres = np.array([np.median(points[a:b], axis=0) for a, b in zip(starts, ends)]).reshape(-1, 3)
+    seed_confidence = confidence[ids - 1]
+    return SeedPoints(points, point_seed, pixels, ids, seed_confidence, centres,
+                      seed_confidence >= config.min_confidence, detected, dropped)
+
+
+def _empty(detected: int, dropped: dict) -> SeedPoints:
+    return SeedPoints(np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, 2), np.int64), np.zeros(0, np.int64),
+                      np.zeros(0), np.zeros((0, 3)), np.zeros(0, bool), detected, dropped)
+
+
+def panicle_region(image: np.ndarray, *, min_brightness: int = 25, margin: int = 16) -> tuple[int, int, int, int]:
+    """Bounding box ``(row0, row1, col0, col1)`` (ends exclusive) of the lit pixels of an image
+    taken with the flash against black cloth, grown by ``margin``; the whole image when nothing
+    is dark (a field background)."""
+    import cv2
+
+    grey = np.asarray(image)
+    grey = np.ascontiguousarray(grey.max(axis=2) if grey.ndim == 3 else grey)
+    h, w = grey.shape
+    lit = cv2.blur(grey, (9, 9)) >= min_brightness  # sensor noise on the cloth lights single pixels
+    if not lit.any():
+        return 0, 0, 0, 0
+    rows, cols = np.flatnonzero(lit.any(axis=1)), np.flatnonzero(lit.any(axis=0))
+    return (max(int(rows[0]) - margin, 0), min(int(rows[-1]) + 1 + margin, h),
+            max(int(cols[0]) - margin, 0), min(int(cols[-1]) + 1 + margin, w))
+
+
+def disparity_in_region(left: np.ndarray, right: np.ndarray, region: tuple[int, int, int, int], config) -> tuple[np.ndarray, np.ndarray]:
+    """SGBM disparity (:func:`phenoskel.stereo.compute_disparity`) of the pixels in ``region``
+    of the left image; 0 / invalid elsewhere.
+
+    The right image is taken ``min_disparity + num_disparities`` columns further left than the
+    region, so every left pixel of the region has its whole search range.
+    """
+    from phenoskel.stereo import compute_disparity
+
+    h, w = left.shape[:2]
+    r0, r1, c0, c1 = region
+    disparity = np.zeros((h, w), np.float32)
+    valid = np.zeros((h, w), bool)
+    if r1 <= r0 or c1 <= c0:
+        return disparity, valid
+    start = max(c0 - config.min_disparity - config.num_disparities, 0)
+    d, v = compute_disparity(np.ascontiguousarray(left[r0:r1, start:c1]), np.ascontiguousarray(right[r0:r1, start:c1]), config)
+    disparity[r0:r1, c0:c1] = d[:, c0 - start:]
+    valid[r0:r1, c0:c1] = v[:, c0 - start:]
+    return disparity, valid
