@@ -29,6 +29,7 @@ COMMANDS = {
     "sorghum seeds train": lambda src: ["sorghum", "seeds", "train", str(src)],
     "sorghum seeds eval": lambda src: ["sorghum", "seeds", "eval", str(src)],
     "sorghum seeds predict": lambda src: ["sorghum", "seeds", "predict", str(src)],
+    "sorghum run": lambda src: ["sorghum", "run", str(src)],
     "demo": lambda src: ["demo"],
 }
 

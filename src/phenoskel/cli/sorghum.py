@@ -12,6 +12,68 @@ import typer
 from phenoskel.cli._common import user_errors
 
 app = typer.Typer(help="Sorghum panicles (thesis Ch. 3).", no_args_is_help=True)
+
+_ABLATION_HELP = (
+    "Fig. 3.14 ablation: 'none' (ours), 'no-shift' (no mask-shift refinement of the priors), 'no-final-opt' "
+    "(pairwise ICP chained, no pose-graph optimisation), 'full-cloud-icp' (ICP on the full clouds instead of "
+    "seed points), 'kinematics' (the arm's pose priors only)."
+)
+_SEEDS_HELP = (
+    "Seed instances: 'model' (the shipped seed model, or --checkpoint), 'baseline' (classical threshold + "
+    "watershed), 'truth' (the scan's own seed-instance masks; generated scans). Default 'auto': the model when "
+    "it is shipped, else the baseline; result.json records which."
+)
+
+
+@app.command("run")
+def run_command(
+    scan: Path = typer.Argument(..., help="Panicle scan folder (phenoskel scan format, or a real panicle folder)."),
+    out: Path = typer.Option(..., "--out", help="Results folder: new, empty or an earlier 'sorghum run' result (replaced atomically)."),
+    ablation: str = typer.Option("none", "--ablation", help=_ABLATION_HELP),
+    seeds: str = typer.Option("auto", "--seeds", help=_SEEDS_HELP),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
+    spacing: float = typer.Option(0.05, "--spacing", help="Kept views about this far apart along each ring, metres (Sec. 3.3: 5 cm)."),
+    figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the pose-error and seed-scatter figures."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
+) -> None:
+    """Reconstruct one panicle (Sec. 3.3): kept views, seed landmarks, mask-shift priors, ICP and pose
+    graph; writes OUT/result.json, the colour and seed clouds, seed centres and figures."""
+    with user_errors():
+        import dataclasses
+
+        from phenoskel.outputs import check_out
+        from phenoskel.sorghum.pipeline import ABLATIONS, COMMAND, SEED_SOURCES, SorghumConfig, run_panicle_scan
+        from phenoskel.sorghum.view_selection import ViewSelectionConfig
+
+        check_out(out, command=COMMAND, inputs=[scan, checkpoint], force=force)
+        if ablation not in ABLATIONS:
+            raise ValueError(f"--ablation must be one of {', '.join(ABLATIONS)}, got {ablation!r}")
+        if seeds not in SEED_SOURCES:
+            raise ValueError(f"--seeds must be one of {', '.join(SEED_SOURCES)}, got {seeds!r}")
+        if not spacing > 0:
+            raise ValueError(f"--spacing must be a positive number of metres, got {spacing}")
+        config = SorghumConfig(seeds=seeds, checkpoint=None if checkpoint is None else str(checkpoint),
+                               ablation=ablation, figures=figures)
+        config = dataclasses.replace(config, views=dataclasses.replace(config.views, spacing=spacing))
+        result = run_panicle_scan(scan, out, config, force=force)
+        from phenoskel.cli._common import warn
+
+        for message in result.result.get("warnings", []):
+            warn(f"{scan}: {message}")
+        r = result.result
+        line = (f"{result.scan}: {len(result.view_names)} views kept of {r['views']['views_in_scan']}, "
+                f"{r['seed_points']['total']['landmarks']} landmark seeds, ablation {result.ablation}, "
+                f"seeds {result.seeds_source}, {result.timings['total']:.1f} s")
+        typer.echo(line)
+        truth = r.get("truth", {})
+        if "pose_error_mm_median" in truth:
+            typer.echo(f"pose error vs truth: median {truth['pose_error_mm_median']:.3f} mm, "
+                       f"{truth['rotation_mrad_median']:.3f} mrad (priors {truth['prior_pose_error_mm_median']:.3f} mm, "
+                       f"{truth['prior_rotation_mrad_median']:.3f} mrad)")
+        if "seed_scatter_mm_median" in truth:
+            typer.echo(f"seed-centre scatter: median {truth['seed_scatter_mm_median']:.3f} mm "
+                       f"(priors {truth['seed_scatter_prior_mm_median']:.3f} mm)")
+        typer.echo(f"result: {out / 'result.json'}; clouds: {out / 'clouds'}/panicle.ply, seeds.ply")
 seeds = typer.Typer(
     help="Seed instance segmentation (Sec. 3.3.1): a UNet with seed / boundary / centre-distance heads "
     "decoded by markers + watershed, 120x90-tile inference, and a classical baseline.",

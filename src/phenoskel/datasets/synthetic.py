@@ -219,7 +219,7 @@ def is_complete_scan(folder: str | Path) -> bool:
     return (Path(folder) / "scan.json").is_file()
 
 
-def read_scan(folder: str | Path, *, labels: bool = True) -> Scan:
+def read_scan(folder: str | Path, *, labels: bool = True, frames=None) -> Scan:
     """Read a scan written by :func:`write_scan` (a vine or a panicle scan, told by the
     ``kind`` of its scan.json).
 
@@ -228,6 +228,9 @@ def read_scan(folder: str | Path, *, labels: bool = True) -> Scan:
     folder : path
     labels : bool
         Also read class/instance maps, true depth and disparity when present.
+    frames : iterable of str, optional
+        Read only these frames (in the scan's order); a name the scan does not list is an
+        error. The ground truth is read whole.
 
     Raises
     ------
@@ -240,7 +243,14 @@ def read_scan(folder: str | Path, *, labels: bool = True) -> Scan:
     """
     folder = Path(folder)
     index = read_scan_index(folder)
-    frames = [_read_frame(path, name, labels=labels) for name, path in scan_frame_folders(folder, index)]
+    listed = scan_frame_folders(folder, index)
+    if frames is not None:
+        wanted = set(frames)
+        unknown = sorted(wanted - {name for name, _ in listed})
+        if unknown:
+            raise ValueError(f"{folder / 'scan.json'}: lists no frame {unknown[0]!r}")
+        listed = [(name, path) for name, path in listed if name in wanted]
+    frames = [_read_frame(path, name, labels=labels) for name, path in listed]
     truth = None
     truth_name = PANICLE_TRUTH if index.kind == "panicle" else "ground_truth.npz"
     truth_path = confine(folder, truth_name)

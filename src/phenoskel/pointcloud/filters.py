@@ -29,7 +29,15 @@ def voxel_indices(points: np.ndarray, voxel_size: float) -> tuple[np.ndarray, np
     if len(points) == 0:
         return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
     keys = np.floor(points / voxel_size).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    if float(span[0]) * float(span[1]) * float(span[2]) < 2.0**62:
+        # One integer per voxel, ordered as the rows of ``keys`` would be (x, then y, then z):
+        # a 1-D unique is many times faster than np.unique(axis=0) on millions of points.
+        codes = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+        _, inverse, counts = np.unique(codes, return_inverse=True, return_counts=True)
+    else:
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     return inverse.ravel(), counts
 
 
@@ -47,22 +55,24 @@ def voxel_downsample(cloud: PointCloud, voxel_size: float) -> PointCloud:
     n = len(counts)
     if n == 0:
         return cloud.select(np.zeros(0, dtype=bool))
-    centroids = np.zeros((n, 3))
-    np.add.at(centroids, inverse, cloud.points)
+    centroids = np.stack([np.bincount(inverse, weights=cloud.points[:, k], minlength=n) for k in range(3)], axis=1)
     centroids /= counts[:, None]
     colors = None
     if cloud.colors is not None:
-        sums = np.zeros((n, 3))
-        np.add.at(sums, inverse, cloud.colors.astype(float))
+        sums = np.stack([np.bincount(inverse, weights=cloud.colors[:, k].astype(float), minlength=n) for k in range(3)], axis=1)
         colors = np.round(sums / counts[:, None]).astype(np.uint8)
-    representative = _nearest_to_centroid(cloud.points, centroids, inverse)
-    attributes = {k: v[representative] for k, v in cloud.attributes.items()}
+    attributes = {}
+    if cloud.attributes:
+        representative = _nearest_to_centroid(cloud.points, centroids, inverse)
+        attributes = {k: v[representative] for k, v in cloud.attributes.items()}
     return PointCloud(centroids, colors, attributes)
 
 
 def _nearest_to_centroid(points: np.ndarray, centroids: np.ndarray, inverse: np.ndarray) -> np.ndarray:
     d = np.linalg.norm(points - centroids[inverse], axis=1)
-    order = np.lexsort((d, inverse))
+    # One stable sort by voxel, then distance (a fraction below 1): several times faster than
+    # np.lexsort((d, inverse)) on millions of points, in the same order.
+    order = np.argsort(inverse + d / (2.0 * d.max() + 1e-300), kind="stable")
     first = np.ones(len(order), dtype=bool)
     first[1:] = inverse[order][1:] != inverse[order][:-1]
     return order[first]

@@ -156,9 +156,7 @@ def seed_points(
     present = area > 0
     present[0] = False
     detected = int(present.sum())
-    with np.errstate(invalid="ignore", divide="ignore"):
-        invalid_share = 1.0 - valid_area / np.maximum(area, 1)
-    passed = present & (invalid_share <= config.max_invalid_share)
+    passed = present & (area - valid_area <= config.max_invalid_share * area + 1e-9)  # "more than 15 %" goes
     dropped["invalid_disparity"] = int((present & ~passed).sum())
     rows, cols = np.nonzero(valid & passed[labels])
     point_seed = labels[rows, cols].astype(np.int64)
@@ -166,11 +164,12 @@ def seed_points(
     points = rig.camera.backproject(np.stack([cols, rows], axis=1).astype(float), depth)
     if len(points):
         pixel = float(np.median(depth)) / rig.camera.fx  # metres per pixel on a facing surface
-        needed = max(1, int(round(config.outlier_min_share * np.pi * config.outlier_radius_px**2)))
-        inlier = radius_outlier_mask(points, radius=config.outlier_radius_px * pixel, min_neighbors=needed)
-        outlier_share = 1.0 - np.bincount(point_seed[inlier], minlength=n + 1) / np.maximum(
-            np.bincount(point_seed, minlength=n + 1), 1)
-        survived = passed & (outlier_share <= config.max_outlier_share)
+        needed = int(round(config.outlier_min_share * np.pi * config.outlier_radius_px**2))  # 0: no filter
+        inlier = (radius_outlier_mask(points, radius=config.outlier_radius_px * pixel, min_neighbors=needed)
+                  if needed > 0 else np.ones(len(points), bool))
+        total = np.bincount(point_seed, minlength=n + 1)
+        removed = total - np.bincount(point_seed[inlier], minlength=n + 1)
+        survived = passed & (removed <= config.max_outlier_share * total + 1e-9)
         dropped["outliers"] = int((passed & ~survived).sum())
         keep_point = inlier & survived[point_seed]
         counts = np.bincount(point_seed[keep_point], minlength=n + 1)

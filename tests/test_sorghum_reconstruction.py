@@ -1,0 +1,287 @@
+"""The panicle reconstruction of Sec. 3.3: view selection, seed filters, mask shift, pose graph,
+ablations, the ``sorghum run`` command and its bad-input errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from phenoskel.geometry import PinholeCamera, StereoRig, invert_pose, look_at, make_pose, perturb_pose, transform_points
+from phenoskel.sorghum.seed_points import SeedPointConfig, seed_points
+from phenoskel.sorghum.seed_registration import SeedRegistrationConfig, chain_poses, pose_graph_edges, register_views
+from phenoskel.sorghum.shift_prior import average_pose, best_shift, project_mask, shift_prior
+from phenoskel.sorghum.truth_checks import pose_errors, rigid_alignment, seed_centre_scatter, true_seed_ids
+from phenoskel.sorghum.view_selection import ViewSelectionConfig, select_views
+
+
+def _ring_poses(per_ring: int, heights=(0.05, 0.15), radius=0.34, start=0.3):
+    angles = start + np.arange(per_ring) * 2 * np.pi / per_ring
+    poses = np.array([look_at([radius * np.cos(a), radius * np.sin(a), z], [0, 0, z]) for z in heights for a in angles])
+    names = [f"{ring}_{k:03d}" for ring in ("lower", "upper")[: len(heights)] for k in range(per_ring)]
+    return names, poses
+
+
+# --- view selection -----------------------------------------------------------------------
+
+
+def test_double_ring_is_thinned_to_5cm_spacing():
+    names, poses = _ring_poses(75)
+    selection = select_views(names, poses)
+    assert [len(r) for r in selection.rings] == [43, 43] and all(selection.closed) and not selection.gaps
+    kept = poses[selection.indices][:, :3, 3]
+    steps = np.linalg.norm(np.diff(kept[selection.rings[0]], axis=0), axis=1)
+    assert 0.028 < steps.min() and steps.max() < 0.06  # the next stop or every other one (2.85 cm apart) ...
+    assert np.mean(steps) == pytest.approx(2 * np.pi * 0.34 / 43, rel=0.02)  # ... 5 cm apart on average
+    np.testing.assert_allclose(selection.axis, [0, 0, 1], atol=1e-9)
+    np.testing.assert_allclose(selection.radius, [0.34, 0.34], atol=1e-9)
+    again = select_views([names[i] for i in selection.indices], poses[selection.indices])
+    assert len(again.indices) == len(selection.indices)  # selecting the kept views keeps them all
+
+
+def test_rings_found_by_height_without_ring_names():
+    names, poses = _ring_poses(20)
+    selection = select_views([f"img{k:04d}" for k in range(40)], poses)
+    assert selection.ring_names == ["lower", "upper"] and [len(r) for r in selection.rings] == [20, 20]
+
+
+def test_ring_with_a_gap_is_an_open_arc():
+    names, poses = _ring_poses(40)
+    keep = [k for k in range(80) if not 10 <= k % 40 < 18]  # 8 stops missing on each ring
+    selection = select_views([names[k] for k in keep], poses[keep])
+    assert selection.closed == [False, False] and len(selection.gaps) == 2
+    first = names[keep[selection.indices[selection.rings[0][0]]]]
+    assert first == "lower_018"  # the arc starts after the gap
+    edges = pose_graph_edges(selection.rings, selection.closed, selection.angles)
+    assert not any(e.kind == "loop" for e in edges)
+
+
+def test_view_selection_errors():
+    names, poses = _ring_poses(6)
+    keep = [0, 1, *range(6, 12)]  # two views left on the lower ring
+    with pytest.raises(ValueError, match="ring 'lower' has 2 views; at least 3 are needed"):
+        select_views([names[k] for k in keep], poses[keep])
+    with pytest.raises(ValueError, match="optical axes are all parallel"):
+        select_views(["a_0", "a_1", "a_2"], np.stack([make_pose(np.eye(3), [x, 0, 0]) for x in range(3)]))
+    with pytest.raises(ValueError, match="spacing"):
+        ViewSelectionConfig(spacing=0)
+
+
+# --- seed filters ---------------------------------------------------------------------------
+
+
+def _flat_view(size=(60, 80), disparity=20.0):
+    rig = StereoRig(PinholeCamera.from_fov(width=size[1], height=size[0], hfov_deg=40), baseline=0.05)
+    return rig, np.full(size, disparity), np.ones(size, bool)
+
+
+def test_seed_dropped_when_more_than_15_percent_of_its_pixels_lack_disparity():
+    rig, disparity, valid = _flat_view()
+    labels = np.zeros((60, 80), int)
+    labels[5:15, 5:15] = 1  # 100 px each
+    labels[5:15, 30:40] = 2
+    labels[30:40, 5:15] = 3
+    valid[5, 5:15] = False  # seed 1: 10 % invalid
+    valid[5:7, 30:38] = False
+    valid[7, 30:31] = False  # seed 2: 17 % invalid
+    valid[30, 5:15] = False
+    valid[31, 5:10] = False  # seed 3: exactly 15 %: kept
+    seeds = seed_points(labels, np.array([0.9, 0.9, 0.3]), disparity, valid, rig)
+    assert seeds.ids.tolist() == [1, 3] and seeds.dropped["invalid_disparity"] == 1
+    assert seeds.landmark.tolist() == [True, False]  # seed 3's confidence is below min_confidence
+    assert seeds.detected == 3
+
+
+def test_seed_dropped_when_the_radius_filter_removes_more_than_15_percent():
+    rig, disparity, valid = _flat_view()
+    labels = np.zeros((60, 80), int)
+    labels[10:20, 10:20] = 1
+    labels[10:20, 40:50] = 2
+    labels[35:45, 10:20] = 3
+    disparity[10:12, 40:48] = 12.0  # seed 2: 16 of 100 points fly off the surface (a depth edge)
+    disparity[35, 10:20] = 12.0  # seed 3: 10 points fly off: kept, without them
+    seeds = seed_points(labels, np.ones(3), disparity, valid, rig)
+    assert seeds.ids.tolist() == [1, 3] and seeds.dropped["outliers"] == 1
+    assert (seeds.point_seed == 3).sum() == 90
+    off = SeedPointConfig(outlier_min_share=0.0)
+    assert seed_points(labels, np.ones(3), disparity, valid, rig, config=off).ids.tolist() == [1, 2, 3]
+
+
+def test_seed_centre_is_the_median_of_its_points():
+    rig, disparity, valid = _flat_view()
+    labels = np.zeros((60, 80), int)
+    labels[20:31, 30:41] = 1
+    disparity[20:31, 30:41] = 25.0
+    disparity[20, 30] = 24.5  # one point a little off moves a mean, not the median
+    seeds = seed_points(labels, np.ones(1), disparity, valid, rig, config=SeedPointConfig(outlier_min_share=0.0))
+    expected = rig.camera.backproject(np.array([[35.0, 25.0]]), np.array([rig.disparity_to_depth(25.0)]))[0]
+    np.testing.assert_allclose(seeds.centres[0], expected, atol=1e-12)
+
+
+def test_seed_points_edge_cases():
+    rig, disparity, valid = _flat_view()
+    empty = seed_points(np.zeros((60, 80), int), np.zeros(0), disparity, valid, rig)
+    assert empty.detected == 0 and len(empty.ids) == 0 and empty.centres.shape == (0, 3)
+    single = np.zeros((60, 80), int)
+    single[30, 40] = 1  # one pixel: an isolated point, and too few points for a centre
+    assert seed_points(single, np.ones(1), disparity, valid, rig).dropped["outliers"] == 1
+    no_filter = SeedPointConfig(outlier_min_share=0.0)
+    assert seed_points(single, np.ones(1), disparity, valid, rig, config=no_filter).dropped["too_few_points"] == 1
+    with pytest.raises(ValueError, match="one \\(H, W\\) shape"):
+        seed_points(np.zeros((3, 3), int), np.zeros(0), disparity, valid, rig)
+    with pytest.raises(ValueError, match="confidences"):
+        seed_points(single, np.zeros(0), disparity, valid, rig)
+
+
+# --- mask shift -------------------------------------------------------------------------------
+
+
+def test_best_shift_recovers_a_known_pixel_offset():
+    rng = np.random.default_rng(0)
+    a = np.zeros((200, 160), bool)
+    for r, c in rng.integers(20, 140, size=(40, 2)):
+        a[r:r + 6, c:c + 5] = True
+    b = np.roll(a, (-4, 7), axis=(0, 1))  # b is a moved up 4 and right 7
+    found = best_shift(a, b, max_shift_px=10)
+    np.testing.assert_allclose(found.shift, [-7, 4], atol=1e-9)
+    assert found.iou == pytest.approx(1.0) and found.iou_unshifted < 0.5 and not found.at_limit
+    assert best_shift(a, np.zeros_like(a), max_shift_px=3).iou == 0.0
+    with pytest.raises(ValueError):
+        best_shift(a, b[:10], max_shift_px=3)
+
+
+def test_shift_prior_turns_the_pixel_shift_into_the_missing_translation():
+    rng = np.random.default_rng(1)
+    camera = PinholeCamera.from_fov(width=320, height=240, hfov_deg=58)
+    T_a = look_at([0.34, 0.0, 0.1], [0, 0, 0.1])
+    T_b = look_at([0.34 * np.cos(0.15), 0.34 * np.sin(0.15), 0.1], [0, 0, 0.1])
+    seeds = np.column_stack([np.full(150, 0.04), rng.uniform(-0.03, 0.03, 150), rng.uniform(0.07, 0.13, 150)])
+    world = (seeds[:, None, :] + rng.normal(0, 0.0007, (150, 40, 3)) * [0, 1, 1]).reshape(-1, 3)  # seeds facing the ring
+    error = make_pose(np.eye(3), [0.0, 0.002, 0.0])  # view b's prior is 2 mm off along the image's rows
+    points_a = transform_points(invert_pose(T_a), world)
+    points_b = transform_points(invert_pose(T_b @ error), world)
+    result = shift_prior(points_a, points_b, T_a, T_b, camera)
+    assert result.used and result.iou_after > result.iou_before
+    corrected = result.correction @ T_b
+    moved = transform_points(corrected, points_b)
+    assert np.median(np.linalg.norm(moved - world, axis=1)) < 0.0006  # 2 mm off before
+    assert np.median(np.linalg.norm(transform_points(T_b, points_b) - world, axis=1)) > 0.0018
+
+
+def test_average_pose_is_halfway():
+    T_a = look_at([0.3, 0, 0], [0, 0, 0])
+    T_b = look_at([0, 0.3, 0], [0, 0, 0])
+    mid = average_pose(T_a, T_b)
+    np.testing.assert_allclose(mid[:3, 3], [0.15, 0.15, 0])
+    expected = look_at([0.3 * np.cos(np.pi / 4), 0.3 * np.sin(np.pi / 4), 0], [0, 0, 0])
+    np.testing.assert_allclose(mid[:3, :3], expected[:3, :3], atol=1e-9)
+
+
+def test_project_mask_of_nothing():
+    camera = PinholeCamera.from_fov(width=40, height=30, hfov_deg=50)
+    mask, depth = project_mask(np.zeros((0, 3)), np.eye(4), camera)
+    assert not mask.any() and np.isnan(depth)
+
+
+# --- pose graph -------------------------------------------------------------------------------
+
+
+def _seed_panicle(rng, count=900):
+    """Seed blobs on a cylinder (radius 3 cm, 20 cm tall): points and their outward normals."""
+    angle = rng.uniform(0, 2 * np.pi, count)
+    height = rng.uniform(0.0, 0.2, count)
+    centres = np.column_stack([0.03 * np.cos(angle), 0.03 * np.sin(angle), height])
+    normals = np.column_stack([np.cos(angle), np.sin(angle), np.zeros(count)])
+    points = centres[:, None] + rng.normal(0, 0.0009, (count, 30, 3))
+    return points.reshape(-1, 3), np.repeat(normals, 30, axis=0)
+
+
+def _ring_views(rng, truth, points, normals, noise=0.0001):
+    views = []
+    for T in truth:
+        facing = (normals * (T[:3, 3] - points)).sum(axis=1) > 0.1  # the seeds on the camera's side
+        camera_points = transform_points(invert_pose(T), points[facing])
+        views.append(camera_points + rng.normal(0, noise, camera_points.shape))
+    return views
+
+
+def _hand_eye_priors(rng, truth, translation=0.002, rotation=0.003):
+    hand_eye = perturb_pose(np.eye(4), rotation_sigma=rotation, translation_sigma=translation, rng=rng)
+    return np.array([T @ invert_pose(hand_eye) for T in truth])
+
+
+def test_pose_graph_recovers_known_perturbations_of_a_double_ring():
+    rng = np.random.default_rng(3)
+    names, truth = _ring_poses(16, heights=(0.06, 0.14))
+    points, normals = _seed_panicle(rng)
+    views = _ring_views(rng, truth, points, normals)
+    priors = _hand_eye_priors(rng, truth)
+    selection = select_views(names, priors, keep_all=True)
+    edges = pose_graph_edges(selection.rings, selection.closed, selection.angles)
+    order = selection.indices
+    result = register_views([views[i] for i in order], priors[order], edges)
+    before = pose_errors(priors[order], truth[order])
+    after = pose_errors(result.poses, truth[order])
+    assert before["translation_mm_median"] > 1.0
+    assert after["translation_mm_median"] < 0.25 and after["rotation_mrad_median"] < 1.0
+    assert result.registered.all() and result.optimised
+    summary = result.summary()
+    assert summary["edges_loop"] == 2 and summary["edges_between"] > 0
+    chained = register_views([views[i] for i in order], priors[order], edges, optimise=False)
+    assert not chained.optimised
+    assert pose_errors(chained.poses, truth[order])["translation_mm_median"] < before["translation_mm_median"]
+
+
+def test_views_without_seeds_keep_their_corrected_prior():
+    rng = np.random.default_rng(4)
+    names, truth = _ring_poses(12, heights=(0.1,))
+    points, normals = _seed_panicle(rng, 600)
+    views = _ring_views(rng, truth, points, normals)
+    views[5] = np.zeros((0, 3))
+    priors = _hand_eye_priors(rng, truth)
+    selection = select_views(names, priors, keep_all=True)
+    edges = pose_graph_edges(selection.rings, selection.closed, selection.angles)
+    result = register_views(views, priors, edges)
+    assert not result.registered[5] and result.registered.sum() == 11
+    assert not any(e.accepted for e in result.edges if 5 in (e.edge.source, e.edge.target))
+    np.testing.assert_allclose(result.poses[5], result.poses[4] @ invert_pose(priors[4]) @ priors[5])
+
+
+def test_chain_poses_walks_the_ring_edges():
+    from phenoskel.sorghum.seed_registration import Edge, EdgeResult
+
+    step = make_pose(np.eye(3), [0.01, 0, 0])
+    priors = np.stack([np.eye(4)] * 3)
+    results = [EdgeResult(Edge(0, 1, "ring"), invert_pose(step), 1.0, 0.0, True),
+               EdgeResult(Edge(1, 2, "ring"), invert_pose(step), 1.0, 0.0, True)]
+    poses = chain_poses(priors, results, np.arange(3), 0)
+    np.testing.assert_allclose(poses[2][:3, 3], [0.02, 0, 0])
+
+
+# --- truth checks -------------------------------------------------------------------------------
+
+
+def test_pose_errors_ignore_one_rigid_motion_of_the_whole_set():
+    _, truth = _ring_poses(10)
+    motion = make_pose(perturb_pose(np.eye(4), rotation_sigma=0.05, translation_sigma=0.0, rng=np.random.default_rng(0))[:3, :3],
+                       [0.01, -0.02, 0.005])
+    moved = np.array([motion @ T for T in truth])
+    np.testing.assert_allclose(rigid_alignment(moved, truth) @ motion, np.eye(4), atol=1e-9)
+    errors = pose_errors(moved, truth)
+    assert errors["translation_mm_max"] < 1e-6 and errors["rotation_mrad_max"] < 1e-6
+    one_off = moved.copy()
+    one_off[3, :3, 3] += [0.001, 0, 0]
+    assert pose_errors(one_off, truth)["translation_mm_max"] == pytest.approx(1.0, abs=0.15)
+
+
+def test_true_seed_ids_and_scatter():
+    labels = np.zeros((20, 20), int)
+    truth = np.zeros((20, 20), int)
+    labels[0:4, 0:4], truth[0:4, 0:3], truth[0:4, 3] = 1, 7, 8
+    labels[10:14, 10:14], truth[10:12, 10:14] = 2, 9  # half of it: matched
+    labels[18, 18] = 3  # nothing true under it
+    assert true_seed_ids(labels, truth, np.array([1, 2, 3])).tolist() == [7, 9, 0]
+    centres = [np.array([[0, 0, 0.0], [1, 1, 1]]), np.array([[0.002, 0, 0], [5, 5, 5]])]
+    scatter = seed_centre_scatter(centres, [np.array([7, 0]), np.array([7, 3])])
+    assert scatter["seeds"] == 1 and scatter["rms_mm_median"] == pytest.approx(1.0)
