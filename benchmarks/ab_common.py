@@ -91,3 +91,66 @@ def pose_errors(estimate: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np
     """Per view rotation error (mrad) and translation error (mm)."""
     pairs = [pose_error(a, b) for a, b in zip(estimate, truth)]
     return np.radians([p[0] for p in pairs]) * 1e3, np.array([p[1] for p in pairs]) * 1e3
+
+
+def noise_run(panicle: PanicleViews, scale: float, repeat: int, *, config, seed: int = 0,
+              cache: Path | None = None) -> dict:
+    """Fuse the panicle's true depth at poses perturbed at ``scale`` and score it.
+
+    Draw ``repeat`` uses the same random motions at every scale (common random numbers: the
+    scales differ only by their size). Returns the metric's scores, the per-view pose errors,
+    timings and every patch pair; with ``cache``, a run already stored there is read back
+    instead (``<cache>/<panicle>_s<scale>_r<repeat>.npz``).
+    """
+    import time
+    import zlib
+
+    from phenoskel import atomic
+    from phenoskel.registration.depth_fusion import fuse_views
+    from phenoskel.sorghum.ab_metrics import alpha_beta_scores
+
+    path = None
+    if cache is not None:
+        path = Path(cache) / f"{panicle.name}_s{scale:g}_r{repeat}.npz"
+        if path.is_file():
+            with np.load(path) as data:
+                return {k: data[k] for k in data.files}
+    rng = np.random.default_rng([seed, repeat, zlib.crc32(panicle.name.encode())])
+    poses = noisy_poses(panicle.poses, scale, rng)
+    points, colours, _ = fuse_views(panicle.views, poses)
+    wall, cpu = time.perf_counter(), time.process_time()
+    scores = alpha_beta_scores(points=points, colours=colours, images=panicle.images, camera_matrix=panicle.camera_matrix,
+                               poses=poses, seed_instances=panicle.seeds, config=config)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    rotation, translation = pose_errors(poses, panicle.poses)
+    run = {
+        "scale": np.float64(scale), "repeat": np.int64(repeat), "points": np.int64(len(points)),
+        "views": np.int64(len(panicle.images)), "ab_mse": np.float64(scores.ab_mse), "ab_ssim": np.float64(scores.ab_ssim),
+        "image_mse": scores.image_mse, "image_ssim": scores.image_ssim, "seed_view": scores.seed_view,
+        "seed_id": scores.seed_id, "seed_mse": scores.seed_mse, "seed_ssim": scores.seed_ssim,
+        "seed_coverage": scores.seed_coverage, "rotation_mrad": rotation, "translation_mm": translation,
+        "wall_s": np.float64(wall), "cpu_s": np.float64(cpu),
+    }
+    if scores.patches:
+        run["real"] = np.stack([p.real for p in scores.patches])
+        run["rendered"] = np.stack([p.rendered for p in scores.patches])
+        run["circle"] = scores.patches[0].circle
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic.atomic_path(path) as tmp:
+            with open(tmp, "wb") as handle:
+                np.savez_compressed(handle, **run)
+    return run
+
+
+def panicle_folders(roots: list[Path]) -> list[Path]:
+    """The complete panicle scans (folders with a scan.json) under the given dataset roots or
+    scan folders, in name order."""
+    found = []
+    for root in roots:
+        root = Path(root)
+        if (root / "scan.json").is_file():
+            found.append(root)
+        else:
+            found += sorted(p for p in root.iterdir() if (p / "scan.json").is_file())
+    return found

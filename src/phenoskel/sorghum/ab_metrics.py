@@ -29,7 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 from phenoskel.geometry import check_pose
-from phenoskel.sorghum.cone_render import cloud_spacing, cone_reach, mark_patches, project_cloud, render_cone, splat_radius_for
+from phenoskel.sorghum.cone_render import cloud_spacing, cone_points, render_cone, splat_radius_for
 
 COLOURS = ("grey", "rgb")
 OPERATORS = ("intensity", "gradient", "laplacian")
@@ -59,7 +59,6 @@ class ABConfig:
     ssim_window: int = 7  # SSIM window side, px (scikit-image's default; Sec. 3.4 cites [48])
     splat_radius: float | None = 1.0  # px each cloud point covers; None = sized from the cloud's point spacing (ours)
     blend_depth: float = 1.0e-3  # metres: points this close behind a pixel's nearest one blend into its colour (ours)
-    occlusion_window: float = 5.0e-3  # metres: points farther behind a pixel's nearest one are culled before rendering (speed; ours)
     keep_patches: bool = False  # return every (alpha, beta) pair, for figures (Fig. 3.13)
 
     def __post_init__(self) -> None:
@@ -82,8 +81,6 @@ class ABConfig:
             raise ValueError(f"ABConfig.splat_radius must be in 0-8 px or None, got {self.splat_radius!r}")
         if not self.blend_depth >= 0:
             raise ValueError(f"ABConfig.blend_depth must be >= 0 metres, got {self.blend_depth!r}")
-        if not self.occlusion_window > self.blend_depth:
-            raise ValueError(f"ABConfig.occlusion_window must exceed blend_depth ({self.blend_depth!r} m), got {self.occlusion_window!r}")
 
 
 @dataclass(frozen=True)
@@ -249,6 +246,9 @@ def alpha_beta_scores(
     if len(points) == 0:
         return _finish(empty, "the cloud has no points", start)
     circle = _circle(radius)
+    # the cone: the circle, widened by what the operators and SSIM window read round its edge,
+    # a splat and the rounding of a projection to its pixel
+    reach = radius + config.ssim_window // 2 + 1 + int(np.ceil(3 * config.smoothing)) + splat + 1.0
     colours01 = colours.astype(np.float32) / 255.0 if colours.dtype == np.uint8 else colours.astype(np.float32)
     per_image_mse, per_image_ssim = np.full(V, np.nan), np.full(V, np.nan)
     counts = np.zeros(V, dtype=np.int64)
@@ -259,14 +259,12 @@ def alpha_beta_scores(
                               min_pixels=min_pixels, margin=radius)
         if len(sample.ids) == 0:
             continue
-        reach = cone_reach(radius, splat)
-        projection = project_cloud(points, K, poses[i], marked=mark_patches((H, W), sample.centres, reach),
-                                   depth_window=config.occlusion_window)
+        cones = cone_points(points, K, poses[i], sample.centres, reach)
         mses, ssims = [], []
-        for seed_id, centre in zip(sample.ids, sample.centres):
+        for seed_id, centre, cone in zip(sample.ids, sample.centres, cones):
             cu, cv = int(round(centre[0])), int(round(centre[1]))
             real = images[i][cv - radius: cv + radius + 1, cu - radius: cu + radius + 1]
-            rendered, covered = render_cone(projection, colours01, centre=(cu, cv), half_size=radius,
+            rendered, covered = render_cone(cone, colours01, centre=(cu, cv), half_size=radius,
                                             splat_radius=splat, blend_depth=config.blend_depth)
             options = dict(colour=config.colour, normalise=config.normalise, mask=circle, smoothing=config.smoothing,
                            ssim_window=config.ssim_window)
