@@ -450,12 +450,41 @@ def patch_score(
     mask = np.asarray(mask, dtype=bool)
     if mask.shape != real.shape[:2] or not mask.any():
         raise ValueError(f"patch_score: mask must be a non-empty {real.shape[:2]} bool array, got {mask.shape}")
-    a = _operator(_prepare(rendered, colour, normalise, mask), operator, smoothing)
-    b = _operator(_prepare(real, colour, normalise, mask), operator, smoothing)
+    a = patch_operator(rendered, colour=colour, normalise=normalise, operator=operator, mask=mask, smoothing=smoothing)
+    b = patch_operator(real, colour=colour, normalise=normalise, operator=operator, mask=mask, smoothing=smoothing)
     if measure == "mse":
         # (h, w, channels, components): sum the components (|grad|^2), average pixels and channels
         return float(((a - b) ** 2).sum(axis=3)[mask].mean())
     return _masked_ssim(a, b, mask, ssim_window)
+
+
+def patch_operator(
+    patch: np.ndarray,
+    *,
+    colour: str = "grey",
+    normalise: bool = True,
+    operator: str = "gradient",
+    mask: np.ndarray | None = None,
+    smoothing: float = 0.0,
+) -> np.ndarray:
+    """The operator image :func:`patch_score` compares (Fig. 3.11 shows such images).
+
+    Returns
+    -------
+    (h, w, C, D) float array
+        C = 1 (grey) or 3 (RGB) channels; D = 2 components (d/du, d/dv) for the gradient,
+        else 1.
+
+    Examples
+    --------
+    >>> a = np.zeros((5, 5)); a[:, 2:] = 1.0
+    >>> patch_operator(a)[2, :, 0, 0].tolist()
+    [0.0, 0.5, 0.5, 0.0, 0.0]
+    """
+    patch = np.asarray(patch)
+    if mask is None:
+        mask = np.ones(patch.shape[:2], dtype=bool)
+    return _operator(_prepare(patch, colour, normalise, np.asarray(mask, dtype=bool)), operator, smoothing)
 
 
 def _prepare(patch: np.ndarray, colour: str, normalise: bool, mask: np.ndarray) -> np.ndarray:
