@@ -1,41 +1,82 @@
-"""Run the vine pipeline over every scan of a dataset: resumable, one table, failures isolated.
+"""Run a crop's pipeline over every scan of a dataset: resumable, one table, failures isolated.
 
     phenoskel vine batch DATASET --out DIR [--workers N]
+    phenoskel sorghum batch DATASET --out DIR [--workers N]
+
+One machinery for both crops; a crop supplies a :class:`CropBatch`: its per-scan runner, the
+settings that shape a result, the result file that marks a finished scan, the table's name and
+what ``dataset.csv`` adds to each row (:data:`VINE`, :data:`SORGHUM`).
 
 - DIR is a resumable result folder (:func:`phenoskel.outputs.resumable_folder`): new, empty,
-  or an earlier ``vine batch`` result; never the dataset or a folder inside or around it.
+  or an earlier result of the same batch command; never the dataset or a folder inside or
+  around it.
 - Every scan folder under DATASET (phenoskel scan format, or a real-scan folder) gets its own
-  results folder ``DIR/<scan>``, written atomically by :func:`phenoskel.vine.pipeline.run_scan`.
-- A scan is finished when its results folder holds a ``phenotypes.json`` and was computed
-  with the same settings (the settings hash in its manifest, see
-  :func:`phenoskel.vine.pipeline.pipeline_settings`); finished scans are not recomputed, so
-  a killed batch resumes where it stopped (a half-written ``.<scan>.partial`` is redone).
+  results folder ``DIR/<scan>``, written atomically by the crop's runner
+  (:func:`phenoskel.vine.pipeline.run_scan`, :func:`phenoskel.sorghum.pipeline.run_panicle_scan`).
+- A scan is finished when its results folder holds the crop's result file (``phenotypes.json``,
+  ``result.json``) and was computed with the same settings (the settings hash in its manifest,
+  :func:`phenoskel.outputs.settings_hash` of the crop's settings); finished scans are not
+  recomputed, so a killed batch resumes where it stopped (a half-written ``.<scan>.partial``
+  is redone).
 - Results computed with other settings are refused, naming the difference, unless ``force``
   is given: then they are recomputed. The table never mixes settings.
 - A scan that fails is reported with its reason; the others go on.
-- ``DIR/phenotypes.csv`` and ``DIR/phenotypes.parquet``: one row per scan, with the measured
-  pruning weight when the dataset knows it (``dataset.csv`` or the scan's ground truth) and
-  the settings hash; ``DIR/timings.csv``: seconds per stage of each scan (kept out of the
-  phenotype table, which is byte-identical for the same scans and settings).
+- ``DIR/<table>.csv`` and ``DIR/<table>.parquet``: one row per scan (``phenotypes`` for vines,
+  with the measured pruning weight when the dataset knows it; ``counts`` for panicles, with
+  the truth columns of ``dataset.csv`` as ``truth.<column>``) and the settings hash;
+  ``DIR/timings.csv``: seconds per stage of each scan (kept out of the table, which is
+  byte-identical for the same scans and settings).
 - ``workers > 1`` runs scans in local processes (``concurrent.futures``).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import multiprocessing
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
 from phenoskel.atomic import atomic_path
-from phenoskel.outputs import read_manifest, resumable_folder
-from phenoskel.vine.pipeline import RESULT_FILE, VinePipelineConfig, pipeline_settings, run_scan, settings_hash
+from phenoskel.outputs import read_manifest, resumable_folder, settings_hash
 
-COMMAND = "vine batch"
-TABLE_NAME = "phenotypes"
 TIMINGS_NAME = "timings.csv"
+
+
+@dataclass(frozen=True)
+class CropBatch:
+    """What a crop supplies to the batch machinery. The callables must be module-level
+    functions (worker processes receive them by reference).
+
+    Attributes
+    ----------
+    crop : str, e.g. ``"vine"``.
+    command : str, the batch command recorded in DIR's manifest, e.g. ``"vine batch"``.
+    result_file : str, written last into a scan's results folder: its presence marks the scan done.
+    table_name : str, stem of the table files.
+    run : ``run(scan_path, result_folder, config, options) -> None``; raises on failure.
+    settings : ``settings(config, options) -> dict`` of plain JSON values, everything that
+        shapes a result; its :func:`~phenoskel.outputs.settings_hash` must be the
+        ``settings_hash`` the runner records in each result's manifest.
+    measured : ``measured(dataset) -> {scan: {column: value}}``, what ``dataset.csv`` adds to
+        the rows; raises ``ValueError`` naming the row and column on a bad table (called
+        before any scan runs).
+    finish_row : ``finish_row(row, measured) -> row``, adds the measured columns to a row.
+    default_config : ``default_config() -> config`` used when none is given.
+    """
+
+    crop: str
+    command: str
+    result_file: str
+    table_name: str
+    run: Callable
+    settings: Callable
+    measured: Callable
+    finish_row: Callable
+    default_config: Callable
 
 
 @dataclass
@@ -65,18 +106,18 @@ def find_scans(dataset: str | os.PathLike) -> list[Path]:
     return scans
 
 
-def is_finished(result_folder: str | os.PathLike, settings: str | None = None) -> bool:
-    """True when ``result_folder`` holds a complete pipeline result (of the settings hash
-    ``settings`` when given, see :func:`phenoskel.vine.pipeline.settings_hash`)."""
+def is_finished(result_folder: str | os.PathLike, settings: str | None = None, *, result_file: str = "phenotypes.json") -> bool:
+    """True when ``result_folder`` holds a complete pipeline result (``result_file``; of the
+    settings hash ``settings`` when given, see :func:`phenoskel.outputs.settings_hash`)."""
     folder = Path(result_folder)
-    if not (folder / RESULT_FILE).is_file():
+    if not (folder / result_file).is_file():
         return False
     return settings is None or (read_manifest(folder) or {}).get("settings_hash") == settings
 
 
 def settings_difference(old: dict, new: dict) -> list[str]:
     """``"key: old -> new"`` for every setting (dotted keys) that differs between two
-    :func:`phenoskel.vine.pipeline.pipeline_settings`.
+    settings dicts (:func:`phenoskel.vine.pipeline.pipeline_settings`, ...).
 
     Examples
     --------
@@ -92,14 +133,14 @@ def run_batch(
     dataset: str | os.PathLike,
     out: str | os.PathLike,
     *,
-    config: VinePipelineConfig | None = None,
+    config=None,
     workers: int = 1,
     pruning_model=None,
     progress: bool = True,
     only: list[str] | None = None,
     force: bool = False,
 ) -> BatchResult:
-    """Run the pipeline on every unfinished scan of ``dataset`` and write the phenotype table.
+    """Run the vine pipeline on every unfinished scan of ``dataset`` and write the phenotype table.
 
     Parameters
     ----------
@@ -118,53 +159,81 @@ def run_batch(
         Replace ``out`` when it is another command's result, and recompute scans finished
         with other settings (without it, such scans stop the batch before any work).
     """
+    config = config or VINE.default_config()
+    options = None if pruning_model is None else pruning_model.to_dict()
+    return run_crop_batch(VINE, dataset, out, config=config, options=options, inputs=[config.checkpoint],
+                          workers=workers, progress=progress, only=only, force=force)
+
+
+def run_crop_batch(
+    crop: CropBatch,
+    dataset: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    config=None,
+    options=None,
+    inputs=(),
+    workers: int = 1,
+    progress: bool = True,
+    only: list[str] | None = None,
+    force: bool = False,
+) -> BatchResult:
+    """Run ``crop``'s pipeline on every unfinished scan of ``dataset`` and write its table.
+
+    ``config`` and ``options`` (plain, picklable values) go to the crop's runner and settings;
+    ``inputs`` are further files the batch reads (a checkpoint), checked against ``out``. The
+    other parameters are those of :func:`run_batch`.
+    """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    config = config or VinePipelineConfig()
+    config = crop.default_config() if config is None else config
     scans = find_scans(dataset)
-    _measured_weights(Path(dataset))  # a bad dataset.csv fails now, not after every scan ran
+    measured = crop.measured(Path(dataset))  # a bad dataset.csv fails now, not after every scan ran
     if only is not None:
         unknown = sorted(set(only) - {s.name for s in scans})
         if unknown:
             raise ValueError(f"{dataset}: no scan folder(s) {unknown}")
         scans = [s for s in scans if s.name in set(only)]
-    settings = pipeline_settings(config, pruning_model)
+    settings = crop.settings(config, options)
     digest = settings_hash(settings)
-    out = resumable_folder(out, command=COMMAND, inputs=[dataset, config.checkpoint], force=force)
-    stale = [s.name for s in scans if is_finished(out / s.name) and not is_finished(out / s.name, digest)]
+    out = resumable_folder(out, command=crop.command, inputs=[dataset, *inputs], force=force)
+
+    def finished(name: str, wanted: str | None = None) -> bool:
+        return is_finished(out / name, wanted, result_file=crop.result_file)
+
+    stale = [s.name for s in scans if finished(s.name) and not finished(s.name, digest)]
     if stale and not force:
         old = (read_manifest(out / stale[0]) or {}).get("settings", {})
         change = "; ".join(settings_difference(old, settings)) or "no settings recorded"
         more = f" (and {len(stale) - 1} more)" if len(stale) > 1 else ""
         raise ValueError(f"{out / stale[0]}{more} was computed with other settings ({change}); "
                          "use another --out, or --force to recompute")
-    skipped = [s.name for s in scans if is_finished(out / s.name, digest)]
+    skipped = [s.name for s in scans if finished(s.name, digest)]
     todo = [s for s in scans if s.name not in skipped]
     failed: dict[str, str] = {}
     computed: list[str] = []
     with _progress_bar(len(scans), len(skipped), enabled=progress) as advance:
-        for name, error in _run_all(todo, out, config, workers, pruning_model):
+        for name, error in _run_all(crop, todo, out, config, workers, options):
             if error is None:
                 computed.append(name)
             else:
                 failed[name] = error
             advance(name, error)
-    table = _table(scans, out, failed, dataset, digest)
-    _write_table(table, out)
+    table = _table(crop, scans, out, failed, measured, digest)
+    _write_table(table, out, crop.table_name)
     _write_timings(scans, out, table)
     return BatchResult(table, sorted(computed), skipped, failed)
 
 
-def _run_all(todo, out, config, workers, pruning_model):
+def _run_all(crop, todo, out, config, workers, options):
     """Yield ``(scan name, error message or None)`` as scans finish."""
-    model = None if pruning_model is None else pruning_model.to_dict()
     if workers == 1:
         for scan in todo:
-            yield scan.name, _run_one(scan, out / scan.name, config, model)
+            yield scan.name, _run_one(crop.run, scan, out / scan.name, config, options)
         return
     # Workers start fresh ("spawn"): the numba renderer's OpenMP runtime is not fork-safe.
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_run_one, scan, out / scan.name, config, model): scan.name for scan in todo}
+        futures = {pool.submit(_run_one, crop.run, scan, out / scan.name, config, options): scan.name for scan in todo}
         for future in as_completed(futures):
             try:
                 yield futures[future], future.result()
@@ -172,35 +241,28 @@ def _run_all(todo, out, config, workers, pruning_model):
                 yield futures[future], f"{type(exc).__name__}: {exc}"
 
 
-def _run_one(scan: Path, result_folder: Path, config: VinePipelineConfig, model: dict | None) -> str | None:
+def _run_one(run, scan: Path, result_folder: Path, config, options) -> str | None:
     """Run one scan; return None on success or the reason it failed (never raises)."""
-    from phenoskel.vine.pruning import PruningModel
-
     try:
-        run_scan(scan, result_folder, config, pruning_model=None if model is None else PruningModel.from_dict(model))
+        run(scan, result_folder, config, options)
         return None
     except Exception as exc:  # one bad scan must not stop the batch
         return f"{type(exc).__name__}: {exc}"
 
 
-def _table(scans: list[Path], out: Path, failed: dict[str, str], dataset, digest: str):
+def _table(crop: CropBatch, scans: list[Path], out: Path, failed: dict[str, str], measured: dict, digest: str):
     import pandas as pd
 
-    measured = _measured_weights(Path(dataset))
     rows = []
     for scan in scans:
         row = {"scan": scan.name, "status": "failed" if scan.name in failed else "missing", "error": failed.get(scan.name, "")}
-        if scan.name not in failed and is_finished(out / scan.name, digest):
-            phenotypes = _flatten(json.loads((out / scan.name / RESULT_FILE).read_text()))
+        if scan.name not in failed and is_finished(out / scan.name, digest, result_file=crop.result_file):
+            phenotypes = _flatten(json.loads((out / scan.name / crop.result_file).read_text()))
             phenotypes["scan_name"] = phenotypes.pop("scan", scan.name)  # the folder name is the key
             row.update(phenotypes)
             row["status"] = "ok"
             row["settings"] = digest
-        if scan.name in measured:
-            row["pruning_weight"] = measured[scan.name]
-        elif "truth.pruning_weight_kg" in row:
-            row["pruning_weight"] = row["truth.pruning_weight_kg"]
-        rows.append(row)
+        rows.append(crop.finish_row(row, measured.get(scan.name, {})))
     return pd.DataFrame(rows)
 
 
@@ -232,7 +294,36 @@ def _flatten(phenotypes: dict) -> dict:
     return row
 
 
-def _measured_weights(dataset: Path) -> dict[str, float]:
+def _write_table(table, out: Path, name: str) -> None:
+    for suffix, write in ((".csv", lambda t, p: t.to_csv(p, index=False)), (".parquet", lambda t, p: t.to_parquet(p, index=False))):
+        path = out / f"{name}{suffix}"
+        with atomic_path(path) as tmp:
+            write(table, tmp)
+
+
+# --- vines (Ch. 5) --------------------------------------------------------------------------
+
+def _vine_run(scan: Path, result_folder: Path, config, options) -> None:
+    from phenoskel.vine.pipeline import run_scan
+    from phenoskel.vine.pruning import PruningModel
+
+    run_scan(scan, result_folder, config, pruning_model=None if options is None else PruningModel.from_dict(options))
+
+
+def _vine_settings(config, options) -> dict:
+    from phenoskel.vine.pipeline import pipeline_settings
+    from phenoskel.vine.pruning import PruningModel
+
+    return pipeline_settings(config, None if options is None else PruningModel.from_dict(options))
+
+
+def _vine_config():
+    from phenoskel.vine.pipeline import VinePipelineConfig
+
+    return VinePipelineConfig()
+
+
+def _vine_measured(dataset: Path) -> dict[str, dict]:
     """Pruning weights (kg) from ``dataset.csv`` when it has them (validated by
     :func:`phenoskel.datasets.read_dataset_table`: errors name the row and column)."""
     from phenoskel.datasets import read_dataset_table
@@ -248,15 +339,84 @@ def _measured_weights(dataset: Path) -> dict[str, float]:
                            context=f"row {number}: column {column}: ")
         weight = checked.pruning_weight_kg
         if weight is not None and weight == weight:  # NaN: not measured
-            weights[row["scan"]] = weight
+            weights[row["scan"]] = {"pruning_weight": weight}
     return weights
 
 
-def _write_table(table, out: Path) -> None:
-    for suffix, write in ((".csv", lambda t, p: t.to_csv(p, index=False)), (".parquet", lambda t, p: t.to_parquet(p, index=False))):
-        path = out / f"{TABLE_NAME}{suffix}"
-        with atomic_path(path) as tmp:
-            write(table, tmp)
+def _vine_row(row: dict, measured: dict) -> dict:
+    if "pruning_weight" in measured:
+        row["pruning_weight"] = measured["pruning_weight"]
+    elif "truth.pruning_weight_kg" in row:
+        row["pruning_weight"] = row["truth.pruning_weight_kg"]
+    return row
+
+
+VINE = CropBatch(crop="vine", command="vine batch", result_file="phenotypes.json", table_name="phenotypes",
+                 run=_vine_run, settings=_vine_settings, measured=_vine_measured, finish_row=_vine_row,
+                 default_config=_vine_config)
+COMMAND = VINE.command
+TABLE_NAME = VINE.table_name
+
+
+# --- sorghum panicles (Ch. 3) ---------------------------------------------------------------
+
+# Columns of a panicle dataset.csv copied into the count table as ``truth.<column>``.
+SORGHUM_TRUTH_COLUMNS = ("species", "seed_count", "visible_seeds", "hidden_seeds", "counted_seeds", "seed_weight_g",
+                         "panicle_weight_g", "thousand_kernel_weight_g", "head_length_m")
+
+
+def _sorghum_run(scan: Path, result_folder: Path, config, options) -> None:
+    from phenoskel.sorghum.pipeline import run_panicle_scan  # the reconstruction of Sec. 3.3
+
+    run_panicle_scan(scan, result_folder, config)
+
+
+def _sorghum_settings(config, options) -> dict:
+    from phenoskel.sorghum.pipeline import pipeline_settings
+
+    return pipeline_settings(config)
+
+
+def _sorghum_config():
+    return None  # the pipeline's own defaults
+
+
+def _sorghum_measured(dataset: Path) -> dict[str, dict]:
+    """The truth columns of ``dataset.csv`` (:data:`SORGHUM_TRUTH_COLUMNS`), numbers where
+    they are numbers; a cell that is neither empty nor a number is an error naming it."""
+    from phenoskel.datasets import read_dataset_table
+
+    path = dataset / "dataset.csv"
+    if not path.is_file():
+        return {}
+    found = {}
+    for number, row in enumerate(read_dataset_table(dataset), start=1):
+        values = {}
+        for column in SORGHUM_TRUTH_COLUMNS:
+            cell = (row.get(column) or "").strip()
+            if column == "species" or not cell:
+                if cell:
+                    values[f"truth.{column}"] = cell
+                continue
+            try:
+                value = float(cell)
+            except ValueError:
+                raise ValueError(f"{path}: row {number}: column {column}: {cell!r} is not a number") from None
+            if not math.isfinite(value):
+                continue
+            values[f"truth.{column}"] = int(value) if value.is_integer() and column != "seed_weight_g" else value
+        found[row["scan"]] = values
+    return found
+
+
+def _sorghum_row(row: dict, measured: dict) -> dict:
+    row.update(measured)
+    return row
+
+
+SORGHUM = CropBatch(crop="sorghum", command="sorghum batch", result_file="result.json", table_name="counts",
+                    run=_sorghum_run, settings=_sorghum_settings, measured=_sorghum_measured, finish_row=_sorghum_row,
+                    default_config=_sorghum_config)
 
 
 class _progress_bar:

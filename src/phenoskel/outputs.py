@@ -164,6 +164,30 @@ def resumable_folder(out: str | os.PathLike, *, command: str, inputs: Iterable[I
     return out
 
 
+def settings_hash(settings: dict) -> str:
+    """Short SHA-256 of a command's settings (key order does not matter): what a result's
+    manifest records as ``settings_hash`` and a batch compares to resume.
+
+    Examples
+    --------
+    >>> settings_hash({"a": 1, "b": [2, 3]}) == settings_hash({"b": [2, 3], "a": 1})
+    True
+    """
+    import hashlib
+
+    text = json.dumps(settings, sort_keys=True, default=_json_value)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def _json_value(value):
+    """numpy scalars and arrays, paths: as JSON reads them back."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"cannot write {type(value).__name__} to JSON")
+
+
 def check_out_file(path: str | os.PathLike, *, inputs: Iterable[Input] = (), option: str = "--out") -> Path:
     """Refuse an output file that is an input, lies inside an input folder or is a folder; return it resolved."""
     given = Path(path)

@@ -36,6 +36,7 @@ from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_
 from phenoskel.stereo import SGBMConfig, compute_disparity, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
 from phenoskel import atomic, outputs
+from phenoskel.outputs import settings_hash  # noqa: F401  (the hash of pipeline_settings, stored with each result)
 from phenoskel.datasets.io import write_png
 from phenoskel.vine.reprojection import ReprojectionConfig, overlay_image, reprojection_iou, segments_of
 from phenoskel.vine.skeleton import SkeletonConfig, skeletonize, write_skeleton
@@ -182,12 +183,6 @@ def pipeline_settings(config: VinePipelineConfig, pruning_model=None) -> dict:
         values["checkpoint_sha256"] = _checkpoint_digest(Path(config.checkpoint or DEFAULT_CHECKPOINT))
     values["pruning_model"] = None if pruning_model is None else pruning_model.to_dict()
     return json.loads(json.dumps(values, default=_json_default))  # tuples -> lists, as read back
-
-
-def settings_hash(settings: dict) -> str:
-    """Short SHA-256 of :func:`pipeline_settings` (key order does not matter)."""
-    text = json.dumps(settings, sort_keys=True, default=_json_default)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
 
 def _checkpoint_digest(path: Path) -> str:
