@@ -29,6 +29,8 @@ COMMANDS = {
     "sorghum seeds train": lambda src: ["sorghum", "seeds", "train", str(src)],
     "sorghum seeds eval": lambda src: ["sorghum", "seeds", "eval", str(src)],
     "sorghum seeds predict": lambda src: ["sorghum", "seeds", "predict", str(src)],
+    "sorghum batch": lambda src: ["sorghum", "batch", str(src)],
+    "sorghum regress": lambda src: ["sorghum", "regress", str(src)],
     "demo": lambda src: ["demo"],
 }
 

@@ -1,6 +1,7 @@
 """``phenoskel sorghum ...`` commands (thesis Ch. 3); ``sorghum seeds`` is the seed instance
 segmentation of Sec. 3.3.1: train the network, score it against the classical baseline, segment
-scans."""
+scans; ``sorghum batch`` runs the panicle pipeline over a dataset and ``sorghum regress`` fits
+its counts to the truth (Sec. 3.6)."""
 
 from __future__ import annotations
 
@@ -166,6 +167,67 @@ def predict_command(
         with result_folder(out, command="sorghum seeds predict", inputs=inputs, force=force) as folder:
             written = write_predictions(images, segmenter, folder, meta=meta)
         typer.echo(f"wrote {len(written)} seed instance maps to {out}")
+
+
+@app.command("batch")
+def batch_command(
+    dataset: Path = typer.Argument(..., help="Folder of panicle scan folders (with dataset.csv for the truth columns)."),
+    out: Path = typer.Option(..., "--out", help="Results folder: one subfolder per panicle plus counts.csv/.parquet; new, empty or an earlier 'sorghum batch' result (resumed)."),
+    workers: int = typer.Option(1, "--workers", help="Local processes."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP + " Also recompute panicles finished with other settings."),
+) -> None:
+    """Run the panicle pipeline (Sec. 3.3) on every scan of DATASET; finished panicles are
+    skipped, failures reported; one table row per panicle with its seed count and truth."""
+    with user_errors():
+        from phenoskel.batch import SORGHUM, run_crop_batch
+        from phenoskel.outputs import check_out
+
+        check_out(out, command=SORGHUM.command, inputs=[dataset], force=force)
+        result = run_crop_batch(SORGHUM, dataset, out, workers=workers, force=force)
+        typer.echo(f"{len(result.computed)} computed, {len(result.skipped)} already finished, {len(result.failed)} failed")
+        for name, reason in result.failed.items():
+            typer.echo(f"failed {name}: {reason}")
+        typer.echo(f"table: {out / (SORGHUM.table_name + '.csv')} (and .parquet)")
+        if result.failed:
+            raise typer.Exit(1)
+
+
+@app.command("regress")
+def regress_command(
+    table: Path = typer.Argument(..., help="Counts table of 'sorghum batch' (CSV or Parquet): seed_count, truth.seed_count, truth.seed_weight_g, [count_2d_0..3, count_2d_whole]."),
+    out: Path = typer.Option(..., "--out", help="Folder for regression.json/.csv and the figures (new, empty or an earlier 'sorghum regress' result; replaced atomically)."),
+    repeats: int = typer.Option(10, "--repeats", help="Random 75/25 train/test splits (Sec. 3.6: 10)."),
+    truth: str = typer.Option("truth.seed_count", "--truth", help="Column of the true count: truth.seed_count (the true total) or truth.counted_seeds (the hand count)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the splits."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
+) -> None:
+    """Count vs true count and vs seed weight (Fig. 3.15, 3.16), and 2D vs 3D counts (Fig. 3.17,
+    3.18) when the table has 2D counts: R^2 of the line and R^2 / RMSE over random 75/25 splits."""
+    with user_errors():
+        from phenoskel.outputs import check_out, result_folder
+        from phenoskel.sorghum.regression import RegressionConfig, write_report
+        from phenoskel.vine.pruning import read_table
+
+        command = "sorghum regress"
+        check_out(out, command=command, inputs=[table], force=force)
+        data = read_table(table)
+        config = RegressionConfig(repeats=repeats, seed=seed, truth_count=truth)
+        with result_folder(out, command=command, inputs=[table], force=force) as folder:
+            summary = write_report(data, folder, config=config, where=str(table))
+        for key in ("count", "weight"):
+            fit = summary.get(key)
+            if fit:
+                typer.echo(f"{fit['name']}: {fit['panicles']} panicles, R^2 {fit['r2_fit']:.3f} (test {fit['r2_mean']:.3f} "
+                           f"+- {fit['r2_std']:.3f}), test RMSE {fit['rmse_mean']:.4g}")
+        two = summary.get("count_2d", {})
+        if "skipped" in two:
+            typer.echo(f"2D vs 3D: skipped ({two['skipped']})")
+        else:
+            typer.echo(f"2D vs 3D on {two['panicles']} panicles whole in four views: test R^2 3D {two['three_d']['r2_mean']:.3f}, "
+                       f"2D {two['two_d']['r2_mean']:.3f}; median spread of the four 2D estimates {100 * two['spread_median']:.0f} %")
+        if summary["rows_dropped"]:
+            typer.echo(f"left out (not ok or missing values): {', '.join(summary['rows_dropped'][:10])}")
+        typer.echo(f"report: {out}/regression.json, regression.csv, count_fit.png, weight_fit.png")
 
 
 def _set_threads(threads: int | None) -> None:

@@ -51,10 +51,10 @@ class CountConfig:
 
     seed_diameter: float = SEED_DIAMETER  # mean seed diameter, Sec. 3.1
     eps: float | None = None  # DBSCAN neighbourhood, Sec. 3.3.3; default 0.5 x seed diameter
-    min_samples: int = 3  # DBSCAN core size (the centre itself included), Sec. 3.3.3 (ours)
+    min_samples: int = 2  # DBSCAN core size (the centre itself included): seen from 2 views, Sec. 3.3.3 (ours)
     sigma: float | None = None  # 3D Gaussian of each impulse, Sec. 3.3.3; default 0.2 x seed diameter
-    nms_radius: float | None = None  # local-maximum radius (NMS), Sec. 3.3.3; default 0.4 x seed diameter
-    min_density: float = 2.0  # a site gathers at least this many impulses' worth of density (ours)
+    nms_radius: float | None = None  # local-maximum radius (NMS), Sec. 3.3.3; default 0.5 x seed diameter
+    min_density: float = 1.2  # a site gathers more than one impulse's worth of density (ours)
     cloud_voxel: float | None = None  # thinning of the cloud before evaluation; default 0.2 x seed diameter
     cloud_reach: float | None = None  # cloud points farther from every clustered centre are left out; default eps
 
@@ -80,7 +80,7 @@ class CountConfig:
 
     @property
     def nms_radius_m(self) -> float:
-        return self.nms_radius if self.nms_radius is not None else 0.4 * self.seed_diameter
+        return self.nms_radius if self.nms_radius is not None else 0.5 * self.seed_diameter
 
     @property
     def cloud_voxel_m(self) -> float:
