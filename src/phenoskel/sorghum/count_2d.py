@@ -140,10 +140,12 @@ class Comparison2D3D:
                 "left_out_not_whole": len(self.left_out)}
 
 
-def compare_2d_3d(table, *, config: RegressionConfig = RegressionConfig(), where: str = "table") -> Comparison2D3D:
-    """2D vs 3D on the rows whole in four views (``count_2d_whole`` true)."""
+def compare_2d_3d(table, *, config: RegressionConfig = RegressionConfig(), where: str = "table",
+                  require_whole: bool = True) -> Comparison2D3D:
+    """2D vs 3D on the rows whole in four views (``count_2d_whole`` true), as the thesis does;
+    ``require_whole=False`` takes every row (heads cut by the image edge included)."""
     used, _ = usable_rows(table, [config.count, config.truth_count, *COLUMNS, WHOLE], where=where)
-    whole = used[WHOLE].map(lambda v: str(v).strip().lower() in ("true", "1", "1.0"))
+    whole = used[WHOLE].map(lambda v: not require_whole or str(v).strip().lower() in ("true", "1", "1.0"))
     names_all = used["scan"].astype(str) if "scan" in used.columns else used.index.astype(str)
     left_out = list(names_all[~whole.to_numpy()])
     used = used[whole.to_numpy()]
