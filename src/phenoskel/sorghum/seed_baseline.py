@@ -27,6 +27,7 @@ import numpy as np
 from scipy import ndimage
 
 from phenoskel.sorghum.seed_decode import SeedInstances, empty_instances
+from phenoskel.sorghum.seed_roi import LitRegionConfig, lit_box
 
 
 @dataclass(frozen=True)
@@ -46,13 +47,18 @@ class BaselineConfig:
             raise ValueError(f"BaselineConfig needs sigma >= 0, h > 0, min_area >= 1, opening_radius >= 0, got {self}")
 
 
-def segment_seeds_classical(image: np.ndarray, *, config: BaselineConfig = BaselineConfig()) -> SeedInstances:
+def segment_seeds_classical(
+    image: np.ndarray, *, config: BaselineConfig = BaselineConfig(), lit: LitRegionConfig | None = LitRegionConfig()
+) -> SeedInstances:
     """Seed instances of an RGB image of seeds on a black background.
 
     Parameters
     ----------
     image : (H, W, 3) uint8 array
     config : BaselineConfig
+    lit : LitRegionConfig or None
+        Only the bounding box of the lit region is segmented (:mod:`phenoskel.sorghum.seed_roi`),
+        so Otsu's threshold is that of the panicle and its surroundings; None: the whole image.
 
     Returns
     -------
@@ -75,6 +81,16 @@ def segment_seeds_classical(image: np.ndarray, *, config: BaselineConfig = Basel
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise ValueError(f"image must be an (H, W, 3) uint8 RGB array, got {image.shape} {image.dtype}")
+    if lit is not None:
+        box = lit_box(image, config=lit)
+        if box is None:
+            return empty_instances(image.shape[:2])
+        found = segment_seeds_classical(image[box], config=config, lit=None)
+        if found.labels.shape == image.shape[:2]:
+            return found
+        labels = np.zeros(image.shape[:2], np.int32)
+        labels[box] = found.labels
+        return SeedInstances(labels, found.confidence)
     value = image.max(axis=2).astype(np.float32)
     if config.sigma > 0:
         value = ndimage.gaussian_filter(value, config.sigma)

@@ -11,6 +11,13 @@
 - Touching seeds: a true seed touches another when their masks come within one pixel
   (8-neighbourhood). ``touching_f1`` counts the matches and misses of touching true seeds and
   the false positives whose largest overlap is with a touching true seed (a merged or split pair).
+- Seeds that show only a sliver: on a packed head a third of the true masks of a view cover
+  fewer than 20 px (seeds behind their neighbours, 5 % of the seed pixels), where a 10 px seed
+  covers about 80 px. A person labelling seeds (Sec. 3.3.1) leaves such slivers out, and no
+  segmenter can find them at IoU 0.5, so true seeds under ``min_true_area`` px are *unlabelled*:
+  they are neither found nor missed, and a prediction that is not matched and lies at least
+  half on unlabelled seeds is neither a true nor a false positive (the "ignore" regions of
+  detection benchmarks). ``min_true_area=1`` scores every true seed.
 - Calibration of the per-instance confidence against being a true positive: a reliability table
   over ``bins`` equal confidence bins and the expected calibration error
   ``ECE = sum_b n_b / N * |TP fraction_b - mean confidence_b|``.
@@ -25,6 +32,8 @@ import numpy as np
 
 from phenoskel import atomic
 from phenoskel.sorghum.seed_decode import SeedInstances
+
+MIN_TRUE_AREA = 20  # px; true seeds showing less are unlabelled (see the module docstring; ours)
 
 
 @dataclass(frozen=True)
@@ -135,15 +144,39 @@ class ImageScores:
 
 
 def score_image(
-    truth: np.ndarray, prediction: SeedInstances, *, name: str = "", iou_threshold: float = 0.5
-) -> ImageScores:
-    """Match one image's predicted seeds to its true instance map and count."""
+    truth: np.ndarray, prediction: SeedInstances, *, name: str = "", iou_threshold: float = 0.5,
+    min_true_area: int = MIN_TRUE_AREA,
+) -> ImageScores:  # fmt: skip
+    """Match one image's predicted seeds to its true instance map and count.
+
+    True seeds under ``min_true_area`` px and the unmatched predictions lying at least half on
+    them are left out (module docstring); ``predicted_count``, ``confidence`` and ``is_tp``
+    cover the predictions that are scored.
+    """
+    if min_true_area < 1:
+        raise ValueError(f"min_true_area must be >= 1, got {min_true_area}")
     truth = np.asarray(truth)
     labels = prediction.labels
-    matching = match_instances(truth, labels, iou_threshold=iou_threshold)
+    if truth.shape != labels.shape:
+        raise ValueError(f"truth {truth.shape} and prediction {labels.shape} must be maps of one shape")
     n_pred = prediction.count
+    ignored = np.zeros(n_pred + 1, bool)
+    if truth.any() and min_true_area > 1:
+        areas = np.bincount(truth.ravel().astype(np.int64))
+        sliver = (areas > 0) & (areas < min_true_area)
+        sliver[0] = False
+        if sliver.any():
+            on_sliver = sliver[truth]
+            truth = np.where(on_sliver, 0, truth)
+            if n_pred:
+                share = np.bincount(labels[on_sliver].ravel(), minlength=n_pred + 1) / np.maximum(np.bincount(labels.ravel(), minlength=n_pred + 1), 1)
+                ignored = share >= 0.5
+                ignored[0] = False
+    matching = match_instances(truth, labels, iou_threshold=iou_threshold)
     is_tp = np.zeros(n_pred + 1, bool)
     is_tp[matching.prediction_ids.astype(np.int64)] = True
+    ignored &= ~is_tp
+    scored = ~ignored[1:]
     touching = set(touching_seeds(truth).tolist())
     matched_truth = set(matching.truth_ids.tolist())
     true_ids = [i for i in np.unique(truth).tolist() if i != 0]
@@ -151,22 +184,24 @@ def score_image(
     touching_fn = sum(1 for i in touching if i not in matched_truth)
     touching_fp = 0
     if touching:
-        for pid, tid in _largest_overlap(labels, truth, [i for i in range(1, n_pred + 1) if not is_tp[i]]).items():
+        unmatched = [i for i in range(1, n_pred + 1) if not is_tp[i] and not ignored[i]]
+        for pid, tid in _largest_overlap(labels, truth, unmatched).items():
             touching_fp += tid in touching
     tp = len(matching.iou)
+    n_scored = int(scored.sum())
     return ImageScores(
         name=name,
         true_count=len(true_ids),
-        predicted_count=n_pred,
+        predicted_count=n_scored,
         tp=tp,
-        fp=n_pred - tp,
+        fp=n_scored - tp,
         fn=len(true_ids) - tp,
         iou_sum=float(matching.iou.sum()),
         touching_tp=touching_tp,
         touching_fp=touching_fp,
         touching_fn=touching_fn,
-        confidence=[float(c) for c in prediction.confidence],
-        is_tp=is_tp[1:].tolist(),
+        confidence=[float(c) for c in np.asarray(prediction.confidence)[scored]],
+        is_tp=is_tp[1:][scored].tolist(),
     )
 
 
@@ -311,13 +346,18 @@ def aggregate_scores(images: list[ImageScores], *, bins: int = 10) -> SeedScores
 
 
 def seed_scores(
-    truths: list[np.ndarray], predictions: list[SeedInstances], *, names: list[str] | None = None, iou_threshold: float = 0.5
-) -> SeedScores:
-    """Scores of predicted seeds against true instance maps, one pair per image."""
+    truths: list[np.ndarray], predictions: list[SeedInstances], *, names: list[str] | None = None, iou_threshold: float = 0.5,
+    min_true_area: int = MIN_TRUE_AREA,
+) -> SeedScores:  # fmt: skip
+    """Scores of predicted seeds against true instance maps, one pair per image
+    (``min_true_area``: see :func:`score_image`)."""
     if len(truths) != len(predictions):
         raise ValueError(f"need one prediction per truth, got {len(truths)} and {len(predictions)}")
     names = names or [str(i) for i in range(len(truths))]
-    return aggregate_scores([score_image(t, p, name=n, iou_threshold=iou_threshold) for t, p, n in zip(truths, predictions, names)])
+    return aggregate_scores([
+        score_image(t, p, name=n, iou_threshold=iou_threshold, min_true_area=min_true_area)
+        for t, p, n in zip(truths, predictions, names)
+    ])  # fmt: skip
 
 
 def write_seed_report(scores: SeedScores, out_dir: str | Path, *, extra: dict | None = None, title: str = "") -> list[Path]:

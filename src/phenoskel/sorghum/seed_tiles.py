@@ -30,6 +30,7 @@ import torch
 
 from phenoskel.sorghum.seed_decode import DecodeConfig, SeedInstances, decode_seeds, empty_instances
 from phenoskel.sorghum.seed_model import seed_maps
+from phenoskel.sorghum.seed_roi import LitRegionConfig, lit_box, lit_mask
 
 MODES = ("tiles", "whole")
 
@@ -176,6 +177,7 @@ def predict_seeds(
     mode: str = "tiles",
     tiles: TileConfig = TileConfig(),
     decode: DecodeConfig = DecodeConfig(),
+    lit: LitRegionConfig | None = LitRegionConfig(),
 ) -> SeedInstances:
     """Seed instances of one RGB image with the seed network.
 
@@ -189,6 +191,10 @@ def predict_seeds(
         pass over the whole image.
     tiles : TileConfig
     decode : DecodeConfig
+    lit : LitRegionConfig or None
+        Only the lit part of the image is segmented (:mod:`phenoskel.sorghum.seed_roi`): the
+        whole-image pass runs on the lit region's bounding box, the tiled pass skips tiles
+        without a lit pixel. None segments every pixel.
 
     Returns
     -------
@@ -209,10 +215,21 @@ def predict_seeds(
     model.eval()
     h, w = image.shape[:2]
     if mode == "whole" or (tiles.tile_height >= h and tiles.tile_width >= w):
-        probabilities, distance = seed_maps(model, image[None])
-        return decode_seeds(probabilities[0], distance[0], config=decode)
+        box = (slice(0, h), slice(0, w)) if lit is None else lit_box(image, config=lit)
+        if box is None:
+            return empty_instances((h, w))
+        probabilities, distance = seed_maps(model, image[box][None])
+        found = decode_seeds(probabilities[0], distance[0], config=decode)
+        if found.labels.shape == (h, w):
+            return found
+        labels = np.zeros((h, w), np.int32)
+        labels[box] = found.labels
+        return SeedInstances(labels, found.confidence)
     th, tw = min(tiles.tile_height, h), min(tiles.tile_width, w)
     origins = [(y, x) for y in tile_origins(h, th, tiles.overlap) for x in tile_origins(w, tw, tiles.overlap)]
+    if lit is not None:
+        mask = lit_mask(image, config=lit)
+        origins = [(y, x) for y, x in origins if mask[y : y + th, x : x + tw].any()]
     decoded = []
     for start in range(0, len(origins), tiles.batch_size):
         batch = origins[start : start + tiles.batch_size]
