@@ -184,14 +184,9 @@ def _checkpoint(path: Path | None) -> Path:
 
 
 def _load_model(path: Path | None, *, device: str = "cpu"):
-    from phenoskel.sorghum.seed_model import DEFAULT_CHECKPOINT, load_seed_checkpoint
+    from phenoskel.sorghum.seed_model import load_seed_checkpoint, resolve_checkpoint
 
-    if path is None and not DEFAULT_CHECKPOINT.is_file():
-        raise FileNotFoundError(
-            f"no seed model is shipped yet ({DEFAULT_CHECKPOINT} is missing): pass --checkpoint, train one with "
-            "'phenoskel sorghum seeds train', or use --method baseline"
-        )
-    return load_seed_checkpoint(_checkpoint(path), device=device)
+    return load_seed_checkpoint(resolve_checkpoint(path), device=device)
 
 
 def _decode_config(meta: dict):

@@ -17,7 +17,8 @@ import numpy as np
 from phenoskel.sorghum.seed_baseline import BaselineConfig, segment_seeds_classical
 from phenoskel.sorghum.seed_data import SeedImage, read_seed_image, read_seed_pair
 from phenoskel.sorghum.seed_decode import DecodeConfig, SeedInstances
-from phenoskel.sorghum.seed_metrics import SeedScores, seed_scores
+from phenoskel.sorghum.seed_metrics import MIN_TRUE_AREA, SeedScores, seed_scores
+from phenoskel.sorghum.seed_roi import LitRegionConfig
 from phenoskel.sorghum.seed_tiles import TileConfig, predict_seeds
 
 Segmenter = Callable[[np.ndarray], SeedInstances]
@@ -26,23 +27,66 @@ PREDICTIONS_INDEX = "seeds.json"  # written last by write_predictions
 
 
 def make_segmenter(
-    method: str,
+    method: str = "network",
     *,
     model=None,
-    mode: str = "tiles",
+    checkpoint: str | Path | None = None,
+    mode: str = "whole",
     tiles: TileConfig = TileConfig(),
-    decode: DecodeConfig = DecodeConfig(),
+    decode: DecodeConfig | None = None,
     baseline: BaselineConfig = BaselineConfig(),
+    lit: LitRegionConfig | None = LitRegionConfig(),
+    device: str = "cpu",
 ) -> Segmenter:
-    """``image -> SeedInstances`` of the network (``method="network"``, needs ``model``) or the
-    classical baseline (``method="baseline"``)."""
+    """``image -> SeedInstances`` of the seed network or of the classical baseline.
+
+    The function a pipeline calls once and then applies to every view: each returned
+    :class:`SeedInstances` holds the seed masks and one calibrated confidence per seed.
+
+    Parameters
+    ----------
+    method : {"network", "baseline"}
+    model : torch.nn.Module, optional
+        A loaded seed network; without it (and without ``checkpoint``) the seed model shipped
+        with phenoskel (:data:`phenoskel.sorghum.seed_model.DEFAULT_CHECKPOINT`) is loaded.
+    checkpoint : path, optional
+        A seed checkpoint (``.pt`` with its ``.json``) to load instead of the shipped one.
+    mode : {"whole", "tiles"}
+        Whole lit region in one pass (the default: as accurate and faster on a CPU, see
+        docs/sorghum_seeds.md) or the 120x90 tiles and merge of Sec. 3.3.1.
+    decode : DecodeConfig, optional
+        Default: the loaded checkpoint's decoding and confidence calibration (``DecodeConfig()``
+        with a ``model`` passed in).
+    tiles, baseline, lit
+        :class:`TileConfig`, :class:`BaselineConfig`, :class:`LitRegionConfig` (None: every pixel).
+    device : str
+        Where a loaded checkpoint runs.
+
+    Raises
+    ------
+    FileNotFoundError
+        When the network is asked for without a model or checkpoint and no seed model is shipped.
+
+    Examples
+    --------
+    >>> segment = make_segmenter("baseline")
+    >>> segment(np.zeros((90, 120, 3), np.uint8)).count
+    0
+    """
     if method == "baseline":
-        return lambda image: segment_seeds_classical(image, config=baseline)
+        return lambda image: segment_seeds_classical(image, config=baseline, lit=lit)
     if method != "network":
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if model is None:
-        raise ValueError("the network segmenter needs a model")
-    return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode)
+        from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint, resolve_checkpoint
+
+        model, meta = load_seed_checkpoint(resolve_checkpoint(checkpoint), device=device)
+        if decode is None:
+            decode = checkpoint_decode_config(meta)
+    elif checkpoint is not None:
+        raise ValueError("pass either a model or a checkpoint, not both")
+    decode = DecodeConfig() if decode is None else decode
+    return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode, lit=lit)
 
 
 @dataclass(frozen=True)
@@ -52,8 +96,12 @@ class Evaluation:
     predictions: list[SeedInstances]
 
 
-def evaluate_seeds(samples: list[SeedImage], segmenter: Segmenter, *, progress: bool = False, desc: str = "scoring") -> Evaluation:
-    """Segment every labelled image and score it (:func:`phenoskel.sorghum.seed_metrics.seed_scores`)."""
+def evaluate_seeds(
+    samples: list[SeedImage], segmenter: Segmenter, *, progress: bool = False, desc: str = "scoring",
+    min_true_area: int = MIN_TRUE_AREA,
+) -> Evaluation:  # fmt: skip
+    """Segment every labelled image and score it (:func:`phenoskel.sorghum.seed_metrics.seed_scores`;
+    true seeds under ``min_true_area`` px are unlabelled)."""
     from tqdm import tqdm
 
     if not samples:
@@ -65,7 +113,7 @@ def evaluate_seeds(samples: list[SeedImage], segmenter: Segmenter, *, progress: 
         predictions.append(segmenter(image))
         seconds += time.perf_counter() - start
         truths.append(truth)
-    scores = seed_scores(truths, predictions, names=[s.name for s in samples])
+    scores = seed_scores(truths, predictions, names=[s.name for s in samples], min_true_area=min_true_area)
     return Evaluation(scores, seconds / len(samples), predictions)
 
 

@@ -25,6 +25,25 @@ TASK = "sorghum_seeds"
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "data" / "seed_unet.pt"
 
 
+def resolve_checkpoint(path: str | Path | None = None) -> Path:
+    """``path``, or the shipped seed model when ``path`` is None.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``path`` is None and no seed model is shipped (a source checkout without
+        ``src/phenoskel/data/seed_unet.pt``), naming the ways out.
+    """
+    if path is not None:
+        return Path(path)
+    if not DEFAULT_CHECKPOINT.is_file() or not DEFAULT_CHECKPOINT.with_suffix(".json").is_file():
+        raise FileNotFoundError(
+            f"the shipped seed model {DEFAULT_CHECKPOINT} (+ .json) is missing: pass a checkpoint, train one with "
+            "'phenoskel sorghum seeds train' (docs/sorghum_seeds.md), or use the baseline"
+        )
+    return DEFAULT_CHECKPOINT
+
+
 @torch.no_grad()
 def seed_maps(model: torch.nn.Module, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Class probabilities and centre distance of a batch of RGB images.

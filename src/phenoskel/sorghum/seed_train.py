@@ -69,6 +69,7 @@ class SeedTrainConfig:
     split_seed: int = 0  # which images are chosen for training and validation
     val_every: int = 1
     val_mode: str = "whole"  # inference mode of validation ("whole" is faster on a CPU)
+    tune_decode: bool = True  # choose the decoding thresholds on the validation images (ours)
     device: str = "auto"
 
     def __post_init__(self) -> None:
@@ -199,6 +200,17 @@ def train_seeds(
         history.append(entry)
         atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best, **names})
     bar.close()
+    if config.tune_decode:
+        from phenoskel.sorghum.seed_model import load_seed_checkpoint
+
+        best_model, meta = load_seed_checkpoint(out_dir / "model.pt", device=str(device))
+        tuned, tuned_scores = tune_decode(best_model, val_pairs, base=dataclasses.replace(decode, calibration=None))
+        calibration = fit_calibration(*tuned_scores[1:]) if decode.calibration is None else decode.calibration
+        meta["decode"] = asdict(dataclasses.replace(tuned, calibration=calibration))
+        meta["metrics"].update(val_f1_tuned_decode=tuned_scores[0].instance_f1, val_count_mae_tuned_decode=tuned_scores[0].count_mae)
+        best["f1_tuned_decode"] = tuned_scores[0].instance_f1
+        atomic.write_json(out_dir / "model.json", meta)
+        atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best, **names})
     return SeedTrainResult(out_dir / "model.pt", best["f1"], best["epoch"], history, time.time() - start_time, names["train_images"], names["val_images"])
 
 
@@ -233,6 +245,51 @@ def _validate(model, val_pairs, config: SeedTrainConfig, decode: DecodeConfig):
     confidence = np.concatenate([np.asarray(s.confidence, float) for s in images])
     is_tp = np.concatenate([np.asarray(s.is_tp, bool) for s in images])
     return aggregate_scores(images), confidence, is_tp
+
+
+# decoding thresholds tried by tune_decode (the best F1 on the validation images wins; ours)
+DECODE_GRID: dict[str, tuple] = {
+    "marker_threshold": (0.3, 0.4, 0.5),
+    "absorb_area": (0, 20, 40),
+    "min_area": (10, 15, 20),
+}
+
+
+def tune_decode(model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict[str, tuple] | None = None):
+    """The decoding of ``grid`` (default :data:`DECODE_GRID`, every combination over ``base``)
+    with the best instance F1 on the labelled ``pairs`` (image, instances).
+
+    The network's maps are computed once per image; only the decoding is repeated. Returns
+    ``(DecodeConfig, (SeedScores, confidence, is_tp))`` of the winner, with raw (uncalibrated)
+    confidences for fitting the calibration.
+    """
+    import itertools
+
+    from phenoskel.sorghum.seed_decode import decode_seeds
+    from phenoskel.sorghum.seed_metrics import aggregate_scores, score_image
+    from phenoskel.sorghum.seed_model import seed_maps
+    from phenoskel.sorghum.seed_roi import lit_box
+
+    if not pairs:
+        raise ValueError("tune_decode needs labelled images")
+    grid = DECODE_GRID if grid is None else grid
+    maps = []
+    for image, truth in pairs:
+        box = lit_box(image) or (slice(0, image.shape[0]), slice(0, image.shape[1]))
+        probabilities, distance = seed_maps(model, image[box][None])
+        maps.append((probabilities[0], distance[0], truth[box]))
+    best = None
+    keys = sorted(grid)
+    for values in itertools.product(*(grid[k] for k in keys)):
+        decode = dataclasses.replace(base, **dict(zip(keys, values)), calibration=None)
+        images = [score_image(truth, decode_seeds(p, d, config=decode)) for p, d, truth in maps]
+        scores = aggregate_scores(images)
+        f1 = -1.0 if np.isnan(scores.instance_f1) else scores.instance_f1
+        if best is None or f1 > best[0]:
+            confidence = np.concatenate([np.asarray(s.confidence, float) for s in images])
+            is_tp = np.concatenate([np.asarray(s.is_tp, bool) for s in images])
+            best = (f1, decode, (scores, confidence, is_tp))
+    return best[1], best[2]
 
 
 class SeedCrops:
