@@ -30,10 +30,15 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--crops-per-epoch", type=int, default=128)
     parser.add_argument("--max-test", type=int, default=40)
-    parser.add_argument("--mode", default="tiles", choices=["tiles", "whole"])
+    parser.add_argument("--mode", default="whole", choices=["tiles", "whole"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="auto")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     args = parser.parse_args()
+
+    import torch
+
+    torch.set_num_threads(args.threads)
 
     from phenoskel.sorghum.seed_data import describe, find_seed_images, held_out_split, spread_over_species
     from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter
@@ -54,14 +59,14 @@ def main() -> None:
                 print(f"  n={n}: skipped, the pool has {len(split.pool)} images")
                 continue
             config = dataclasses.replace(base_config, images=n, val_images=min(2, len(split.pool) - n))
-            trained = train_seeds(split.pool, args.out / f"{by}_{n}", config=config)
+            trained = train_seeds(split.pool, args.out / f"{by}_{n}", config=config, progress=False)
             model, meta = load_seed_checkpoint(trained.checkpoint, device=args.device)
             scores = evaluate_seeds(test, make_segmenter("network", model=model, mode=args.mode, decode=checkpoint_decode_config(meta))).scores
             row = {
                 "holdout": by, "held_out": split.held_out, "images": n, "test_images": len(test),
                 "instance_f1": scores.instance_f1, "precision": scores.precision, "recall": scores.recall,
                 "mean_iou": scores.mean_iou, "count_mae": scores.count_mae, "touching_f1": scores.touching_f1, "ece": scores.ece,
-                "baseline_f1": baseline.instance_f1, "baseline_count_mae": baseline.count_mae,
+                "baseline_f1": baseline.instance_f1, "baseline_count_mae": baseline.count_mae, "baseline_touching_f1": baseline.touching_f1,
                 "training_minutes": trained.seconds / 60,
             }  # fmt: skip
             rows.append(row)

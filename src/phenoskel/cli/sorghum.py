@@ -26,7 +26,7 @@ _DATA_HELP = (
 )
 _CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
 _FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
-_MODE_HELP = "'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1); 'whole': one pass over the whole image."
+_MODE_HELP = "'whole': one pass over the lit part of the image (default: as accurate, faster on a CPU); 'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1)."
 
 
 @seeds.command("train")
@@ -89,7 +89,7 @@ def eval_command(
     data: Path = typer.Argument(..., help=_DATA_HELP),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
     method: str = typer.Option("network", help="'network' (the seed model) or 'baseline' (threshold + distance + watershed)."),
-    mode: str = typer.Option("tiles", help=_MODE_HELP),
+    mode: str = typer.Option("whole", help=_MODE_HELP),
     baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="With --method network, also score the classical baseline on the same images (under 'baseline' in scores.json)."),
     include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained or validated on (left out by default)."),
     out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
@@ -141,7 +141,7 @@ def predict_command(
     out: Path = typer.Option(Path("runs/seeds_predict"), "--out", "-o", help="Output folder: <name>.png (uint16 seed ids), <name>.json (per-seed confidence, area, centroid, bbox), <name>_overlay.png, seeds.json (counts); built as .<name>.partial and renamed when complete."),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
     method: str = typer.Option("network", help="'network' or 'baseline'."),
-    mode: str = typer.Option("tiles", help=_MODE_HELP),
+    mode: str = typer.Option("whole", help=_MODE_HELP),
     device: str = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),

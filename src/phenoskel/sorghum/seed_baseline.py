@@ -32,14 +32,18 @@ from phenoskel.sorghum.seed_roi import LitRegionConfig, lit_box
 
 @dataclass(frozen=True)
 class BaselineConfig:
-    """Settings of the classical baseline (all ours, tuned on drawn ellipses; pixels at 1440x1080)."""
+    """Settings of the classical baseline (all ours; pixels at 1440x1080). ``distance_weight`` and
+    ``h`` are tuned on six views of generated panicles (docs/sorghum_seeds.md), the rest on drawn
+    ellipses."""
 
     sigma: float = 1.0  # Gaussian smoothing of the brightness, px
     threshold: float | None = None  # brightness threshold (0-255); None = Otsu's
     min_threshold: float = 40.0  # lower bound of the threshold on the black background
     opening_radius: int = 1  # px; removes speckle and one-pixel bridges between seeds
-    distance_weight: float = 4.0  # grey levels of landscape per px of distance to the background
-    h: float = 3.0  # grey levels; height of a landscape bump that makes a marker
+    # grey levels of landscape per px of distance to the background: 0 on panicles, where the
+    # foreground is one mass of seeds, glumes and branches and its distance has no necks
+    distance_weight: float = 0.0
+    h: float = 6.0  # grey levels; height of a landscape bump that makes a marker
     min_area: int = 15  # px; smaller masks are noise or slivers (a 10 px seed covers about 80 px)
 
     def __post_init__(self) -> None:
