@@ -7,9 +7,9 @@
    UNet (Ch. 4), stereo, registration, fusion, skeleton (Sec. 5.3.2), reprojection IoU
    (Sec. 5.4.1) and the pruning-weight features (Sec. 5.5.1), checked against the truth.
 3. ``sorghum/``: one procedural sorghum panicle scanned on the UR5 double ring (Sec. 3.2, a
-   reduced ring of views to keep the demo short) with its exact seed truth, and seed instance
-   segmentation (Sec. 3.3.1) of its images scored against that truth (the classical baseline;
-   no seed network ships yet).
+   reduced ring of views at the thesis's 1440x1080 to keep the demo short) with its exact seed
+   truth, and seed instance segmentation (Sec. 3.3.1) of its images by the shipped seed network
+   and by the classical baseline, both scored against that truth.
 
     phenoskel demo --out results/demo
 """
@@ -25,7 +25,7 @@ COMMAND = "demo"
 
 
 DEMO_PANICLE_SPECIES = "dwarf_white"  # the smallest preset: the demo stays within its few minutes
-DEMO_VIEWS_PER_RING = 8  # of the rig's 75: enough to show both rings and the seed truth
+DEMO_VIEWS_PER_RING = 4  # of the rig's 75: enough to show both rings and the seed truth
 
 
 def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False) -> None:
@@ -150,22 +150,34 @@ def sorghum_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
     from phenoskel.synth.ring_rig import RingRigConfig, write_panicle_scan
 
     out = Path(out)
-    rig = rig or RingRigConfig(views_per_ring=DEMO_VIEWS_PER_RING)
+    rig = rig or RingRigConfig.full_resolution(views_per_ring=DEMO_VIEWS_PER_RING)  # the seed model's scale
     print(f"generating one {DEMO_PANICLE_SPECIES} panicle and scanning it on the double ring "
-          f"({2 * rig.views_per_ring} stereo pairs) ...", flush=True)
+          f"({2 * rig.views_per_ring} stereo pairs, {rig.width}x{rig.height}) ...", flush=True)
     panicle = generate_panicle(PanicleConfig(species=DEMO_PANICLE_SPECIES, label="1"), seed=DEMO_SEED)
     scan = write_panicle_scan(panicle, out / "scan", rig, seed=DEMO_SEED, name="demo_panicle")
     row = scan.metadata["row"]
     print(f"panicle truth: {row['seed_count']} seeds ({row['visible_seeds']} visible in some view, "
           f"{row['hidden_seeds']} hidden), {row['seed_weight_g']:.1f} g of seed, hand count {row['counted_seeds']}")
 
-    print("segmenting the seeds of every image (classical baseline, Sec. 3.3.1) ...", flush=True)
-    evaluation = evaluate_seeds(find_seed_images(out / "scan"), make_segmenter("baseline"))
-    scores = evaluation.scores
-    write_seed_report(scores, out / "seeds", extra={"method": "baseline", "scan": "demo_panicle"}, title="baseline")
-    print(f"seed instances against the truth masks: F1@IoU0.5 {scores.instance_f1:.3f} (precision {scores.precision:.3f}, "
-          f"recall {scores.recall:.3f}), count error {scores.count_mae:.1f} seeds per image, "
-          f"{evaluation.seconds_per_image:.2f} s per image")
+    images = find_seed_images(out / "scan")
+    print("segmenting the seeds of every image (seed network and classical baseline, Sec. 3.3.1) ...", flush=True)
+    baseline = evaluate_seeds(images, make_segmenter("baseline"))
+    try:
+        network = evaluate_seeds(images, make_segmenter("network"))
+    except FileNotFoundError as exc:  # a source checkout without the shipped seed model
+        print(f"  {exc}; scoring the baseline only")
+        network = None
+    shown_eval, method = (network, "network") if network is not None else (baseline, "baseline")
+    extra = {"method": method, "scan": "demo_panicle",
+             "baseline": {k: v for k, v in baseline.scores.to_dict().items() if k != "per_image"}}
+    write_seed_report(shown_eval.scores, out / "seeds", extra=extra, title=method)
+    for label, evaluation in (("seed network", network), ("baseline", baseline)):
+        if evaluation is None:
+            continue
+        scores = evaluation.scores
+        print(f"{label} against the truth masks: F1@IoU0.5 {scores.instance_f1:.3f} (precision {scores.precision:.3f}, "
+              f"recall {scores.recall:.3f}), touching seeds F1 {scores.touching_f1:.3f}, count error "
+              f"{scores.count_mae:.1f} seeds per image, {evaluation.seconds_per_image:.2f} s per image")
     shown = Path(shown or out).resolve()
     print(f"panicle scan (images, seed masks, poses, truth, contact sheet): {shown / 'scan'}")
     print(f"seed scores and figures: {shown / 'seeds'}")
