@@ -27,18 +27,23 @@ import numpy as np
 from scipy import ndimage
 
 from phenoskel.sorghum.seed_decode import SeedInstances, empty_instances
+from phenoskel.sorghum.seed_roi import LitRegionConfig, lit_box
 
 
 @dataclass(frozen=True)
 class BaselineConfig:
-    """Settings of the classical baseline (all ours, tuned on drawn ellipses; pixels at 1440x1080)."""
+    """Settings of the classical baseline (all ours; pixels at 1440x1080). ``distance_weight`` and
+    ``h`` are tuned on six views of generated panicles (docs/sorghum_seeds.md), the rest on drawn
+    ellipses."""
 
     sigma: float = 1.0  # Gaussian smoothing of the brightness, px
     threshold: float | None = None  # brightness threshold (0-255); None = Otsu's
     min_threshold: float = 40.0  # lower bound of the threshold on the black background
     opening_radius: int = 1  # px; removes speckle and one-pixel bridges between seeds
-    distance_weight: float = 4.0  # grey levels of landscape per px of distance to the background
-    h: float = 3.0  # grey levels; height of a landscape bump that makes a marker
+    # grey levels of landscape per px of distance to the background: 0 on panicles, where the
+    # foreground is one mass of seeds, glumes and branches and its distance has no necks
+    distance_weight: float = 0.0
+    h: float = 6.0  # grey levels; height of a landscape bump that makes a marker
     min_area: int = 15  # px; smaller masks are noise or slivers (a 10 px seed covers about 80 px)
 
     def __post_init__(self) -> None:
@@ -46,13 +51,18 @@ class BaselineConfig:
             raise ValueError(f"BaselineConfig needs sigma >= 0, h > 0, min_area >= 1, opening_radius >= 0, got {self}")
 
 
-def segment_seeds_classical(image: np.ndarray, *, config: BaselineConfig = BaselineConfig()) -> SeedInstances:
+def segment_seeds_classical(
+    image: np.ndarray, *, config: BaselineConfig = BaselineConfig(), lit: LitRegionConfig | None = LitRegionConfig()
+) -> SeedInstances:
     """Seed instances of an RGB image of seeds on a black background.
 
     Parameters
     ----------
     image : (H, W, 3) uint8 array
     config : BaselineConfig
+    lit : LitRegionConfig or None
+        Only the bounding box of the lit region is segmented (:mod:`phenoskel.sorghum.seed_roi`),
+        so Otsu's threshold is that of the panicle and its surroundings; None: the whole image.
 
     Returns
     -------
@@ -75,6 +85,16 @@ def segment_seeds_classical(image: np.ndarray, *, config: BaselineConfig = Basel
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise ValueError(f"image must be an (H, W, 3) uint8 RGB array, got {image.shape} {image.dtype}")
+    if lit is not None:
+        box = lit_box(image, config=lit)
+        if box is None:
+            return empty_instances(image.shape[:2])
+        found = segment_seeds_classical(image[box], config=config, lit=None)
+        if found.labels.shape == image.shape[:2]:
+            return found
+        labels = np.zeros(image.shape[:2], np.int32)
+        labels[box] = found.labels
+        return SeedInstances(labels, found.confidence)
     value = image.max(axis=2).astype(np.float32)
     if config.sigma > 0:
         value = ndimage.gaussian_filter(value, config.sigma)
