@@ -1,4 +1,4 @@
-"""``phenoskel skeletonize CLOUD --out DIR [--config FILE]`` (thesis Sec. 5.3.2)."""
+"""``phenoskel skeletonize CLOUD --out DIR [--units m|mm|auto] [--config FILE]`` (thesis Sec. 5.3.2)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ from phenoskel.cli._common import user_errors, warn
 def skeletonize(
     cloud: Path = typer.Argument(..., help="Point cloud: PLY, PCD, XYZ, NPZ (LAS/LAZ with laspy)."),
     out: Path = typer.Option(..., "--out", help="Output folder for skeleton.ply, segments.csv, skeleton.swc, skeleton.png: new, empty or an earlier 'skeletonize' result (replaced atomically)."),
-    config: Path = typer.Option(None, "--config", help="JSON or YAML file of SkeletonConfig fields."),
+    config: Path = typer.Option(None, "--config", help="JSON or YAML file of SkeletonConfig fields, lengths in the cloud's units; the fields it sets are not scaled."),
+    units: str = typer.Option("auto", "--units", help="Units of the cloud's coordinates: m, mm, or auto (from its extent and point spacing). Outputs use the same units."),
+    auto_scale: bool = typer.Option(True, "--auto-scale/--vine-scale", help="Derive every length of the config from the cloud's point spacing and branch thickness (default), or keep the vine defaults."),
     thesis: bool = typer.Option(False, "--thesis", help="Start from SkeletonConfig.thesis() (no cylinder fit, no bridging)."),
     png: bool = typer.Option(True, "--png/--no-png", help="Write the three-view PNG."),
     force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
@@ -20,36 +22,77 @@ def skeletonize(
         False, "--drop-nonfinite", help="Skip points with NaN or infinite coordinates (organised PCD files mark missing pixels so) instead of refusing the cloud."
     ),
 ) -> None:
-    """Skeletonize a plant point cloud (thesis Sec. 5.3.2) and write the skeleton exports."""
+    """Skeletonize a plant point cloud (thesis Sec. 5.3.2) and write the skeleton exports.
+
+    Every length of the config follows the cloud's own scale (point spacing, branch
+    thickness) unless the config file sets it; outputs are in the cloud's units
+    (skeleton_scale.json says which, and what was measured).
+    """
     with user_errors():
         from phenoskel.atomic import write_json
         from phenoskel.outputs import check_out, result_folder
         from phenoskel.pointcloud import read_cloud
         from phenoskel.skeleton import SkeletonConfig, skeletonize as run, write_skeleton
         from phenoskel.skeleton.checks import cloud_warnings
+        from phenoskel.skeleton.config import LENGTH_FIELDS
+        from phenoskel.skeleton.scale import UNIT_TO_METRES, auto_config, detect_units
 
+        if units not in ("m", "mm", "auto"):
+            raise ValueError(f"--units must be m, mm or auto, got {units!r}")
         inputs = [cloud, config]
         check_out(out, command="skeletonize", inputs=inputs, force=force)
         values = _read_config(config) if config is not None else {}
+        points = read_cloud(cloud, nonfinite="drop" if drop_nonfinite else "error").points
+        guess = detect_units(points) if len(points) >= 10 else None
+        chosen = units
+        if units == "auto":
+            chosen = guess.units if guess is not None else "m"
+            if guess is not None and guess.warning:
+                warn(f"{cloud}: {guess.warning}")
+        elif guess is not None and guess.plausible and units not in guess.plausible:
+            warn(
+                f"{cloud}: units: read as {units} (--units {units}), but its extent {guess.extent:.4g} and point "
+                f"spacing {guess.spacing:.3g} look like {' or '.join(guess.plausible)}"
+            )
+        to_metres = UNIT_TO_METRES[chosen]
+        points = points * to_metres
+        # Config files hold lengths in the cloud's units; the skeletonizer works in metres.
+        in_metres = {k: (v * to_metres if k in LENGTH_FIELDS and isinstance(v, (int, float)) else v) for k, v in values.items()}
         base = SkeletonConfig.thesis() if thesis else SkeletonConfig()
         try:
-            settings = SkeletonConfig.from_dict({**base.to_dict(), **values})
+            settings = SkeletonConfig.from_dict({**base.to_dict(), **in_metres})
         except (TypeError, ValueError) as exc:  # a field of the wrong type fails a comparison
             raise ValueError(f"{config}: bad skeleton config: {exc}") from None
-        points = read_cloud(cloud, nonfinite="drop" if drop_nonfinite else "error").points
+        scale = None
+        if auto_scale and len(points) >= 10:
+            settings, scale = auto_config(points, settings, keep=frozenset(values))
         for message in cloud_warnings(points, settings):
             warn(f"{cloud}: {message}")
-        skeleton = run(points, settings)
+        skeleton = run(points, settings).scaled(1 / to_metres)
+        written_config = {k: (v / to_metres if k in LENGTH_FIELDS else v) for k, v in settings.to_dict().items()}
+        report = {
+            "units": chosen, "units_from": "detected" if units == "auto" else "--units",
+            "scale": None if scale is None else {k: (v if k == "factor" else v / to_metres) for k, v in scale.as_dict().items()},
+            "derived_lengths": [] if scale is None else [f for f in LENGTH_FIELDS if f not in values],
+            "given_lengths": [f for f in LENGTH_FIELDS if f in values],
+        }
         with result_folder(out, command="skeletonize", inputs=inputs, force=force) as folder:
-            written = write_skeleton(skeleton, folder, png=png)
-            write_json(folder / "skeleton_config.json", settings.to_dict())
+            written = write_skeleton(skeleton, folder, png=png, units=chosen)
+            write_json(folder / "skeleton_config.json", written_config)
+            write_json(folder / "skeleton_scale.json", report)
         paths = {kind: out / path.name for kind, path in written.items()}
 
         summary = skeleton.summary()
-        typer.echo(f"{cloud}: {len(points)} points")
+        typer.echo(f"{cloud}: {len(points)} points, units {chosen}" + (" (detected)" if units == "auto" else ""))
+        if scale is not None:
+            typer.echo(
+                f"scale: point spacing {scale.spacing / to_metres:.3g} {chosen}, branch thickness "
+                f"{scale.thickness / to_metres:.3g} {chosen}, voxel {scale.voxel_size / to_metres:.3g} {chosen} "
+                f"(vine lengths x {scale.factor:.3g})"
+            )
         typer.echo(
             f"segments {summary['segments']}  clusters {summary['clusters']}  "
-            f"junctions {summary['junctions']}  total length {summary['total_length_m']:.3f} m"
+            f"junctions {summary['junctions']}  total length {skeleton.total_length:.4g} {chosen}"
         )
         for stage, seconds in skeleton.stage_seconds.items():
             typer.echo(f"  {stage:<26s} {seconds:7.3f} s")

@@ -28,6 +28,16 @@ from typing import Any, Literal
 
 LineObjective = Literal["point_to_line", "cylinder"]
 
+# Every field that is a length. They scale together with the plant (``SkeletonConfig.scaled``);
+# the defaults are for vines (canes of 2-8 mm radius, 1 cm voxels). ``line_tension`` compares
+# squared lengths with squared lengths and needs no scaling.
+LENGTH_FIELDS = (
+    "voxel_size", "contraction_min_spread", "contraction_radius", "radius_search",
+    "loop_min_graph_distance", "barb_length", "segment_length", "cylinder_min_radius",
+    "robust_scale", "max_endpoint_shift", "radius_prior", "min_radius", "max_radius",
+    "bridge_max_gap",
+)
+
 
 @dataclass(frozen=True)
 class SkeletonConfig:
@@ -131,6 +141,17 @@ class SkeletonConfig:
             "fit_rounds": 1, "max_iterations": 50, "robust_scale": 0.0,
         }
         return cls(**{**thesis, **overrides})
+
+    def scaled(self, factor: float, *, keep: tuple[str, ...] | frozenset[str] = ()) -> "SkeletonConfig":
+        """Every length field times ``factor``, except the fields named in ``keep``.
+
+        >>> SkeletonConfig().scaled(0.2).voxel_size
+        0.002
+        """
+        if not (math.isfinite(factor) and factor > 0):
+            raise ValueError(f"SkeletonConfig.scaled: factor must be a finite number > 0, got {factor!r}")
+        values = {name: float(f"{getattr(self, name) * factor:.12g}") for name in LENGTH_FIELDS if name not in keep}
+        return dataclasses.replace(self, **values)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> "SkeletonConfig":

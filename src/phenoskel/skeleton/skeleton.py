@@ -36,6 +36,11 @@ class Skeleton:
     edge_cluster: np.ndarray
     stage_seconds: dict[str, float] = field(default_factory=dict)
 
+    def scaled(self, factor: float) -> "Skeleton":
+        """The same skeleton with every coordinate and radius times ``factor`` (a change of units)."""
+        return Skeleton(self.nodes * factor, self.radius * factor, self.edges, self.edge_radius * factor,
+                        self.edge_cluster, dict(self.stage_seconds))
+
     @property
     def edge_length(self) -> np.ndarray:
         """(E,) length of every edge."""
@@ -83,22 +88,29 @@ def skeleton_from_segments(
     return Skeleton(nodes, node_radius, edges, edge_radius, cluster.ravel(), dict(stage_seconds or {}))
 
 
-def write_skeleton(skeleton: Skeleton, out_dir: str | Path, *, png: bool = True) -> dict[str, Path]:
-    """Write ``skeleton.ply``, ``segments.csv``, ``skeleton.swc`` (and ``skeleton.png``)."""
+def write_skeleton(skeleton: Skeleton, out_dir: str | Path, *, png: bool = True, units: str = "m") -> dict[str, Path]:
+    """Write ``skeleton.ply``, ``segments.csv``, ``skeleton.swc`` (and ``skeleton.png``).
+
+    ``units`` names the units of the skeleton's coordinates; the PLY (a ``comment units``
+    line) and the SWC header record it.
+    """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {
-        "ply": write_ply(skeleton, out_dir / "skeleton.ply"),
+        "ply": write_ply(skeleton, out_dir / "skeleton.ply", units=units),
         "csv": write_segments_csv(skeleton, out_dir / "segments.csv"),
-        "swc": write_swc(skeleton, out_dir / "skeleton.swc"),
+        "swc": write_swc(skeleton, out_dir / "skeleton.swc", units=units),
     }
     if png:
         paths["png"] = save_three_views(skeleton, out_dir / "skeleton.png")
     return paths
 
 
-def write_ply(skeleton: Skeleton, path: str | Path) -> Path:
-    """Binary PLY with ``vertex`` (x, y, z, radius) and ``edge`` (vertex1, vertex2) elements."""
+def write_ply(skeleton: Skeleton, path: str | Path, *, units: str = "m") -> Path:
+    """Binary PLY with ``vertex`` (x, y, z, radius) and ``edge`` (vertex1, vertex2) elements.
+
+    The header carries ``comment units <units>``.
+    """
     from plyfile import PlyData, PlyElement
 
     vertex = np.empty(len(skeleton.nodes), dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"), ("radius", "f8")])
@@ -107,7 +119,8 @@ def write_ply(skeleton: Skeleton, path: str | Path) -> Path:
     vertex["radius"] = skeleton.radius
     edge = np.empty(len(skeleton.edges), dtype=[("vertex1", "i4"), ("vertex2", "i4")])
     edge["vertex1"], edge["vertex2"] = skeleton.edges[:, 0], skeleton.edges[:, 1]
-    data = PlyData([PlyElement.describe(vertex, "vertex"), PlyElement.describe(edge, "edge")])
+    data = PlyData([PlyElement.describe(vertex, "vertex"), PlyElement.describe(edge, "edge")],
+                   comments=[f"units {units}"])
     with atomic_path(path) as tmp:
         data.write(str(tmp))
     return Path(path)
@@ -136,7 +149,7 @@ def read_ply(path: str | Path) -> Skeleton:
 
 
 def write_segments_csv(skeleton: Skeleton, path: str | Path) -> Path:
-    """One row per edge: start_x..z, end_x..z, radius, length, cluster (metres)."""
+    """One row per edge: start_x..z, end_x..z, radius, length, cluster (the skeleton's units)."""
     start, end = skeleton.nodes[skeleton.edges[:, 0]], skeleton.nodes[skeleton.edges[:, 1]]
     table = np.column_stack([start, end, skeleton.edge_radius, skeleton.edge_length, skeleton.edge_cluster])
     header = "start_x,start_y,start_z,end_x,end_y,end_z,radius,length,cluster"
@@ -146,7 +159,7 @@ def write_segments_csv(skeleton: Skeleton, path: str | Path) -> Path:
     return Path(path)
 
 
-def write_swc(skeleton: Skeleton, path: str | Path) -> Path:
+def write_swc(skeleton: Skeleton, path: str | Path, *, units: str = "m") -> Path:
     """SWC (id type x y z radius parent), one tree per cluster rooted at its lowest node.
 
     SWC holds trees only: edges that close cycles are listed as ``# cycle_edge i j`` comment
@@ -168,7 +181,7 @@ def write_swc(skeleton: Skeleton, path: str | Path) -> Path:
     swc_id = np.zeros(n, dtype=np.int64)
     swc_id[order] = np.arange(1, len(order) + 1)
     tree_pairs = {(int(min(c, p)), int(max(c, p))) for c, p in enumerate(parent) if p >= 0}
-    lines = ["# SWC written by phenoskel: id type x y z radius parent (metres)"]
+    lines = [f"# SWC written by phenoskel: id type x y z radius parent (units: {units})"]
     for a, b in edges.tolist():
         if (min(a, b), max(a, b)) not in tree_pairs:
             lines.append(f"# cycle_edge {swc_id[a]} {swc_id[b]}")
