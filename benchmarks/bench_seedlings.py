@@ -42,7 +42,7 @@ def score_plant(kind: str, seed: int, units: str) -> dict:
                        junction_tolerance=0.005, attach_tolerance=0.001)
     return {"plant": f"{kind} {seed}", "units": units, "detected": detected, "height_cm": plant.height * 100,
             "points": len(points), "recall": s.recall[TOLERANCE], "precision": s.precision[TOLERANCE],
-            "length_ratio": s.length_ratio, "components": s.components, "factor": scale.factor, "thickness_mm": scale.thickness / UNIT_TO_METRES[units] * 1000,
+            "length_ratio": s.length_ratio, "components": s.components, "factor": scale.factor, "thickness_mm": scale.thickness * 1000,
             "wall_s": seconds, "cpu_s": cpu}
 
 

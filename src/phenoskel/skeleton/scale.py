@@ -8,14 +8,16 @@ times shorter. :func:`estimate_scale` measures two lengths of the cloud itself:
 - the branch thickness: for a sample of points, the smallest neighbourhood radius at which the
   neighbours stop looking like a patch of surface and start looking like a line (second
   principal spread below a quarter of the first, i.e. a neighbourhood twice as long as wide);
-  the geometric mean of that radius over the sample. A tube of radius r reaches it at about
+  the geometric mean of that radius over the sample (not measured on clouds of 2 m and more,
+  which get the vine defaults anyway). A tube of radius r reaches it at about
   2.6 r, a flat leaf of half width w at about 2 w: it measures how wide the plant's parts are.
 
 The voxel size is the largest of ``thickness / THICKNESS_PER_VOXEL``, ``SPACING_PER_VOXEL``
-point spacings (a voxel must hold a few points) and ``extent / EXTENT_PER_VOXEL``; every length
-of :class:`SkeletonConfig` is scaled by ``voxel / 1 cm`` (:meth:`SkeletonConfig.scaled`),
+point spacings (a voxel must hold a few points) and ``extent / EXTENT_PER_VOXEL``; the lengths
+of :class:`SkeletonConfig` are scaled by ``factor = voxel / 1 cm`` (:meth:`SkeletonConfig.scaled`),
 capped at 1: the vine defaults are the coarsest, and every vine-sized cloud (extent >= 2 m)
-gets them unchanged.
+gets them unchanged. Two exceptions (see ``BARB_EXPONENT``): ``barb_length`` scales by
+``factor ** 0.7`` and ``cylinder_min_radius`` does not scale.
 
 Units: a plant cloud in metres spans 1 cm - 30 m with points 0.02-20 mm apart; in millimetres
 the same numbers are 1000 times larger. :func:`detect_units` picks the reading under which both
@@ -51,8 +53,16 @@ UNIT_TO_METRES = {"m": 1.0, "mm": 0.001}
 THICKNESS_PER_VOXEL = 6.0  # voxel = thickness / 6 (tuned on seedling seeds 0-3, benchmarks/bench_seedlings.py)
 SPACING_PER_VOXEL = 3.0  # a voxel spans at least 3 point spacings (ours)
 EXTENT_PER_VOXEL = 200.0  # and at least 1/200 of the plant: 1 cm for a 2 m vine (ours)
+# Two lengths do not follow the voxel one to one (tuned on seedling seeds 0-3):
+# - barbs are the MST's offshoots across a surface, as long as a leaf is wide, and leaves are
+#   wider for their stems than canes: delta_b = 3 cm * factor ** 0.7 (6 mm at factor 0.1);
+# - ``cylinder_min_radius`` stays 8 mm: below it the radius is not observable, and a scaled
+#   threshold sends flat leaf blades (first-pass radius = half their width) to the cylinder
+#   fit, which tilts the line off the blade (recall within 2 mm 0.62 -> 0.99 on one maize).
+BARB_EXPONENT = 0.7
 LINEAR_RATIO = 0.25  # second / first principal variance below this: a line, not a patch
 SAMPLE_POINTS = 1500  # points whose neighbourhoods are examined (fixed seed)
+MAX_THICKNESS_POINTS = 20_000  # the thickness is measured on a random subset of at most this many
 NEIGHBOURS = 64  # neighbours per examined neighbourhood; finer clouds are subsampled per radius
 MIN_NEIGHBOURS = 16  # fewer give principal spreads that look linear by chance
 # Plausible plant clouds, in metres: extent 1 cm - 30 m, point spacing 0.02-20 mm (ours).
@@ -113,13 +123,15 @@ def estimate_scale(points: np.ndarray, *, rng: int = 0) -> CloudScale:
     """
     points = _validate(points)
     spacing, extent = _spacing_and_extent(points, rng)
-    thickness = _thickness(points, spacing, extent, rng)
+    vine = SkeletonConfig().voxel_size
+    # A cloud that large gets the vine defaults whatever its thickness: skip measuring it.
+    thickness = _thickness(points, spacing, extent, rng) if extent / EXTENT_PER_VOXEL < vine else float("nan")
     candidates = [SPACING_PER_VOXEL * spacing, extent / EXTENT_PER_VOXEL]
     if np.isfinite(thickness):
         candidates.append(thickness / THICKNESS_PER_VOXEL)
     voxel = max(candidates)
-    factor = min(1.0, voxel / SkeletonConfig().voxel_size)
-    return CloudScale(spacing, thickness, extent, SkeletonConfig().voxel_size * factor, factor)
+    factor = min(1.0, voxel / vine)
+    return CloudScale(spacing, thickness, extent, vine * factor, factor)
 
 
 def detect_units(points: np.ndarray, *, rng: int = 0) -> UnitGuess:
@@ -160,7 +172,11 @@ def auto_config(
     unknown = sorted(set(keep) - set(LENGTH_FIELDS) - {f.name for f in dataclasses.fields(SkeletonConfig)})
     if unknown:
         raise ValueError(f"auto_config: unknown SkeletonConfig fields in keep: {', '.join(unknown)}")
-    return base.scaled(scale.factor, keep=keep), scale
+    keep = frozenset(keep)
+    config = base.scaled(scale.factor, keep=keep | {"cylinder_min_radius", "barb_length"})
+    if "barb_length" not in keep:
+        config = dataclasses.replace(config, barb_length=float(f"{base.barb_length * scale.factor ** BARB_EXPONENT:.12g}"))
+    return config, scale
 
 
 def _validate(points) -> np.ndarray:
@@ -187,6 +203,10 @@ def _thickness(points: np.ndarray, spacing: float, extent: float, rng: int) -> f
     if not (spacing > 0 and extent > 0):
         return float("nan")
     generator = np.random.default_rng(rng)
+    if len(points) > MAX_THICKNESS_POINTS:
+        # A random subset of a surface has its points sqrt(N / n) times farther apart.
+        spacing *= np.sqrt(len(points) / MAX_THICKNESS_POINTS)
+        points = points[generator.choice(len(points), MAX_THICKNESS_POINTS, replace=False)]
     sample = points[generator.choice(len(points), min(len(points), SAMPLE_POINTS), replace=False)]
     order = generator.permutation(len(points))
     radii = 3 * spacing * 2 ** (np.arange(48) / 3)  # third-octave ladder
