@@ -27,7 +27,7 @@ class SkeletonScores:
     f1: dict[float, float]
     median_distance: float  # skeleton samples to the truth
     median_truth_distance: float  # truth samples to the skeleton
-    radius_error: float  # median |r - r_true| on skeleton samples within 1 cm of the truth
+    radius_error: float  # median |r - r_true| on skeleton samples within 1 cm of truth with r_true > 0
     radius_relative_error: float  # median |r - r_true| / r_true on the same samples
     components: int
     junction_precision: float
@@ -97,7 +97,8 @@ def score_skeleton(
     recall = {t: float(np.mean(d_true <= t)) for t in tolerances}
     f1 = {t: _f1(precision[t], recall[t]) for t in tolerances}
 
-    matched = d_sk <= 0.01
+    # Truth with radius 0 (a leaf blade's midrib: no tube) has no radius to compare.
+    matched = (d_sk <= 0.01) & (true_r[nearest_truth] > 0)
     r_true = true_r[nearest_truth[matched]]
     r_err = np.abs(sk_r[matched] - r_true)
     jp, jr, jf = _junction_scores(nodes, edges, centrelines, spacing, junction_tolerance, attach_tolerance)

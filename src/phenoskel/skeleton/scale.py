@@ -21,7 +21,8 @@ gets them unchanged. Two exceptions (see ``BARB_EXPONENT``): ``barb_length`` sca
 
 Units: a plant cloud in metres spans 1 cm - 30 m with points 0.02-20 mm apart; in millimetres
 the same numbers are 1000 times larger. :func:`detect_units` picks the reading under which both
-are plausible, spacing deciding when they disagree (extent is fooled by far outliers).
+are plausible, else the one that misses those ranges by the fewest decades. The extent is the
+largest side of the 1st-99th percentile box, so a few far outliers do not move it.
 
 Examples
 --------
@@ -145,10 +146,10 @@ def detect_units(points: np.ndarray, *, rng: int = 0) -> UnitGuess:
     if len(plausible) == 1:
         units = plausible[0]
     else:
-        # The spacing ranges of the two readings do not overlap: the nearer decides.
-        log_mid = np.mean(np.log10(SPACING_RANGE))
-        distance = {u: abs(np.log10(max(spacing * f, 1e-300)) - log_mid) for u, f in UNIT_TO_METRES.items()}
-        units = min(distance, key=distance.get)
+        # The reading that misses the plausible ranges by the fewest decades.
+        miss = {u: _decades_outside(extent * f, EXTENT_RANGE) + _decades_outside(spacing * f, SPACING_RANGE)
+                for u, f in UNIT_TO_METRES.items()}
+        units = min(miss, key=miss.get)
     return UnitGuess(units, tuple(plausible), extent, spacing)
 
 
@@ -238,6 +239,11 @@ def _thickness(points: np.ndarray, spacing: float, extent: float, rng: int) -> f
     # Stems and leaf blades turn linear at radii a few times apart; the geometric mean moves
     # smoothly as their shares change, where a median jumps from one to the other.
     return float(np.exp(np.mean(np.log(onset)))) if len(onset) else float("nan")
+
+
+def _decades_outside(value: float, bounds: tuple[float, float]) -> float:
+    value = max(value, 1e-300)
+    return max(0.0, np.log10(bounds[0] / value), np.log10(value / bounds[1]))
 
 
 def _inside(value: float, bounds: tuple[float, float]) -> bool:
