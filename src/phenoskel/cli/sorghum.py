@@ -14,6 +14,9 @@ from phenoskel.cli._common import user_errors
 
 app = typer.Typer(help="Sorghum panicles (thesis Ch. 3).", no_args_is_help=True)
 
+_CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
+_FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
+_MODE_HELP = "'whole': one pass over the lit part of the image (default: as accurate, faster on a CPU); 'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1)."
 _ABLATION_HELP = (
     "Fig. 3.14 ablation: 'none' (ours), 'no-shift' (no mask-shift refinement of the priors), 'no-final-opt' "
     "(pairwise ICP chained, no pose-graph optimisation), 'full-cloud-icp' (ICP on the full clouds instead of "
@@ -75,6 +78,8 @@ def run_command(
             typer.echo(f"seed-centre scatter: median {truth['seed_scatter_mm_median']:.3f} mm "
                        f"(priors {truth['seed_scatter_prior_mm_median']:.3f} mm)")
         typer.echo(f"result: {out / 'result.json'}; clouds: {out / 'clouds'}/panicle.ply, seeds.ply")
+
+
 seeds = typer.Typer(
     help="Seed instance segmentation (Sec. 3.3.1): a UNet with seed / boundary / centre-distance heads "
     "decoded by markers + watershed, 120x90-tile inference, and a classical baseline.",
@@ -87,9 +92,6 @@ _DATA_HELP = (
     "0 = no seed), optional DATA/groups.csv '<name>,<species>,<panicle>'; or a phenoskel scan folder "
     "or a dataset of scans whose frames have instance.png (docs/sorghum_seeds.md)."
 )
-_CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
-_FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
-_MODE_HELP = "'whole': one pass over the lit part of the image (default: as accurate, faster on a CPU); 'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1)."
 
 
 @seeds.command("train")
