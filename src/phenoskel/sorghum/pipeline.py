@@ -9,7 +9,11 @@ panicle -> registered views -> a colour panicle cloud, a seed cloud and seed cen
     registration:  pairwise ICP on the landmark points, pose graph by Levenberg-Marquardt
                    (Sec. 3.3.2)
     fusion:        colour panicle cloud, seed cloud, seed centres of every view in the world
-    truth:         pose error of every view and seed-centre scatter, on generated scans
+    counting:      DBSCAN on the seed centres, 3D Gaussian density on the seed cloud, local
+                   maxima: the seed sites and the count (Sec. 3.3.3)
+    metric:        alpha-beta-MSE and alpha-beta-SSIM of the cloud against the images (Sec. 3.4)
+    truth:         pose error of every view, seed-centre scatter, seed sites matched to the
+                   true seeds (precision, recall, misses by cause), on generated scans
 
 Ablations (Fig. 3.14), each one change: ``none`` (ours), ``no-shift`` (no mask-shift
 refinement), ``no-final-opt`` (pairwise ICP chained, no pose-graph optimisation),
@@ -32,8 +36,11 @@ from pathlib import Path
 import numpy as np
 
 from phenoskel import atomic, outputs
+from phenoskel.datasets.scan import PanicleGroundTruth
 from phenoskel.geometry import invert_pose, transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, voxel_downsample, write_cloud
+from phenoskel.sorghum.ab_metrics import ABConfig, ABScores, alpha_beta_scores
+from phenoskel.sorghum.counting import CountConfig, SeedCount, count_seeds
 from phenoskel.sorghum.seed_points import SeedPointConfig, SeedPoints, disparity_in_region, panicle_region, seed_points
 from phenoskel.sorghum.seed_registration import (SeedRegistration, SeedRegistrationConfig, pose_graph_edges,
                                                  register_views)
@@ -88,6 +95,8 @@ class SorghumConfig:
     shift: ShiftConfig = field(default_factory=ShiftConfig)
     registration: SeedRegistrationConfig = field(default_factory=SeedRegistrationConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
+    counting: CountConfig = field(default_factory=CountConfig)
+    metric: ABConfig = field(default_factory=ABConfig)
     figures: bool = True  # write the figures (no result depends on them)
 
     def __post_init__(self) -> None:
@@ -140,6 +149,9 @@ class PanicleResult:
     result: dict
     timings: dict[str, float]
     settings: dict = field(default_factory=dict)
+    count: SeedCount | None = None
+    scores: ABScores | None = None
+    sites_truth: object | None = None  # SiteTruth, generated scans only
 
 
 def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ablation: str | None = None) -> PanicleResult:
@@ -224,18 +236,70 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         cloud = voxel_downsample(concatenate([v.cloud.transformed(T).with_attribute("view", np.full(len(v.cloud), k, np.int16))
                                               for k, (v, T) in enumerate(zip(views, poses))]), config.fusion.voxel_size)
         seed_cloud = _seed_cloud(views, poses, config)
+    with timer("counting"):
+        all_centres = np.concatenate([c.reshape(-1, 3) for c in centres])
+        count = count_seeds(all_centres, cloud=seed_cloud.points if len(seed_cloud) else None, config=config.counting)
+    with timer("metric"):
+        scores = alpha_beta_scores(points=cloud.points, colours=cloud.colors, images=[f.left for f in frames],
+                                   camera_matrix=frames[0].rig.camera.K, poses=poses,
+                                   seed_instances=[v.labels for v in views], config=config.metric)
     timings = dict(timer.seconds)
     truth = _true_poses(scan, frames)
     result = _result_dict(scan, config, source, selection, names_all, views, registration, shifts, warnings)
+    result.update(_count_summary(count, scores))
+    sites_truth = None
     if truth is not None or scan.ground_truth is not None:
         with timer("truth_checks"):
             result["truth"] = truth_summary(views, frames, priors, poses, truth, names)
+            if isinstance(scan.ground_truth, PanicleGroundTruth) and scan.ground_truth.visible is not None:
+                sites_truth = _sites_truth(count, all_centres, views, names, scan.ground_truth)
+                result["truth"].update(_sites_summary(sites_truth, scan.ground_truth, count))
         timings["truth_checks"] = timer.seconds["truth_checks"]
     timings["total"] = float(sum(v for k, v in timings.items() if k != "truth_checks"))
     result["timings"] = {k: round(v, 3) for k, v in timings.items()}
     return PanicleResult(scan.name, config, config.ablation, source, names, selection, priors, poses, truth, views,
                          centres, [v.seeds.ids for v in views], [v.seeds.confidence for v in views], cloud, seed_cloud,
-                         registration, shifts, result, timings, pipeline_settings(config, seeds=source))
+                         registration, shifts, result, timings, pipeline_settings(config, seeds=source),
+                         count=count, scores=scores, sites_truth=sites_truth)
+
+
+def _count_summary(count: SeedCount, scores: ABScores) -> dict:
+    """The count and the unsupervised metric as result.json reports them (NaN metric: its reason)."""
+    summary = {
+        "seed_count": int(count.count),
+        "counting": {**count.summary(), "settings": count.config},
+        "ab_mse": float(scores.ab_mse),
+        "ab_ssim": float(scores.ab_ssim),
+        "metric": {"seeds_used": int(scores.seeds_used), "images": int(len(scores.image_mse))},
+    }
+    if scores.reason:
+        summary["metric"]["reason"] = scores.reason
+    return summary
+
+
+def _sites_truth(count: SeedCount, centres: np.ndarray, views: list[PanicleView], names: list[str], truth):
+    """Seed sites matched to the true seeds; each centre's true seed from the truth masks."""
+    from phenoskel.sorghum.site_truth import site_truth
+
+    rows = {n: i for i, n in enumerate(truth.view_names)}
+    kept = [rows[n] for n in names if n in rows]
+    detection = None
+    if all(v.true_ids is not None for v in views):
+        detection = np.concatenate([np.asarray(v.true_ids, np.int64) - 1 for v in views])  # true id 0: none
+    return site_truth(count, truth, centres, detection_seed=detection, views=kept if len(kept) == len(names) else None)
+
+
+def _sites_summary(sites, truth, count: SeedCount) -> dict:
+    return {
+        "total_seeds": int(truth.seed_count),
+        "visible_seeds": int(sites.visible_seeds),
+        "site_precision": float(sites.precision),
+        "site_recall": float(sites.recall),
+        "site_visible_recall": float(sites.visible_recall),
+        "count_error_visible": int(count.count) - int(sites.visible_seeds),
+        "misses": sites.misses,
+        "false_sites": sites.false_sites,
+    }
 
 
 def truth_summary(views: list[PanicleView], frames, priors: np.ndarray, poses: np.ndarray,
@@ -521,6 +585,8 @@ def _write_folder(result: PanicleResult, folder: Path) -> None:
     _write_json(folder / "config.json", result.config.to_dict())
     write_cloud(folder / "clouds" / "panicle.ply", result.cloud)
     write_cloud(folder / "clouds" / "seeds.ply", result.seed_cloud)
+    if result.count is not None:
+        write_cloud(folder / "seed_sites.ply", PointCloud(result.count.sites.reshape(-1, 3)))
     _write_centres(folder / "seed_centres.csv", result)
     registration = {
         "views": result.view_names,
