@@ -285,3 +285,151 @@ def test_true_seed_ids_and_scatter():
     centres = [np.array([[0, 0, 0.0], [1, 1, 1]]), np.array([[0.002, 0, 0], [5, 5, 5]])]
     scatter = seed_centre_scatter(centres, [np.array([7, 0]), np.array([7, 3])])
     assert scatter["seeds"] == 1 and scatter["rms_mm_median"] == pytest.approx(1.0)
+
+
+# --- the pipeline and its command ------------------------------------------------------------
+
+TINY_VIEWS = 10  # per ring, 360 x 270: a few seconds to render, enough overlap for ICP
+
+
+@pytest.fixture(scope="module")
+def tiny_panicle(tmp_path_factory):
+    from phenoskel.datasets import write_scan
+    from phenoskel.synth.panicles import PanicleConfig, generate_panicle
+    from phenoskel.synth.ring_rig import RingRigConfig, scan_panicle
+
+    panicle = generate_panicle(PanicleConfig(species="dwarf_white", seed_count=400), seed=3)
+    scan = scan_panicle(panicle, RingRigConfig(width=360, height=270, views_per_ring=TINY_VIEWS), seed=3, name="tiny")
+    folder = write_scan(scan, tmp_path_factory.mktemp("panicle") / "tiny", contact_sheet=False)
+    return scan, folder
+
+
+@pytest.fixture(scope="module")
+def ablation_results(tiny_panicle):
+    from phenoskel.sorghum.pipeline import ABLATIONS, SorghumConfig, run_panicle
+
+    scan, _ = tiny_panicle
+    config = SorghumConfig(seeds="truth", figures=False)
+    return {a: run_panicle(scan, config, ablation=a) for a in ABLATIONS}
+
+
+def test_each_ablation_changes_what_it_says(ablation_results):
+    ours = ablation_results["none"]
+    assert ours.registration.optimised and ours.shifts and ours.result["registration"]["points"] == "seed_landmarks"
+    kinematics = ablation_results["kinematics"]
+    np.testing.assert_array_equal(kinematics.poses, kinematics.poses_prior)
+    assert kinematics.registration is None and not kinematics.shifts
+    no_shift = ablation_results["no-shift"]
+    assert not no_shift.shifts and no_shift.registration.optimised
+    assert not np.allclose(no_shift.poses, ours.poses)
+    no_opt = ablation_results["no-final-opt"]
+    assert not no_opt.registration.optimised and no_opt.shifts
+    full = ablation_results["full-cloud-icp"]
+    assert full.result["registration"]["points"] == "full_cloud"
+    assert full.result["registration"]["points_per_view_median"] > ours.result["registration"]["points_per_view_median"]
+    for name, result in ablation_results.items():
+        assert result.ablation == name and result.result["ablation"] == name
+        np.testing.assert_array_equal(result.poses[0], result.poses_prior[0])  # the first view is the gauge
+
+
+def test_result_holds_what_the_metrics_and_counting_need(ablation_results, tiny_panicle):
+    result = ablation_results["none"]
+    scan, _ = tiny_panicle
+    assert len(result.view_names) == 2 * TINY_VIEWS == len(result.views) == len(result.seed_centres)
+    assert result.seeds_source == "truth"
+    for view, centres, ids, confidence in zip(result.views, result.seed_centres, result.seed_ids, result.seed_confidence):
+        assert view.labels.dtype == np.uint16 and view.labels.shape == scan.frames[0].left.shape[:2]
+        assert centres.shape == (len(ids), 3) and len(confidence) == len(ids)
+        assert set(ids.tolist()) <= set(np.unique(view.labels).tolist())
+    assert len(result.cloud) > 1000 and result.cloud.colors is not None
+    assert len(result.seed_cloud) > 100 and {"view", "seed"} <= set(result.seed_cloud.attributes)
+    truth = result.result["truth"]
+    for key in ("pose_error_mm_median", "rotation_mrad_median", "per_view", "seed_scatter_mm_median"):
+        assert key in truth
+    assert set(truth["per_view"]) == set(result.view_names)
+    assert truth["seeds_matched_to_truth"] > 0.9 * truth["seeds_kept"]  # truth masks map to themselves
+    for stage in ("selection", "segmentation", "stereo", "seed_points", "shift_prior", "registration", "fusion", "total"):
+        assert stage in result.timings
+
+
+def test_registration_beats_the_kinematic_priors_on_seed_scatter(ablation_results):
+    ours = ablation_results["none"].result["truth"]
+    kinematics = ablation_results["kinematics"].result["truth"]
+    assert ours["seed_scatter_mm_median"] < kinematics["seed_scatter_mm_median"]
+
+
+def _cli(args):
+    from typer.testing import CliRunner
+
+    from phenoskel.cli import app
+
+    return CliRunner().invoke(app, args)
+
+
+def test_cli_run_end_to_end(tiny_panicle, tmp_path):
+    _, folder = tiny_panicle
+    out = tmp_path / "result"
+    result = _cli(["sorghum", "run", str(folder), "--out", str(out), "--seeds", "truth"])
+    assert result.exit_code == 0, result.output
+    assert "pose error vs truth" in result.output
+    data = json.loads((out / "result.json").read_text())
+    assert data["seeds"] == "truth" and data["ablation"] == "none"
+    for key in ("pose_error_mm_median", "rotation_mrad_median", "per_view"):
+        assert key in data["truth"]
+    assert {"load", "stereo", "registration", "total"} <= set(data["timings"])
+    for name in ("clouds/panicle.ply", "clouds/seeds.ply", "seed_centres.csv", "registration.json", "config.json",
+                 "figures/pose_error.png", "figures/seed_scatter.png", "masks/lower_000.png", ".phenoskel.json"):
+        assert (out / name).is_file(), name
+    from phenoskel.pointcloud import read_cloud
+
+    assert len(read_cloud(out / "clouds" / "panicle.ply")) > 1000
+    manifest = json.loads((out / ".phenoskel.json").read_text())
+    assert manifest["command"] == "sorghum run" and manifest["settings"]["seeds"] == "truth"
+    again = _cli(["sorghum", "run", str(folder), "--out", str(out), "--seeds", "truth", "--ablation", "kinematics",
+                  "--no-figures"])
+    assert again.exit_code == 0, again.output
+    assert json.loads((out / "result.json").read_text())["ablation"] == "kinematics"
+
+
+def _one_line_error(result, *words):
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("phenoskel: error:") and "Traceback" not in result.output, result.output
+    for word in words:
+        assert word in lines[0], lines[0]
+
+
+def test_cli_bad_inputs_exit_2_with_one_line(tiny_panicle, tmp_path):
+    import shutil
+
+    from _vine_scan import tiny_scan_folder
+
+    _, folder = tiny_panicle
+    vine = tiny_scan_folder(tmp_path)
+    _one_line_error(_cli(["sorghum", "run", str(vine), "--out", str(tmp_path / "a")]), "vine scan", "panicle")
+    _one_line_error(_cli(["sorghum", "run", str(folder), "--out", str(tmp_path / "b"), "--ablation", "nope"]), "--ablation")
+    _one_line_error(_cli(["sorghum", "run", str(folder), "--out", str(tmp_path / "c"), "--seeds", "nope"]), "--seeds")
+    _one_line_error(_cli(["sorghum", "run", str(tmp_path / "missing"), "--out", str(tmp_path / "d")]), "not found")
+    bent = tmp_path / "bent"
+    shutil.copytree(folder, bent)
+    pose = bent / "frames" / "lower_003" / "pose_prior.json"
+    matrix = np.array(json.loads(pose.read_text())["T_world_cam"])
+    matrix[:3, :3] *= 1.2  # not a rotation
+    pose.write_text(json.dumps({"T_world_cam": matrix.tolist()}))
+    _one_line_error(_cli(["sorghum", "run", str(bent), "--out", str(tmp_path / "e")]), "pose_prior.json", "not a rigid transform")
+    empty = tmp_path / "empty"
+    shutil.copytree(folder, empty)
+    from phenoskel.datasets.io import write_png
+
+    for frame in (empty / "frames").iterdir():
+        write_png(frame / "instance.png", np.zeros((270, 360), np.uint16))
+    _one_line_error(_cli(["sorghum", "run", str(empty), "--out", str(tmp_path / "f"), "--seeds", "truth"]),
+                    "no seeds found")
+    assert not any((tmp_path / n).exists() for n in "abcdef")
+
+
+def test_cli_seed_model_missing_is_a_clear_error(tiny_panicle, tmp_path):
+    _, folder = tiny_panicle
+    result = _cli(["sorghum", "run", str(folder), "--out", str(tmp_path / "r"), "--seeds", "model",
+                   "--checkpoint", str(tmp_path / "nothing.pt")])
+    _one_line_error(result, "nothing.pt", "does not exist")

@@ -14,6 +14,15 @@ One flat module per step:
 - ``seed_train``     training on a few labelled images with augmentation
 - ``seed_eval``      scoring a segmenter on labelled images, writing predictions
 
+The reconstruction (Sec. 3.3, 3.5; docs/sorghum_reconstruction.md), one module per step:
+
+- ``view_selection``     the double ring thinned to views about 5 cm apart
+- ``seed_points``        seed masks on the stereo points, the 15 % filters, seed centres, landmarks
+- ``shift_prior``        pose priors refined by the mask-IoU shift (Fig. 3.6)
+- ``seed_registration``  pairwise ICP on seed landmarks, Open3D pose graph (Levenberg-Marquardt)
+- ``truth_checks``       pose error per view and seed-centre scatter on generated scans
+- ``pipeline``           the wiring, result folder and ablations (``phenoskel sorghum run``)
+
 The network itself is ``seed_unet`` of the segmentation model registry
 (:class:`phenoskel.segmentation.models.SeedUNet`). See docs/sorghum_seeds.md.
 """

@@ -504,7 +504,10 @@ def _result_dict(scan, config, source, selection, names_all, views, registration
             "iou_after_median": float(np.median([s.iou_after for s in used])) if used else float("nan"),
         }
     if registration is not None:
-        result["registration"] = registration.summary()
+        full = config.ablation == "full-cloud-icp"
+        counts = [len(v.cloud) if full else len(v.seeds.landmark_points) for v in views]
+        result["registration"] = {**registration.summary(), "points": "full_cloud" if full else "seed_landmarks",
+                                  "points_per_view_median": float(np.median(counts))}
     return result
 
 
