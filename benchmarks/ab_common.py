@@ -36,6 +36,7 @@ class PanicleViews:
     poses: np.ndarray
     camera_matrix: np.ndarray
     views: list[ViewPoints]
+    stride: int = 1
 
 
 def kept_views(names: list[str], *, per_ring: int) -> list[int]:
@@ -76,7 +77,7 @@ def load_panicle(folder: str | Path, *, per_ring: int = 43, stride: int = 1) -> 
         poses.append(read_pose(path / "pose_true.json"))
         views.append(depth_to_points(depth, image, K, stride=stride))
     species = str(index.metadata.get("species", "")) if isinstance(index.metadata, dict) else ""
-    return PanicleViews(folder.name, species, names, images, seeds, np.stack(poses), K, views)
+    return PanicleViews(folder.name, species, names, images, seeds, np.stack(poses), K, views, stride)
 
 
 def noisy_poses(poses: np.ndarray, scale: float, rng: np.random.Generator) -> np.ndarray:
@@ -100,7 +101,8 @@ def noise_run(panicle: PanicleViews, scale: float, repeat: int, *, config, seed:
     Draw ``repeat`` uses the same random motions at every scale (common random numbers: the
     scales differ only by their size). Returns the metric's scores, the per-view pose errors,
     timings and every patch pair; with ``cache``, a run already stored there is read back
-    instead (``<cache>/<panicle>_s<scale>_r<repeat>.npz``).
+    instead (``<cache>/<panicle>_v<views>_st<stride>_s<scale>_r<repeat>.npz``; a change of the
+    metric's code or configuration needs a fresh cache folder).
     """
     import time
     import zlib
@@ -111,7 +113,7 @@ def noise_run(panicle: PanicleViews, scale: float, repeat: int, *, config, seed:
 
     path = None
     if cache is not None:
-        path = Path(cache) / f"{panicle.name}_s{scale:g}_r{repeat}.npz"
+        path = Path(cache) / f"{run_name(panicle.name, len(panicle.images), panicle.stride, scale)}_r{repeat}.npz"
         if path.is_file():
             with np.load(path) as data:
                 return {k: data[k] for k in data.files}
@@ -141,6 +143,11 @@ def noise_run(panicle: PanicleViews, scale: float, repeat: int, *, config, seed:
             with open(tmp, "wb") as handle:
                 np.savez_compressed(handle, **run)
     return run
+
+
+def run_name(panicle: str, views: int, stride: int, scale: float) -> str:
+    """Cache name of a noise run (without the draw)."""
+    return f"{panicle}_v{views}_st{stride}_s{scale:g}"
 
 
 def panicle_folders(roots: list[Path]) -> list[Path]:

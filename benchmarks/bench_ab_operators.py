@@ -126,10 +126,10 @@ def _runs(args, scales: list[float]) -> dict:
                 for s in scales}
         return runs
     for path in sorted(cache.glob("*/*_s0_r0.npz")):
-        name = path.name[: -len("_s0_r0.npz")]
+        name = path.name[: -len("_s0_r0.npz")]  # <panicle>_v<views>_st<stride>
         files = {s: path.parent / f"{name}_s{s:g}_r0.npz" for s in scales}
         if all(f.is_file() for f in files.values()):
-            runs[f"{path.parent.name}/{name}"] = {s: dict(np.load(f)) for s, f in files.items()}
+            runs[f"{path.parent.name}/{name.rsplit('_v', 1)[0]}"] = {s: dict(np.load(f)) for s, f in files.items()}
     if not runs:
         raise SystemExit(f"no cached runs with all scales {scales} under {cache}: run bench_ab_noise.py first or pass panicles")
     return runs

@@ -13,7 +13,11 @@ One flat module per step:
                      F1, confidence calibration (reliability table, ECE)
 - ``seed_train``     training on a few labelled images with augmentation
 - ``seed_eval``      scoring a segmenter on labelled images, writing predictions
+- ``ab_metrics``     the unsupervised reconstruction metrics alpha-beta-MSE / alpha-beta-SSIM
+                     (Sec. 3.4): the sampling function lambda, patch comparisons, Eq. 3.1-3.4
+- ``cone_render``    the cloud points in a cone from a camera through a seed, splatted into its patch
 
 The network itself is ``seed_unet`` of the segmentation model registry
-(:class:`phenoskel.segmentation.models.SeedUNet`). See docs/sorghum_seeds.md.
+(:class:`phenoskel.segmentation.models.SeedUNet`). See docs/sorghum_seeds.md and
+docs/sorghum_metrics.md.
 """
