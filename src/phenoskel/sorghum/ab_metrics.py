@@ -123,7 +123,9 @@ class ABScores:
         Eq. 3.2 and 3.4 for this panicle (the mean over every sampled seed of every image);
         NaN when no seed was sampled, with ``reason`` saying why.
     image_mse, image_ssim : (V,) float arrays
-        Mean over each image's sampled seeds; NaN for an image without one.
+        Mean over each image's sampled seeds; NaN for an image without one. They measure how
+        well the whole cloud agrees with that image, not that view's own pose error (its own
+        points, fused at its pose, always land on its own pixels; docs/sorghum_metrics.md).
     seeds_per_image : (V,) int array
         Seeds lambda sampled in each image.
     seeds_used : int
