@@ -4,6 +4,7 @@ reconstruction pipeline.
 
     python benchmarks/sorghum_counting_data.py --out /work/data/counting --count 60   # the truth
     python benchmarks/bench_sorghum_counting.py --data /work/data/counting --out /tmp/counting [--noise 1 2]
+        [--limit N] [--count-config '{"sigma": 0.0008, "nms_radius": 0.0015}']
 
 Per panicle: simulated centres of all kept views (CentreNoise scaled by --noise: registration
 0.4 mm + 0.5 mrad per view, detection 0.3 mm, 5 % misses, 2 % merges, 2 % false detections at
@@ -31,7 +32,8 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=Path("/work/data/counting"))
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--noise", type=float, nargs="+", default=[1.0])
-    parser.add_argument("--limit", type=int, default=None)
+    parser.add_argument("--limit", type=int, default=None, help="Only the first N panicles.")
+    parser.add_argument("--count-config", default="{}", help='CountConfig overrides as JSON, e.g. \'{"sigma": 0.0008}\'.')
     args = parser.parse_args()
 
     import pandas as pd
@@ -46,7 +48,9 @@ def main() -> None:
 
     folders = sorted(p for p in args.data.glob("panicle_*") if (p / "panicle_truth.npz").is_file())[: args.limit]
     measured = _sorghum_measured(args.data)
-    config = CountConfig()
+    import json
+
+    config = CountConfig.from_dict({**CountConfig().to_dict(), **json.loads(args.count_config)})
     print(f"{len(folders)} panicles from {args.data}; count settings {config.resolved()}")
     for scale in args.noise:
         noise = CentreNoise().scaled(scale)
