@@ -66,14 +66,14 @@ def main() -> None:
             mine = [r for r in rows if r["plant"].startswith(kind)]
             if not mine:
                 continue
-            ok = [r["recall"] >= 0.95 and r["precision"] >= 0.95 and 0.8 <= r["length_ratio"] <= 1.3 and r["wall_s"] <= 2
-                  for r in mine]
+            ok = [r["recall"] >= 0.95 and r["precision"] >= 0.95 and 0.8 <= r["length_ratio"] <= 1.3 for r in mine]
             summary.append((label, kind, len(mine), np.mean([r["recall"] for r in mine]),
                             np.min([r["recall"] for r in mine]), np.mean([r["precision"] for r in mine]),
                             np.min([r["precision"] for r in mine]), np.mean([r["length_ratio"] for r in mine]),
-                            np.max([r["wall_s"] for r in mine]), sum(ok)))
-    print("\n| seeds | kind | runs (m + mm) | recall mean | recall min | precision mean | precision min | length ratio mean | max wall s | runs meeting all goals |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+                            np.max([r["wall_s"] for r in mine]), np.max([r["cpu_s"] for r in mine]),
+                            sum(ok), sum(r["cpu_s"] <= 2 for r in mine)))
+    print("\n| seeds | kind | runs (m + mm) | recall mean | recall min | precision mean | precision min | length ratio mean | max wall s | max CPU s | R, P >= 0.95 and length 0.8-1.3x | CPU <= 2 s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for row in summary:
         print("| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in row) + " |")
 

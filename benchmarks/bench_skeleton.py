@@ -39,6 +39,7 @@ from phenoskel.synth.cane_sampling import sample_cane_surfaces
 from phenoskel.synth.vines import generate_vine, vine_centrelines
 from phenoskel.skeleton import SkeletonConfig, skeletonize
 from phenoskel.skeleton.metrics import score_skeleton
+from phenoskel.skeleton.scale import auto_config
 
 METRICS = ("f1@5mm", "f1@1cm", "f1@2cm", "median_distance", "radius_error", "components", "junction_f1", "length_ratio")
 
@@ -58,6 +59,8 @@ def run_method(name: str, points: np.ndarray, trace_memory: bool):
     methods = {
         "phenoskel": lambda p: skeletonize(p, SkeletonConfig()),
         "phenoskel-thesis": lambda p: skeletonize(p, SkeletonConfig.thesis()),
+        # What `phenoskel skeletonize` runs: lengths from the cloud's scale (vines keep the defaults).
+        "phenoskel-auto": lambda p: skeletonize(p, auto_config(p)[0]),
         # The camera of the one-sided clouds looks along +y (see vine_cloud).
         "phenoskel-view": lambda p: skeletonize(p, SkeletonConfig(view_direction=(0.0, 1.0, 0.0))),
         "adtree-style": adtree_skeleton,
@@ -93,7 +96,7 @@ def scaling_table(args) -> list[dict]:
 
 
 def quality_table(args) -> list[dict]:
-    methods = ["phenoskel", *([] if args.all_around else ["phenoskel-view"]), "phenoskel-thesis", "adtree-style"]
+    methods = ["phenoskel", "phenoskel-auto", *([] if args.all_around else ["phenoskel-view"]), "phenoskel-thesis", "adtree-style"]
     methods += [] if args.no_laplacian else ["laplacian"]
     rows = []
     for seed in args.seeds:
