@@ -26,7 +26,8 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
         A segmented cane/cordon cloud; at least 2 finite points.
     config : SkeletonConfig, optional
         Defaults to ``SkeletonConfig()`` (thesis values plus the improvements listed in
-        ``config.py``); ``SkeletonConfig.thesis()`` switches the improvements off. Both share
+        ``config.py``, lengths for vines); ``SkeletonConfig.thesis()`` switches the improvements
+        off; ``phenoskel.skeleton.scale.auto_config(points)`` scales the lengths to any plant. Both share
         our choices where the thesis gives no method (axis contraction after downsampling,
         the spring term and box of the line fit).
 

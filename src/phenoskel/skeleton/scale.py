@@ -99,22 +99,22 @@ class UnitGuess:
 
     @property
     def warning(self) -> str | None:
-        """A one-line warning when no reading, or more than one, looks like a plant."""
-        if len(self.plausible) == 1:
+        """A one-line warning when no reading looks like a plant (the spacing ranges of the two
+        readings do not overlap, so at most one does)."""
+        if self.plausible:
             return None
-        if not self.plausible:
-            return (f"units: the cloud spans {self.extent:.4g} with points {self.spacing:.3g} apart, which fits no "
-                    f"plant in metres or millimetres; read as {self.units}")
-        return None
+        return (f"units: the cloud spans {self.extent:.4g} with points {self.spacing:.3g} apart, which fits no "
+                f"plant in metres or millimetres; read as {self.units}")
 
 
 def estimate_scale(points: np.ndarray, *, rng: int = 0) -> CloudScale:
-    """Point spacing, branch thickness and the voxel size they call for (same units as ``points``).
+    """Point spacing, branch thickness and the voxel size they call for.
 
     Parameters
     ----------
     points : (N, 3) float array
-        At least 10 finite points.
+        At least 10 finite points, in metres: the lengths come back in the points' units, but
+        the voxel is capped at the vine defaults' 1 cm (0.01) and ``factor`` is voxel / 0.01.
     rng : int
         Seed of the sample of examined points (the same cloud always gives the same scale).
 
