@@ -156,7 +156,7 @@ def test_skeletonize_replaces_the_whole_folder(tmp_path):
     second = runner.invoke(app, ["skeletonize", str(_cane_cloud(tmp_path / "b.ply", 0.25)), "--out", str(out), "--no-png"])
     assert second.exit_code == 0, second.output
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        [MANIFEST, "skeleton.ply", "segments.csv", "skeleton.swc", "skeleton_config.json"])  # no stale skeleton.png
+        [MANIFEST, "skeleton.ply", "segments.csv", "skeleton.swc", "skeleton_config.json", "skeleton_scale.json"])  # no stale skeleton.png
     assert (out / "segments.csv").read_bytes() != old_csv
     assert f"wrote {out / 'skeleton.ply'}" in second.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.ply", "b.ply", "skeleton"]
