@@ -13,7 +13,7 @@ from phenoskel.synth.ring_rig import RingRigConfig
 
 def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, capsys):
     run_demo(tmp_path, vine_rig=SliderRigConfig(width=204, height=170, positions=2),
-             panicle_rig=RingRigConfig(width=360, height=270, views_per_ring=1))
+             panicle_rig=RingRigConfig(width=360, height=270, focal_length_mm=18.0, views_per_ring=1))  # seeds at the 1440x1080 scale
     stereo = tmp_path / "stereo"
     for name in ("left.png", "right.png", "disparity.png", "labels.png", "cloud.ply"):
         assert (stereo / name).stat().st_size > 0, name
