@@ -36,7 +36,11 @@ def fake_run(scan, out, config, options=None) -> None:
         atomic.write_json(folder / "timings.json", {"total": 1.5})
 
 
-FAKE = dataclasses.replace(SORGHUM, run=fake_run, settings=fake_settings)
+def no_config():
+    return None
+
+
+FAKE = dataclasses.replace(SORGHUM, run=fake_run, settings=fake_settings, default_config=no_config)
 
 
 @pytest.fixture
@@ -99,6 +103,7 @@ def test_cli_sorghum_batch_imports_the_pipeline_lazily(dataset, tmp_path, monkey
     fake = types.ModuleType("phenoskel.sorghum.pipeline")
     fake.run_panicle_scan = lambda scan, out, config=None, *, force=False: fake_run(scan, out, config)
     fake.pipeline_settings = fake_settings
+    fake.SorghumConfig = no_config
     monkeypatch.setitem(sys.modules, "phenoskel.sorghum.pipeline", fake)
     out = tmp_path / "results"
     result = CliRunner().invoke(app, ["sorghum", "batch", str(dataset), "--out", str(out)])

@@ -124,7 +124,7 @@ def settings_difference(old: dict, new: dict) -> list[str]:
     >>> settings_difference({"labels": "given", "icp": {"scales": [4, 2]}}, {"labels": "model", "icp": {"scales": [4, 2]}})
     ["labels: 'given' -> 'model'"]
     """
-    old, new = _flatten(old), _flatten(new)
+    old, new = _flatten(old, table=False), _flatten(new, table=False)
     return [f"{key}: {old.get(key)!r} -> {new.get(key)!r}" for key in sorted(set(old) | set(new))
             if old.get(key) != new.get(key)]
 
@@ -280,14 +280,19 @@ def _write_timings(scans: list[Path], out: Path, table) -> None:
         pd.DataFrame(rows, columns=None if rows else ["scan"]).to_csv(tmp, index=False)
 
 
-def _flatten(phenotypes: dict) -> dict:
-    """One table row: scalar phenotypes, skeleton summary and truth checks as dotted columns."""
+_NOT_IN_TABLE = ("iou_per_image", "per_view", "per_seed")  # per-image detail stays in the result files
+
+
+def _flatten(phenotypes: dict, *, table: bool = True) -> dict:
+    """Dotted keys of a nested dict. ``table``: one table row of scalar phenotypes, skeleton
+    summary and truth checks (lists and per-view / per-seed detail stay in the result files);
+    otherwise every value (settings)."""
     row = {}
     for key, value in phenotypes.items():
-        if key == "iou_per_image":
+        if table and (key in _NOT_IN_TABLE or isinstance(value, list)):
             continue
         if isinstance(value, dict):
-            for sub, inner in _flatten(value).items():
+            for sub, inner in _flatten(value, table=table).items():
                 row[f"{key}.{sub}"] = inner
         else:
             row[key] = value
@@ -378,7 +383,9 @@ def _sorghum_settings(config, options) -> dict:
 
 
 def _sorghum_config():
-    return None  # the pipeline's own defaults
+    from phenoskel.sorghum.pipeline import SorghumConfig
+
+    return SorghumConfig()
 
 
 def _sorghum_measured(dataset: Path) -> dict[str, dict]:
@@ -410,8 +417,9 @@ def _sorghum_measured(dataset: Path) -> dict[str, dict]:
 
 
 def _sorghum_row(row: dict, measured: dict) -> dict:
-    row.update(measured)
-    return row
+    # A result's own truth (e.g. truth.visible_seeds: seen in a kept view) outranks the
+    # dataset table's (seen in any view of the scan).
+    return {**row, **{k: v for k, v in measured.items() if k not in row}}
 
 
 SORGHUM = CropBatch(crop="sorghum", command="sorghum batch", result_file="result.json", table_name="counts",

@@ -247,6 +247,7 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
     truth = _true_poses(scan, frames)
     result = _result_dict(scan, config, source, selection, names_all, views, registration, shifts, warnings)
     result.update(_count_summary(count, scores))
+    result.update(_counts_2d(views, names))
     sites_truth = None
     if truth is not None or scan.ground_truth is not None:
         with timer("truth_checks"):
@@ -275,6 +276,18 @@ def _count_summary(count: SeedCount, scores: ABScores) -> dict:
     if scores.reason:
         summary["metric"]["reason"] = scores.reason
     return summary
+
+
+def _counts_2d(views: list[PanicleView], names: list[str]) -> dict:
+    """Seed instances in the four lower-ring views 90 degrees apart (Sec. 3.6.1), for 2D vs 3D;
+    nothing when the lower ring has fewer than four kept views."""
+    from phenoskel.sorghum.count_2d import panicle_counts_2d, quarter_views, result_entry
+
+    try:
+        quarter = quarter_views(names)
+    except ValueError:
+        return {}
+    return result_entry(panicle_counts_2d([views[names.index(n)].labels for n in quarter], quarter))
 
 
 def _sites_truth(count: SeedCount, centres: np.ndarray, views: list[PanicleView], names: list[str], truth):
