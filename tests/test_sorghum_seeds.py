@@ -355,3 +355,50 @@ def test_held_out_split_keeps_groups_apart(by):
     assert len(split.pool) + len(split.test) == len(_samples())
     with pytest.raises(ValueError, match="at least 2"):
         held_out_split(_samples(1, 1, 3), by="species")
+
+
+# --- lit region and unlabelled slivers ------------------------------------------------------
+
+
+def test_lit_box_finds_the_panicle_and_nothing_on_black():
+    from phenoskel.sorghum.seed_roi import LitRegionConfig, lit_box, lit_mask
+
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 26, size=(120, 200, 3)).astype(np.uint8)  # the cloth's sensor noise
+    assert lit_box(image) is None
+    image[40:80, 90:110] = 180
+    rows, cols = lit_box(image, config=LitRegionConfig(margin=8))
+    assert rows.start <= 40 and rows.stop >= 80 and cols.start <= 90 and cols.stop >= 110
+    assert cols.stop - cols.start < 60  # the dark sides are left out
+    assert lit_mask(np.full((30, 40, 3), 200, np.uint8)).all()  # lit everywhere: the whole image
+    with pytest.raises(ValueError, match="RGB"):
+        lit_mask(np.zeros((30, 40), np.uint8))
+    with pytest.raises(ValueError, match="LitRegionConfig"):
+        LitRegionConfig(block=0)
+
+
+def test_lit_region_does_not_change_the_baseline_or_lose_seeds():
+    inst = draw((90, 160), [(45, 70, 6, 9), (45, 87, 6, 9), (30, 78, 5, 8)])
+    image = np.zeros((90, 160, 3), np.uint8)
+    image[inst > 0] = (200, 170, 120)
+    with_box = segment_seeds_classical(image)
+    every_pixel = segment_seeds_classical(image, lit=None)
+    assert with_box.count == every_pixel.count == 3 and with_box.labels.shape == inst.shape
+    assert segment_seeds_classical(np.zeros((90, 160, 3), np.uint8)).count == 0
+
+
+def test_slivers_are_unlabelled_and_predictions_on_them_ignored():
+    truth = np.zeros((20, 40), np.int32)
+    truth[2:10, 2:10] = 1  # 64 px: a labelled seed
+    truth[12:15, 30:34] = 2  # 12 px: a sliver behind its neighbours
+    prediction = np.zeros_like(truth)
+    prediction[2:10, 2:10] = 1
+    prediction[12:15, 29:34] = 2  # on the sliver
+    prediction[15:19, 12:20] = 3  # on nothing: a false positive
+    found = SeedInstances(prediction, np.array([0.9, 0.6, 0.4]))
+    s = seed_scores([truth], [found])
+    assert (s.tp, s.fp, s.fn) == (1, 1, 0)
+    every = seed_scores([truth], [found], min_true_area=1)
+    assert (every.tp, every.fp, every.fn) == (2, 1, 0)
+    with pytest.raises(ValueError, match="min_true_area"):
+        seed_scores([truth], [found], min_true_area=0)
