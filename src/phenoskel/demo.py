@@ -8,8 +8,10 @@
    (Sec. 5.4.1) and the pruning-weight features (Sec. 5.5.1), checked against the truth.
 3. ``sorghum/``: one procedural sorghum panicle scanned on the UR5 double ring (Sec. 3.2, a
    reduced ring of views at the thesis's 1440x1080 to keep the demo short) with its exact seed
-   truth, and seed instance segmentation (Sec. 3.3.1) of its images by the shipped seed network
-   and by the classical baseline, both scored against that truth.
+   truth, seed instance segmentation (Sec. 3.3.1) of its images by the shipped seed network
+   and by the classical baseline, both scored against that truth, then the reconstruction on
+   seed landmarks (Sec. 3.3.2), the 3D seed count (Sec. 3.3.3) and the alpha-beta metric
+   (Sec. 3.4), checked against the truth.
 
     phenoskel demo --out results/demo
 """
@@ -179,8 +181,28 @@ def sorghum_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
               f"recall {scores.recall:.3f}), touching seeds F1 {scores.touching_f1:.3f}, count error "
               f"{scores.count_mae:.1f} seeds per image, {evaluation.seconds_per_image:.2f} s per image")
     shown = Path(shown or out).resolve()
+    reconstruct_demo(out / "scan", out / "reconstruction", seeds=method)
     print(f"panicle scan (images, seed masks, poses, truth, contact sheet): {shown / 'scan'}")
     print(f"seed scores and figures: {shown / 'seeds'}")
+    print(f"reconstruction, count and metric (result.json, clouds, seed_sites.ply, figures): {shown / 'reconstruction'}")
+
+
+def reconstruct_demo(scan: Path, out: Path, *, seeds: str) -> None:
+    """The rest of Ch. 3 on the demo panicle: registration on seed landmarks (Sec. 3.3.2), the
+    3D count (Sec. 3.3.3) and the alpha-beta metric (Sec. 3.4), checked against the truth."""
+    from phenoskel.sorghum.pipeline import SorghumConfig, run_panicle_scan
+
+    print("reconstructing the panicle: seed landmarks, mask-shift priors, ICP + pose graph, 3D count, "
+          "alpha-beta metric (Sec. 3.3-3.4) ...", flush=True)
+    result = run_panicle_scan(scan, out, SorghumConfig(seeds="model" if seeds == "network" else "baseline"))
+    r, truth = result.result, result.result.get("truth", {})
+    print(f"  {len(result.view_names)} views registered in {result.timings['total']:.0f} s; pose error vs truth: "
+          f"median {truth['pose_error_mm_median']:.2f} mm, {truth['rotation_mrad_median']:.2f} mrad "
+          f"(arm priors {truth['prior_pose_error_mm_median']:.2f} mm, {truth['prior_rotation_mrad_median']:.2f} mrad)")
+    print(f"  seed count {r['seed_count']} (truth: {truth['visible_seeds']} visible in the kept views, "
+          f"{truth['total_seeds']} on the panicle); seed sites precision {truth['site_precision']:.2f}, "
+          f"recall of visible seeds {truth['site_visible_recall']:.2f}")
+    print(f"  alpha-beta-MSE {r['ab_mse']:.4f}, alpha-beta-SSIM {r['ab_ssim']:.4f} (no truth needed)")
 
 
 def demo_scene(rng: np.random.Generator):
