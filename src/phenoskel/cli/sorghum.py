@@ -31,10 +31,10 @@ def run_command(
     out: Path = typer.Option(..., "--out", help="Results folder: new, empty or an earlier 'sorghum run' result (replaced atomically)."),
     ablation: str = typer.Option("none", "--ablation", help=_ABLATION_HELP),
     seeds: str = typer.Option("auto", "--seeds", help=_SEEDS_HELP),
-    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Seed model weights (.pt) with its .json beside it, for --seeds model; default: the shipped seed model."),
     spacing: float = typer.Option(0.05, "--spacing", help="Kept views about this far apart along each ring, metres (Sec. 3.3: 5 cm)."),
     figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the pose-error and seed-scatter figures."),
-    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
+    force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
     """Reconstruct one panicle (Sec. 3.3): kept views, seed landmarks, mask-shift priors, ICP and pose
     graph; writes OUT/result.json, the colour and seed clouds, seed centres and figures."""
