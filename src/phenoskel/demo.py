@@ -27,7 +27,8 @@ COMMAND = "demo"
 
 
 DEMO_PANICLE_SPECIES = "dwarf_white"  # the smallest preset: the demo stays within its few minutes
-DEMO_VIEWS_PER_RING = 4  # of the rig's 75: enough to show both rings and the seed truth
+DEMO_VIEWS_PER_RING = 16  # of the rig's 75: neighbours close enough to register, within the demo's minutes
+DEMO_SCORED_VIEWS = 8  # images whose seeds both segmenters score (every k-th view of both rings)
 
 
 def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False) -> None:
@@ -162,6 +163,7 @@ def sorghum_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
           f"{row['hidden_seeds']} hidden), {row['seed_weight_g']:.1f} g of seed, hand count {row['counted_seeds']}")
 
     images = find_seed_images(out / "scan")
+    images = images[:: max(1, len(images) // DEMO_SCORED_VIEWS)][:DEMO_SCORED_VIEWS]
     print("segmenting the seeds of every image (seed network and classical baseline, Sec. 3.3.1) ...", flush=True)
     baseline = evaluate_seeds(images, make_segmenter("baseline"))
     try:
