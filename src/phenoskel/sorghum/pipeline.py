@@ -389,7 +389,9 @@ def load_panicle_scan(path: str | os.PathLike, views: ViewSelectionConfig | None
         raise ValueError(f"{path / 'scan.json'}: lists no frames")
     priors = np.stack([read_pose(confine(folder, "pose_prior.json")) for _, folder in listed])
     selection = select_views([name for name, _ in listed], priors, config=views)
-    return read_scan(path, frames=[listed[i][0] for i in selection.indices])
+    scan = read_scan(path, frames=[listed[i][0] for i in selection.indices])
+    scan.metadata = {**scan.metadata, "views_in_scan": len(listed)}
+    return scan
 
 
 # --- per-view work ---------------------------------------------------------------------
@@ -491,7 +493,7 @@ def _result_dict(scan, config, source, selection, names_all, views, registration
         "scan": scan.name,
         "ablation": config.ablation,
         "seeds": source,
-        "views": selection.to_dict(names_all),
+        "views": {**selection.to_dict(names_all), "views_in_scan": int(scan.metadata.get("views_in_scan", len(names_all)))},
         "seed_points": {"total": totals, "per_view": per_view},
         "warnings": warnings,
     }
