@@ -1,5 +1,5 @@
-"""The demo writes its stereo pictures and labelled cloud, runs the vine pipeline and scores the
-seeds of a generated panicle."""
+"""The demo writes its stereo pictures and labelled cloud, runs the vine pipeline, scores the
+seeds of a generated panicle and reconstructs and counts it."""
 
 import json
 
@@ -13,7 +13,7 @@ from phenoskel.synth.ring_rig import RingRigConfig
 
 def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, capsys):
     run_demo(tmp_path, vine_rig=SliderRigConfig(width=204, height=170, positions=2),
-             panicle_rig=RingRigConfig(width=360, height=270, focal_length_mm=18.0, views_per_ring=1))  # seeds at the 1440x1080 scale
+             panicle_rig=RingRigConfig.full_resolution(views_per_ring=3))  # seeds at the 1440x1080 scale, both cameras see the head
     stereo = tmp_path / "stereo"
     for name in ("left.png", "right.png", "disparity.png", "labels.png", "cloud.ply"):
         assert (stereo / name).stat().st_size > 0, name
@@ -31,7 +31,11 @@ def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, capsys)
 
     sorghum = tmp_path / "sorghum"
     scores = json.loads((sorghum / "seeds" / "scores.json").read_text())
-    assert scores["images"] == 2 and scores["tp"] + scores["fn"] > 100  # both views scored against their seeds
+    assert scores["images"] == 6 and scores["tp"] + scores["fn"] > 300  # every view scored against its seeds
     assert 0.0 <= scores["instance_f1"] <= 1.0
     assert (sorghum / "scan" / "panicle_truth.npz").is_file() and (sorghum / "scan" / "contact_sheet.png").is_file()
     assert str((sorghum / "seeds").resolve()) in printed and "panicle truth:" in printed
+    reconstruction = json.loads((sorghum / "reconstruction" / "result.json").read_text())
+    assert reconstruction["seed_count"] > 0 and "pose_error_mm_median" in reconstruction["truth"]
+    assert (sorghum / "reconstruction" / "seed_sites.ply").is_file()
+    assert str((sorghum / "reconstruction").resolve()) in printed and "seed count" in printed

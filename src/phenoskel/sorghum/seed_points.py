@@ -229,8 +229,14 @@ def disparity_in_region(left: np.ndarray, right: np.ndarray, region: tuple[int, 
     valid = np.zeros((h, w), bool)
     if r1 <= r0 or c1 <= c0:
         return disparity, valid
-    start = max(c0 - config.min_disparity - config.num_disparities, 0)
-    d, v = compute_disparity(np.ascontiguousarray(left[r0:r1, start:c1]), np.ascontiguousarray(right[r0:r1, start:c1]), config)
-    disparity[r0:r1, c0:c1] = d[:, c0 - start:]
-    valid[r0:r1, c0:c1] = v[:, c0 - start:]
+    reach = config.min_disparity + config.num_disparities
+    start = max(c0 - reach, 0)
+    # SGBM needs an image wider than its search; a region near the left edge of a narrow
+    # image gets black columns in front (no match there: those pixels stay invalid)
+    pad = max(0, reach + config.block_size + 1 - (c1 - start))
+    crop_l, crop_r = (np.pad(np.ascontiguousarray(img[r0:r1, start:c1]), ((0, 0), (pad, 0)) + ((0, 0),) * (img.ndim - 2))
+                      for img in (left, right))
+    d, v = compute_disparity(crop_l, crop_r, config)
+    disparity[r0:r1, c0:c1] = d[:, pad + c0 - start:]
+    valid[r0:r1, c0:c1] = v[:, pad + c0 - start:]
     return disparity, valid
