@@ -61,6 +61,21 @@ def test_the_list_covers_every_command_with_an_out():
     assert _commands_with_out(app) == sorted(COMMANDS)
 
 
+def test_every_out_option_has_the_short_form_o():
+    import typer.main
+
+    def walk(command, path):
+        if hasattr(command, "commands"):
+            for name, sub in command.commands.items():
+                yield from walk(sub, (*path, name))
+        for param in getattr(command, "params", ()):
+            if "--out" in getattr(param, "opts", ()):
+                yield " ".join(path), param.opts
+
+    missing = [name for name, opts in walk(typer.main.get_command(app), ()) if "-o" not in opts]
+    assert missing == []
+
+
 def _refused(result) -> str:
     assert result.exit_code == 2, result.output
     assert "Traceback" not in result.output

@@ -11,7 +11,7 @@ from phenoskel.cli._common import user_errors, warn
 
 def skeletonize(
     cloud: Path = typer.Argument(..., help="Point cloud: PLY, PCD, XYZ, NPZ (LAS/LAZ with laspy)."),
-    out: Path = typer.Option(..., "--out", help="Output folder for skeleton.ply, segments.csv, skeleton.swc, skeleton.png: new, empty or an earlier 'skeletonize' result (replaced atomically)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder for skeleton.ply, segments.csv, skeleton.swc, skeleton.png: new, empty or an earlier 'skeletonize' result (replaced atomically)."),
     config: Path = typer.Option(None, "--config", help="JSON or YAML file of SkeletonConfig fields, lengths in the cloud's units; the fields it sets are not scaled."),
     units: str = typer.Option("auto", "--units", help="Units of the cloud's coordinates: m, mm, or auto (from its extent and point spacing). Outputs use the same units."),
     auto_scale: bool = typer.Option(True, "--auto-scale/--vine-scale", help="Derive every length of the config from the cloud's point spacing and branch thickness (default), or keep the vine defaults."),

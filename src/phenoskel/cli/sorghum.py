@@ -32,7 +32,7 @@ _SEEDS_HELP = (
 @app.command("run")
 def run_command(
     scan: Path = typer.Argument(..., help="Panicle scan folder (phenoskel scan format, or a real panicle folder)."),
-    out: Path = typer.Option(..., "--out", help="Results folder: new, empty or an earlier 'sorghum run' result (replaced atomically)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Results folder: new, empty or an earlier 'sorghum run' result (replaced atomically)."),
     ablation: str = typer.Option("none", "--ablation", help=_ABLATION_HELP),
     seeds: str = typer.Option("auto", "--seeds", help=_SEEDS_HELP),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Seed model weights (.pt) with its .json beside it, for --seeds model; default: the shipped seed model."),
@@ -236,7 +236,7 @@ def predict_command(
 @app.command("batch")
 def batch_command(
     dataset: Path = typer.Argument(..., help="Folder of panicle scan folders (with dataset.csv for the truth columns)."),
-    out: Path = typer.Option(..., "--out", help="Results folder: one subfolder per panicle plus counts.csv/.parquet; new, empty or an earlier 'sorghum batch' result (resumed)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Results folder: one subfolder per panicle plus counts.csv/.parquet; new, empty or an earlier 'sorghum batch' result (resumed)."),
     workers: int = typer.Option(1, "--workers", help="Local processes."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP + " Also recompute panicles finished with other settings."),
 ) -> None:
@@ -259,7 +259,7 @@ def batch_command(
 @app.command("regress")
 def regress_command(
     table: Path = typer.Argument(..., help="Counts table of 'sorghum batch' (CSV or Parquet): seed_count, truth.seed_count, truth.seed_weight_g, [count_2d_0..3, count_2d_whole]."),
-    out: Path = typer.Option(..., "--out", help="Folder for regression.json/.csv and the figures (new, empty or an earlier 'sorghum regress' result; replaced atomically)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for regression.json/.csv and the figures (new, empty or an earlier 'sorghum regress' result; replaced atomically)."),
     repeats: int = typer.Option(10, "--repeats", help="Random 75/25 train/test splits (Sec. 3.6: 10)."),
     truth: str = typer.Option("truth.seed_count", "--truth", help="Column of the true count: truth.seed_count (the true total) or truth.counted_seeds (the hand count)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the splits."),
