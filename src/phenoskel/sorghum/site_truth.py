@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from phenoskel.sorghum.counting import SEED_DIAMETER, SeedCount
+from phenoskel.sorghum.counting import SEED_DIAMETER, SeedCount, _as_points
 
 MISS_CAUSES = ("hidden", "never_segmented", "merged", "filtered", "registration")
 FALSE_SITES = ("duplicate", "spurious")
@@ -88,7 +88,7 @@ def match_sites(sites: np.ndarray, seeds: np.ndarray, *, radius: float) -> tuple
     """
     from scipy.spatial import cKDTree
 
-    sites, seeds = _points(sites, "sites"), _points(seeds, "seeds")
+    sites, seeds = _as_points(sites, "sites"), _as_points(seeds, "seeds")
     site_seed = np.full(len(sites), -1, np.int64)
     seed_site = np.full(len(seeds), -1, np.int64)
     if len(sites) == 0 or len(seeds) == 0:
@@ -134,8 +134,8 @@ def site_truth(
     """
     from scipy.spatial import cKDTree
 
-    seeds = _points(truth.seed_centres, "truth.seed_centres")
-    centres = _points(centres, "centres")
+    seeds = _as_points(truth.seed_centres, "truth.seed_centres")
+    centres = _as_points(centres, "centres")
     if len(centres) != len(result.labels):
         raise ValueError(f"site_truth: {len(centres)} centres but the count has {len(result.labels)} labels")
     radius = 0.6 * float(result.config.get("seed_diameter", SEED_DIAMETER)) if radius is None else float(radius)
@@ -183,11 +183,3 @@ def site_truth(
         site_seed=site_seed, seed_site=seed_site, seed_cause=cause, radius=radius,
     )
 
-
-def _points(points, name: str) -> np.ndarray:
-    array = np.asarray(points, dtype=np.float64)
-    if array.size == 0:
-        return np.zeros((0, 3))
-    if array.ndim != 2 or array.shape[1] != 3:
-        raise ValueError(f"{name} must be an (N, 3) array, got shape {array.shape}")
-    return array
