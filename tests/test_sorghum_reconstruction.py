@@ -382,8 +382,14 @@ def test_cli_run_end_to_end(tiny_panicle, tmp_path):
     assert data["seeds"] == "truth" and data["ablation"] == "none"
     for key in ("pose_error_mm_median", "rotation_mrad_median", "per_view"):
         assert key in data["truth"]
-    assert {"load", "stereo", "registration", "total"} <= set(data["timings"])
-    for name in ("clouds/panicle.ply", "clouds/seeds.ply", "seed_centres.csv", "registration.json", "config.json",
+    assert {"load", "stereo", "registration", "counting", "metric", "total"} <= set(data["timings"])
+    assert data["seed_count"] > 0 and data["counting"]["centres"] >= data["seed_count"]
+    assert np.isfinite(data["ab_mse"]) and np.isfinite(data["ab_ssim"]) and data["metric"]["seeds_used"] > 0
+    truth = data["truth"]
+    assert 0 < truth["visible_seeds"] <= truth["total_seeds"]
+    assert 0.0 <= truth["site_precision"] <= 1.0 and 0.0 <= truth["site_recall"] <= 1.0
+    assert sum(truth["misses"].values()) == truth["total_seeds"] - round(truth["site_recall"] * truth["total_seeds"])
+    for name in ("seed_sites.ply", "clouds/panicle.ply", "clouds/seeds.ply", "seed_centres.csv", "registration.json", "config.json",
                  "figures/pose_error.png", "figures/seed_scatter.png", "masks/lower_000.png", ".phenoskel.json"):
         assert (out / name).is_file(), name
     from phenoskel.pointcloud import read_cloud
