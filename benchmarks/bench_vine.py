@@ -1,4 +1,4 @@
-"""Benchmark of the vine pipeline on generated vines (thesis Sec. 5.4-5.5, issue 6).
+"""Benchmark of the vine pipeline on generated vines (thesis Sec. 5.4-5.5).
 
 Runs ``phenoskel.vine.pipeline`` on the scans of a generated dataset (as many as the time
 budget allows, resumable: finished scans are reused) and prints

@@ -2,7 +2,7 @@
 
 The thesis fine-tunes the camera poses given by the robot's kinematics "by running Iterative
 Closest Point (ICP) between frames"; point-to-plane ICP was measured far more reliable on the
-vine scans than point-to-point (issue 6), because thin canes give a point-to-point objective
+vine scans than point-to-point, because thin canes give a point-to-point objective
 many equally good sliding solutions while the plane term locks the surfaces together.
 """
 

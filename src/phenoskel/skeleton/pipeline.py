@@ -137,7 +137,7 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
     fitted = lines.get_lines_along_topology(fit_points, segment_of_point, initial, objective="point_to_line", **fit)
     for _ in range(config.fit_rounds - 1):
         # Re-associate the points to the fitted lines, then fit again; with the cylinder
-        # objective this round also fits the axes and radii of thick segments.
+        # objective each round also fits the axes and radii of thick segments.
         segment_of_point, _ = lines.associate_points(
             fit_points, fitted, max_distance=config.radius_search, spacing=spacing
         )
