@@ -83,18 +83,12 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "TrainConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise ValueError(f"unknown training options {sorted(unknown)}")
-        data = dict(data)
-        if "augment" in data and isinstance(data["augment"], dict):
-            augment = dict(data["augment"])
-            augment["resize_range"] = tuple(augment.get("resize_range", AugmentConfig.resize_range))
-            data["augment"] = AugmentConfig(**augment)
-        if "split_fractions" in data:
-            data["split_fractions"] = tuple(data["split_fractions"])
-        return cls(**data)
+        from phenoskel.config import config_from_dict  # nested AugmentConfig, tuples from JSON lists
+
+        return config_from_dict(cls, data, source="training config")
 
     def model_kwargs(self) -> dict:
         if self.model.lower() == "unet" and self.unet_depth != 4:

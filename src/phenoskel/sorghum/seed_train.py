@@ -86,14 +86,12 @@ class SeedTrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "SeedTrainConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
+        unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise ValueError(f"unknown seed training options {sorted(unknown)}")
-        data = dict(data)
-        if "resize_range" in data:
-            data["resize_range"] = tuple(data["resize_range"])
-        return cls(**data)
+        from phenoskel.config import config_from_dict  # tuples from JSON lists
+
+        return config_from_dict(cls, data, source="seed training config")
 
     def model_kwargs(self) -> dict:
         return {"width": self.width, "depth": self.depth}
