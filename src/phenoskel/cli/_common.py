@@ -84,3 +84,14 @@ def _write_traceback(exc: BaseException):
         return write_text(path, text)
     except OSError:
         return None
+
+
+def report_batch(result, table) -> None:
+    """Print a batch's outcome (computed, skipped, failed with reasons, the table); exit 1
+    when a scan failed, so scripts notice."""
+    typer.echo(f"{len(result.computed)} computed, {len(result.skipped)} already finished, {len(result.failed)} failed")
+    for name, reason in result.failed.items():
+        typer.echo(f"failed {name}: {reason}")
+    typer.echo(f"table: {table} (and .parquet)")
+    if result.failed:
+        raise typer.Exit(1)

@@ -10,7 +10,7 @@ from typing import Optional
 
 import typer
 
-from phenoskel.cli._common import user_errors
+from phenoskel.cli._common import report_batch, user_errors
 
 app = typer.Typer(help="Sorghum panicles (thesis Ch. 3).", no_args_is_help=True)
 
@@ -47,7 +47,6 @@ def run_command(
 
         from phenoskel.outputs import check_out
         from phenoskel.sorghum.pipeline import ABLATIONS, COMMAND, SEED_SOURCES, SorghumConfig, run_panicle_scan
-        from phenoskel.sorghum.view_selection import ViewSelectionConfig
 
         check_out(out, command=COMMAND, inputs=[scan, checkpoint], force=force)
         if ablation not in ABLATIONS:
@@ -248,12 +247,7 @@ def batch_command(
 
         check_out(out, command=SORGHUM.command, inputs=[dataset], force=force)
         result = run_crop_batch(SORGHUM, dataset, out, workers=workers, force=force)
-        typer.echo(f"{len(result.computed)} computed, {len(result.skipped)} already finished, {len(result.failed)} failed")
-        for name, reason in result.failed.items():
-            typer.echo(f"failed {name}: {reason}")
-        typer.echo(f"table: {out / (SORGHUM.table_name + '.csv')} (and .parquet)")
-        if result.failed:
-            raise typer.Exit(1)
+        report_batch(result, out / (SORGHUM.table_name + '.csv'))
 
 
 @app.command("regress")

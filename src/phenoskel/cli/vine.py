@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from phenoskel.cli._common import user_errors, warn
+from phenoskel.cli._common import report_batch, user_errors, warn
 
 app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=True)
 
@@ -70,12 +70,7 @@ def batch(
         config = _config(config_file, labels=labels, checkpoint=checkpoint, overlays=overlays)
         result = run_batch(dataset, out, config=config, workers=workers,
                            pruning_model=_load_model(model), force=force)
-        typer.echo(f"{len(result.computed)} computed, {len(result.skipped)} already finished, {len(result.failed)} failed")
-        for name, reason in result.failed.items():
-            typer.echo(f"failed {name}: {reason}")
-        typer.echo(f"table: {out / 'phenotypes.csv'} (and .parquet)")
-        if result.failed:
-            raise typer.Exit(1)
+        report_batch(result, out / 'phenotypes.csv')
 
 
 def _config(config_file: Path | None, *, labels: str | None, checkpoint: Path | None, overlays: bool | None):
