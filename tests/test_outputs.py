@@ -183,6 +183,23 @@ def test_leftover_partial_is_cleaned_but_a_foreign_one_is_not(tmp_path):
     assert (foreign / "notes.txt").read_text() == "mine"
 
 
+def test_leftover_partial_killed_while_being_marked_is_cleaned(tmp_path):
+    out = tmp_path / "result"
+    for leftover_files in ([], [f".{Path(MANIFEST).stem}.k3j2x1.json"]):  # killed before / while writing the manifest
+        leftover = tmp_path / ".result.partial"
+        leftover.mkdir()
+        for name in leftover_files:
+            (leftover / name).write_text('{"comm')
+        _build(out, command="vine run")
+        assert not leftover.exists() and (out / "new.txt").is_file()
+    foreign = tmp_path / ".other.partial"
+    foreign.mkdir()
+    (foreign / f".{Path(MANIFEST).stem}.k3j2x1.json").write_text("{}")
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match="in the way"):
+        _build(tmp_path / "other", command="vine run")
+
+
 def test_replacing_without_an_atomic_exchange(tmp_path, monkeypatch):
     monkeypatch.setattr(outputs, "_exchange", lambda a, b: False)
     out = _own_result(tmp_path / "result")

@@ -1,7 +1,7 @@
 """Run a crop's pipeline over every scan of a dataset: resumable, one table, failures isolated.
 
-    phenoskel vine batch DATASET --out DIR [--workers N]
-    phenoskel sorghum batch DATASET --out DIR [--workers N]
+    phenoskel vine batch DATASET --out DIR [--workers N] [--executor processes|dask] [--scheduler ADDRESS]
+    phenoskel sorghum batch DATASET --out DIR [--workers N] [--executor processes|dask] [--scheduler ADDRESS]
 
 One machinery for both crops; a crop supplies a :class:`CropBatch`: its per-scan runner, the
 settings that shape a result, the result file that marks a finished scan, the table's name and
@@ -26,15 +26,25 @@ what ``dataset.csv`` adds to each row (:data:`VINE`, :data:`SORGHUM`).
   the truth columns of ``dataset.csv`` as ``truth.<column>``) and the settings hash;
   ``DIR/timings.csv``: seconds per stage of each scan (kept out of the table, which is
   byte-identical for the same scans and settings).
-- ``workers > 1`` runs scans in local processes (``concurrent.futures``).
+- The executor (:data:`EXECUTORS`) runs the scans: ``processes`` runs them one after the other
+  in this process (``workers=1``) or in that many local processes (``concurrent.futures``);
+  ``dask`` hands them to a dask.distributed cluster, a ``LocalCluster`` of ``workers``
+  single-threaded worker processes, or the running scheduler at ``scheduler`` (its workers
+  must see DATASET and DIR at the same paths and have phenoskel installed). A worker that dies
+  while it runs a scan is replaced and the scan runs again elsewhere (the scheduler's
+  ``allowed-failures`` times, then the scan is reported failed); every task first checks
+  whether its scan is finished, so a rerun never recomputes a finished scan, and the rerun
+  scan's half-written ``.<scan>.partial`` is replaced. Both executors give the same table.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
-import os
 import multiprocessing
+import os
+import uuid
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -44,6 +54,10 @@ from phenoskel.atomic import atomic_path
 from phenoskel.outputs import read_manifest, resumable_folder, settings_hash
 
 TIMINGS_NAME = "timings.csv"
+EXECUTORS = ("processes", "dask")
+# Seconds to wait for a dask scheduler: long enough for a busy one, short enough that a wrong
+# address is reported before the user gives up.
+SCHEDULER_TIMEOUT = 10.0
 
 
 @dataclass(frozen=True)
@@ -135,6 +149,8 @@ def run_batch(
     *,
     config=None,
     workers: int = 1,
+    executor: str = "processes",
+    scheduler: str | None = None,
     pruning_model=None,
     progress: bool = True,
     only: list[str] | None = None,
@@ -148,7 +164,14 @@ def run_batch(
         Folder of scans; folder of results (created).
     config : VinePipelineConfig, optional
     workers : int
-        1 runs scans one after the other in this process; more uses that many processes.
+        Worker processes: with ``executor="processes"`` 1 runs scans one after the other in
+        this process and more uses that many processes; with ``"dask"`` and no scheduler, the
+        workers of the LocalCluster (with a scheduler, its cluster's workers run the scans).
+    executor : {"processes", "dask"}
+        Who runs the scans (:data:`EXECUTORS`); ``"dask"`` needs ``pip install 'phenoskel[dask]'``.
+    scheduler : str, optional
+        Address of a running dask scheduler (``tcp://host:8786``), only with ``"dask"``; an
+        unreachable one is an ``OSError`` naming it after :data:`SCHEDULER_TIMEOUT` seconds.
     pruning_model : PruningModel, optional
         Adds each scan's predicted pruning weight.
     progress : bool
@@ -162,7 +185,8 @@ def run_batch(
     config = config or VINE.default_config()
     options = None if pruning_model is None else pruning_model.to_dict()
     return run_crop_batch(VINE, dataset, out, config=config, options=options, inputs=[config.checkpoint],
-                          workers=workers, progress=progress, only=only, force=force)
+                          workers=workers, executor=executor, scheduler=scheduler, progress=progress, only=only,
+                          force=force)
 
 
 def run_crop_batch(
@@ -174,6 +198,8 @@ def run_crop_batch(
     options=None,
     inputs=(),
     workers: int = 1,
+    executor: str = "processes",
+    scheduler: str | None = None,
     progress: bool = True,
     only: list[str] | None = None,
     force: bool = False,
@@ -183,9 +209,18 @@ def run_crop_batch(
     ``config`` and ``options`` (plain, picklable values) go to the crop's runner and settings;
     ``inputs`` are further files the batch reads (a checkpoint), checked against ``out``. The
     other parameters are those of :func:`run_batch`.
+
+    Examples
+    --------
+    >>> result = run_crop_batch(SORGHUM, "data/generated/panicles", "results/panicles",
+    ...                         executor="dask", workers=2)  # doctest: +SKIP
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {executor!r}")
+    if scheduler is not None and executor != "dask":
+        raise ValueError(f"a scheduler ({scheduler}) needs the dask executor")
     config = crop.default_config() if config is None else config
     scans = find_scans(dataset)
     measured = crop.measured(Path(dataset))  # a bad dataset.csv fails now, not after every scan ran
@@ -213,7 +248,8 @@ def run_crop_batch(
     failed: dict[str, str] = {}
     computed: list[str] = []
     with _progress_bar(len(scans), len(skipped), enabled=progress) as advance:
-        for name, error in _run_all(crop, todo, out, config, workers, options):
+        for name, error in _run_all(crop, todo, out, config, options, digest, workers=workers, executor=executor,
+                                    scheduler=scheduler):
             if error is None:
                 computed.append(name)
             else:
@@ -225,15 +261,24 @@ def run_crop_batch(
     return BatchResult(table, sorted(computed), skipped, failed)
 
 
-def _run_all(crop, todo, out, config, workers, options):
+def _run_all(crop, todo, out, config, options, digest, *, workers, executor, scheduler):
     """Yield ``(scan name, error message or None)`` as scans finish."""
-    if workers == 1:
-        for scan in todo:
-            yield scan.name, _run_one(crop.run, scan, out / scan.name, config, options)
+    tasks = [(crop, scan, out / scan.name, config, options, digest) for scan in todo]
+    if not tasks:
         return
+    if executor == "dask":
+        yield from _run_dask(tasks, workers=workers, scheduler=scheduler)
+    elif workers == 1:
+        for task in tasks:
+            yield task[1].name, _run_one(*task)
+    else:
+        yield from _run_processes(tasks, workers=workers)
+
+
+def _run_processes(tasks, *, workers):
     # Workers start fresh ("spawn"): the numba renderer's OpenMP runtime is not fork-safe.
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = {pool.submit(_run_one, crop.run, scan, out / scan.name, config, options): scan.name for scan in todo}
+        futures = {pool.submit(_run_one, *task): task[1].name for task in tasks}
         for future in as_completed(futures):
             try:
                 yield futures[future], future.result()
@@ -241,10 +286,78 @@ def _run_all(crop, todo, out, config, workers, options):
                 yield futures[future], f"{type(exc).__name__}: {exc}"
 
 
-def _run_one(run, scan: Path, result_folder: Path, config, options) -> str | None:
-    """Run one scan; return None on success or the reason it failed (never raises)."""
+def _run_dask(tasks, *, workers, scheduler):
+    """Run the tasks on a dask.distributed cluster. The scheduler reruns the task of a worker
+    that dies; ``retries`` stays 0 because a task never raises (a failing scan returns its
+    reason, and would fail the same way again)."""
+    with _dask_client(workers=workers, scheduler=scheduler) as client:
+        from dask.distributed import as_completed as dask_completed
+
+        # Absolute paths: a worker's working folder is not this process's. A fresh key per
+        # task: two batches on one shared scheduler never share a result.
+        futures = {client.submit(_run_one, crop, scan.resolve(), folder, config, options, digest,
+                                 key=f"phenoskel_{crop.crop}-{scan.name}-{uuid.uuid4().hex}"): scan.name
+                   for crop, scan, folder, config, options, digest in tasks}
+        for future in dask_completed(futures):
+            name = futures.pop(future)
+            try:
+                error = future.result()
+            except Exception as exc:  # KilledWorker: every worker that tried it died
+                error = f"{type(exc).__name__}: {_first_line(exc)}"
+            future.release()  # the answer is read: nothing for a dying worker to lose
+            yield name, error
+
+
+@contextlib.contextmanager
+def _dask_client(*, workers, scheduler):
+    """A client of a new LocalCluster (``workers`` single-threaded processes, no dashboard)
+    or of the scheduler at ``scheduler``; closed (and the LocalCluster stopped) on exit."""
     try:
-        run(scan, result_folder, config, options)
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise ValueError("the dask executor needs dask.distributed: pip install 'phenoskel[dask]'") from None
+    if scheduler is None:
+        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+                Client(cluster, set_as_default=False) as client:
+            yield client
+        return
+    _probe_scheduler(scheduler)
+    with Client(scheduler, timeout=SCHEDULER_TIMEOUT, set_as_default=False) as client:
+        yield client
+
+
+def _probe_scheduler(address: str) -> None:
+    """Raise ``OSError`` naming ``address`` unless a dask scheduler answers there. A bare
+    connection first: a ``Client`` that fails to connect hangs the interpreter's exit."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake():
+        comm = await connect(address, timeout=SCHEDULER_TIMEOUT)
+        await comm.close()
+
+    try:
+        asyncio.run(handshake())
+    except (OSError, ValueError, TypeError) as exc:  # refused, timed out, or not an address
+        raise OSError(f"dask scheduler {address} is unreachable ({_first_line(exc)})") from None
+    except Exception:  # something answered, but not in dask's protocol
+        raise OSError(f"dask scheduler {address}: what answers there is not a dask scheduler") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def _run_one(crop: CropBatch, scan: Path, result_folder: Path, config, options, digest: str) -> str | None:
+    """Run one scan unless its result is already there with these settings (a task that an
+    executor runs again after a worker died may find it finished); return None on success or
+    the reason it failed (never raises)."""
+    if is_finished(result_folder, digest, result_file=crop.result_file):
+        return None
+    try:
+        crop.run(scan, result_folder, config, options)
         return None
     except Exception as exc:  # one bad scan must not stop the batch
         return f"{type(exc).__name__}: {exc}"

@@ -264,10 +264,18 @@ def _remove_leftover(folder: Path) -> None:
     """Remove a ``.partial``/``.old`` folder a killed run left, when it is phenoskel's own."""
     if not folder.exists() and not folder.is_symlink():
         return
-    if folder.is_dir() and not folder.is_symlink() and (read_manifest(folder) is not None or not any(folder.iterdir())):
+    if folder.is_dir() and not folder.is_symlink() and (read_manifest(folder) is not None or _unmarked_leftover(folder)):
         shutil.rmtree(folder)
         return
     raise OutputError(f"{folder} is in the way of the result and phenoskel did not write it; move it away")
+
+
+def _unmarked_leftover(folder: Path) -> bool:
+    """True when ``folder`` is empty or holds only the temporary file of a manifest: a run
+    killed between creating its ``.partial`` folder and marking it leaves that."""
+    manifest = Path(MANIFEST)
+    return all(p.is_file() and not p.is_symlink() and p.name.startswith(f".{manifest.stem}.") and p.name.endswith(manifest.suffix)
+               for p in folder.iterdir())
 
 
 def swap_in(partial: Path, out: Path) -> None:

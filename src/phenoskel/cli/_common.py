@@ -4,12 +4,23 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from enum import Enum
 
 import typer
+
+from phenoskel.batch import EXECUTORS
 
 USER_ERROR = 2  # the input is wrong: one line says which file and what
 INTERNAL_ERROR = 1  # a bug in phenoskel: a short message and where the traceback went
 INTERRUPTED = 130
+
+# The choices of ``--executor`` on the batch commands (phenoskel.batch.EXECUTORS).
+Executor = Enum("Executor", {name: name for name in EXECUTORS}, type=str)
+EXECUTOR_HELP = ("Who runs the scans: 'processes' (--workers local processes) or 'dask' (dask.distributed: a "
+                 "LocalCluster of --workers processes, or the cluster of --scheduler; needs phenoskel's 'dask' extra).")
+SCHEDULER_HELP = ("Address of a running dask scheduler (tcp://host:8786), with --executor dask; its workers must see "
+                  "DATASET and --out at the same paths. Default: a LocalCluster.")
+WORKERS_HELP = "Local worker processes (with --scheduler the cluster's workers run the scans)."
 
 # ``phenoskel --debug``: set by the root command for the one command it runs.
 _options = {"debug": False}

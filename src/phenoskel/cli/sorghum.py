@@ -10,7 +10,7 @@ from typing import Optional
 
 import typer
 
-from phenoskel.cli._common import report_batch, user_errors
+from phenoskel.cli._common import EXECUTOR_HELP, SCHEDULER_HELP, WORKERS_HELP, Executor, report_batch, user_errors
 
 app = typer.Typer(help="Sorghum panicles (thesis Ch. 3).", no_args_is_help=True)
 
@@ -236,7 +236,9 @@ def predict_command(
 def batch_command(
     dataset: Path = typer.Argument(..., help="Folder of panicle scan folders (with dataset.csv for the truth columns)."),
     out: Path = typer.Option(..., "--out", "-o", help="Results folder: one subfolder per panicle plus counts.csv/.parquet; new, empty or an earlier 'sorghum batch' result (resumed)."),
-    workers: int = typer.Option(1, "--workers", help="Local processes."),
+    workers: int = typer.Option(1, "--workers", help=WORKERS_HELP),
+    executor: Executor = typer.Option("processes", "--executor", help=EXECUTOR_HELP),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP + " Also recompute panicles finished with other settings."),
 ) -> None:
     """Run the panicle pipeline (Sec. 3.3) on every scan of DATASET; finished panicles are
@@ -246,7 +248,8 @@ def batch_command(
         from phenoskel.outputs import check_out
 
         check_out(out, command=SORGHUM.command, inputs=[dataset], force=force)
-        result = run_crop_batch(SORGHUM, dataset, out, workers=workers, force=force)
+        result = run_crop_batch(SORGHUM, dataset, out, workers=workers, executor=executor.value, scheduler=scheduler,
+                                force=force)
         report_batch(result, out / (SORGHUM.table_name + '.csv'))
 
 

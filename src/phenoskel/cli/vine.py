@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from phenoskel.cli._common import report_batch, user_errors, warn
+from phenoskel.cli._common import EXECUTOR_HELP, SCHEDULER_HELP, WORKERS_HELP, Executor, report_batch, user_errors, warn
 
 app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=True)
 
@@ -53,7 +53,9 @@ def run(
 def batch(
     dataset: Path = typer.Argument(..., help="Folder of scan folders."),
     out: Path = typer.Option(..., "--out", "-o", help="Results folder: one subfolder per scan plus phenotypes.csv/.parquet; new, empty or an earlier 'vine batch' result (resumed)."),
-    workers: int = typer.Option(1, "--workers", help="Local processes."),
+    workers: int = typer.Option(1, "--workers", help=WORKERS_HELP),
+    executor: Executor = typer.Option("processes", "--executor", help=EXECUTOR_HELP),
+    scheduler: str = typer.Option(None, "--scheduler", help=SCHEDULER_HELP),
     labels: str = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
     model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
@@ -68,8 +70,8 @@ def batch(
 
         check_out(out, command=COMMAND, inputs=[dataset, checkpoint, model, config_file], force=force)
         config = _config(config_file, labels=labels, checkpoint=checkpoint, overlays=overlays)
-        result = run_batch(dataset, out, config=config, workers=workers,
-                           pruning_model=_load_model(model), force=force)
+        result = run_batch(dataset, out, config=config, workers=workers, executor=executor.value,
+                           scheduler=scheduler, pruning_model=_load_model(model), force=force)
         report_batch(result, out / 'phenotypes.csv')
 
 
