@@ -298,7 +298,7 @@ def _run_dask(tasks, *, workers, scheduler):
         futures = {client.submit(_run_one, crop, scan.resolve(), folder, config, options, digest,
                                  key=f"phenoskel_{crop.crop}-{scan.name}-{uuid.uuid4().hex}"): scan.name
                    for crop, scan, folder, config, options, digest in tasks}
-        for future in dask_completed(futures):
+        for future in dask_completed(futures, loop=client.loop):
             name = futures.pop(future)
             try:
                 error = future.result()
