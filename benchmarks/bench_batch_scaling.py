@@ -57,13 +57,14 @@ def main() -> None:
     for count in (1, args.count):  # the same seed: vine_0000 is the same vine in both
         datasets[count] = args.data / f"vines{count}_{args.resolution}"
         _phenoskel("synth", "vines", "--count", str(count), "--resolution", args.resolution, "--out", str(datasets[count]))
+    results = args.data / "results" / datasets[args.count].name
     runs = []
     for executor in args.executors.split(","):
         for workers in (int(w) for w in args.workers.split(",")):
-            runs.append(_batch(datasets[args.count], args.data / "results" / f"{executor}_{workers}", executor=executor,
+            runs.append(_batch(datasets[args.count], results / f"{executor}_{workers}", executor=executor,
                                workers=workers, labels=args.labels))
-        runs.append(_batch(datasets[1], args.data / "results" / f"{executor}_1_one_vine", executor=executor,
-                           workers=1, labels=args.labels, one_vine=True))
+        runs.append(_batch(datasets[1], results / f"{executor}_1_one_vine", executor=executor, workers=1,
+                           labels=args.labels, one_vine=True))
     _report(runs, args.count)
     if args.json:
         args.json.write_text(json.dumps([{k: v for k, v in r.items() if k != "table"} for r in runs], indent=2) + "\n")
@@ -74,9 +75,12 @@ def _batch(dataset: Path, out: Path, *, executor: str, workers: int, labels: str
     load_before = os.getloadavg()[0]
     wall, cpu, peak_kb = _phenoskel("vine", "batch", str(dataset), "--out", str(out), "--labels", labels,
                                     "--no-overlays", "--workers", str(workers), "--executor", executor)
-    return {"executor": executor, "workers": workers, "one_vine": one_vine, "wall_s": wall, "cpu_s": cpu,
-            "peak_mb": peak_kb / 1024, "load_before": load_before, "load_after": os.getloadavg()[0],
-            "pipeline_wall_s": _stage_seconds(out), "table": None if one_vine else (out / "phenotypes.csv").read_bytes()}
+    run = {"executor": executor, "workers": workers, "one_vine": one_vine, "wall_s": wall, "cpu_s": cpu,
+           "peak_mb": peak_kb / 1024, "load_before": load_before, "load_after": os.getloadavg()[0],
+           "pipeline_wall_s": _stage_seconds(out), "table": None if one_vine else (out / "phenotypes.csv").read_bytes()}
+    print(f"{dataset.name} {executor} x{workers}: {wall:.1f} s wall, {cpu:.1f} CPU s, peak {run['peak_mb']:.0f} MB, "
+          f"load {load_before:.1f}->{run['load_after']:.1f}", flush=True)  # a long run can be stopped and still read
+    return run
 
 
 def _phenoskel(*args: str) -> tuple[float, float, int]:
