@@ -126,7 +126,8 @@ def _report(all_runs: list[dict], count: int) -> None:
             continue
         per_scan = (many["cpu_s"] - one["cpu_s"]) / (count - 1)
         print(f"{one['executor']}: {per_scan:.1f} CPU s per scan in a long batch, {one['cpu_s'] - per_scan:.1f} CPU s "
-              f"start-up (1 worker; one vine: {one['cpu_s']:.1f} CPU s, peak {one['peak_mb']:.0f} MB)")
+              f"start-up (1 worker; one vine: {one['cpu_s']:.1f} CPU s, peak {one['peak_mb']:.0f} MB; the other vines "
+              "cost more or less than vine_0000, so with few vines this split is rough)")
 
 
 if __name__ == "__main__":
