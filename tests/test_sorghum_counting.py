@@ -89,6 +89,8 @@ def test_bad_input_is_refused():
         CountConfig(eps=-1.0)
     with pytest.raises(ValueError, match="min_samples"):
         CountConfig(min_samples=0)
+    with pytest.raises(ValueError, match="density_on"):
+        CountConfig(density_on="sites")
 
 
 def test_defaults_follow_the_seed_size():
@@ -146,6 +148,17 @@ def test_site_matching_and_miss_causes():
     assert scores.misses == {"hidden": 1, "never_segmented": 1, "merged": 1, "filtered": 1, "registration": 1}
     assert scores.false_sites == {"duplicate": 0, "spurious": 1}
     assert scores.visible_seeds == 5 and scores.visible_recall == pytest.approx(1 / 5)
+    # a reconstruction one rigid motion away from the truth (its anchor's prior was off): the gauge undoes it
+    from phenoskel.geometry import invert_pose, make_pose, rotation_from_axis_angle, transform_points
+
+    motion = make_pose(rotation_from_axis_angle([0.0, 0.0, 0.01]), [0.004, -0.003, 0.002])
+    moved = transform_points(motion, centres)
+    moved_result = count_seeds(moved)
+    assert site_truth(moved_result, truth, moved, detection_seed=owner).matched == 0
+    aligned = site_truth(moved_result, truth, moved, detection_seed=owner, gauge=invert_pose(motion))
+    assert aligned.seed_cause.tolist() == scores.seed_cause.tolist() and aligned.precision == scores.precision
+    with pytest.raises(ValueError, match="gauge"):
+        site_truth(result, truth, centres, detection_seed=owner, gauge=np.eye(3))
     assert scores.recall == pytest.approx(1 / 6) and set(scores.to_dict()) >= {"precision", "misses"}
 
 

@@ -114,9 +114,17 @@ def test_seed_centre_is_the_median_of_its_points():
     labels[20:31, 30:41] = 1
     disparity[20:31, 30:41] = 25.0
     disparity[20, 30] = 24.5  # one point a little off moves a mean, not the median
-    seeds = seed_points(labels, np.ones(1), disparity, valid, rig, config=SeedPointConfig(outlier_min_share=0.0))
+    thesis = SeedPointConfig(outlier_min_share=0.0, centre_depth=0.0)
+    seeds = seed_points(labels, np.ones(1), disparity, valid, rig, config=thesis)
     expected = rig.camera.backproject(np.array([[35.0, 25.0]]), np.array([rig.disparity_to_depth(25.0)]))[0]
     np.testing.assert_allclose(seeds.centres[0], expected, atol=1e-12)
+    # the default moves the centre behind the seen face, along the view ray (the camera is the origin)
+    behind = seed_points(labels, np.ones(1), disparity, valid, rig, config=SeedPointConfig(outlier_min_share=0.0)).centres[0]
+    depth = SeedPointConfig().centre_depth
+    np.testing.assert_allclose(np.linalg.norm(behind) - np.linalg.norm(expected), depth, atol=1e-12)
+    np.testing.assert_allclose(np.cross(behind, expected), 0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="centre_depth"):
+        SeedPointConfig(centre_depth=-0.001)
 
 
 def test_seed_points_edge_cases():

@@ -2,21 +2,23 @@
 views segmented it.
 
 Every kept view contributes the world-frame seed centres of the seed instances it segmented
-(each the median of the instance's stereo points, Sec. 3.3.1); a seed seen from twenty views
-gives twenty centres scattered over its visible side. The count merges them:
+(the median of the instance's stereo points, Sec. 3.3.1, moved behind the seen face); a seed
+seen from twenty views gives twenty centres scattered round its middle. The count merges them:
 
 1. **DBSCAN** (Ester et al. [12]) clusters the centres; centres without ``min_samples``
    neighbours within ``eps`` are noise (spurious detections seen from one view) and dropped.
 2. **3D Gaussian smoothing**: each clustered centre is a unit impulse smoothed by an isotropic
    3D Gaussian of ``sigma``; the density at a point is the sum over the centres of its cluster,
    ``sum_j exp(-|x - c_j|^2 / (2 sigma^2))`` (so one centre right at ``x`` adds 1).
-3. The density is evaluated **on the cloud**: the thesis computes "the density values ... for
-   the cloud points" and shows "seed points weighted by seed-center density" (Fig. 3.8c), the
-   points of the fused seed cloud, not the centres. So with ``cloud`` (the fused cloud's seed
-   points, or the whole panicle cloud) the density is evaluated on its points near a clustered
-   centre, voxel-thinned to ``cloud_voxel`` first (a fused cloud holds millions of points; the
-   density changes little over a voxel); each point takes the cluster of its nearest centre.
-   Without a cloud the centres themselves are the evaluation points.
+3. The density is evaluated **on the centres** by default (``density_on="centres"``), each
+   centre first moved behind the face its view saw (:class:`~phenoskel.sorghum.seed_points.SeedPointConfig`
+   ``centre_depth``). The thesis evaluates it "for the cloud points" (Fig. 3.8c), the points of
+   the fused seed cloud, which ``density_on="cloud"`` does: the density is evaluated on the
+   cloud's points near a clustered centre, voxel-thinned to ``cloud_voxel`` first (a fused
+   cloud holds millions of points; the density changes little over a voxel), each point taking
+   the cluster of its nearest centre. A seed's surface holds several maxima of that density, so
+   the cloud counts one seed more than once: on two generated 1440 x 1080 panicles its sites
+   matched true seeds at precision 0.70 against 0.94 / 0.89 on the centres (docs/sorghum_counting.md).
 4. **Non-maximum suppression** within ``nms_radius``: an evaluation point whose density is the
    largest of all points of its cluster within that radius (ties go to the lower index) is a
    seed site, kept when its density reaches ``min_density``. The count is the number of sites.
@@ -40,6 +42,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+DENSITY_ON = ("centres", "cloud")
 SEED_DIAMETER = 0.0033  # m, mean seed diameter (Sec. 3.1; shared/spec/sorghum_facts.md)
 
 
@@ -57,6 +60,7 @@ class CountConfig:
     min_density: float = 1.2  # a site gathers more than one impulse's worth of density (ours)
     cloud_voxel: float | None = None  # thinning of the cloud before evaluation; default 0.2 x seed diameter
     cloud_reach: float | None = None  # cloud points farther from every clustered centre are left out; default eps
+    density_on: str = "centres"  # where the density is evaluated: "centres" (ours) or "cloud", the fused seed cloud (Sec. 3.3.3)
 
     def __post_init__(self) -> None:
         if not self.seed_diameter > 0:
@@ -67,6 +71,8 @@ class CountConfig:
                 raise ValueError(f"CountConfig: {name} must be positive (metres) or None, got {value}")
         if self.min_samples < 1:
             raise ValueError(f"CountConfig: min_samples must be >= 1, got {self.min_samples}")
+        if self.density_on not in DENSITY_ON:
+            raise ValueError(f"CountConfig: density_on must be one of {DENSITY_ON}, got {self.density_on!r}")
         if self.min_density < 0:
             raise ValueError(f"CountConfig: min_density must be >= 0, got {self.min_density}")
 

@@ -45,6 +45,7 @@ from phenoskel.sorghum.seed_points import SeedPointConfig, SeedPoints, disparity
 from phenoskel.sorghum.seed_registration import (SeedRegistration, SeedRegistrationConfig, pose_graph_edges,
                                                  register_views)
 from phenoskel.sorghum.shift_prior import ShiftConfig, ShiftPrior, shift_prior
+from phenoskel.sorghum.truth_checks import rigid_alignment
 from phenoskel.sorghum.view_selection import ViewSelection, ViewSelectionConfig, select_views
 from phenoskel.stereo import SGBMConfig
 from phenoskel.vine.pipeline import _StageTimer, _checkpoint_digest, _json_default, settings_hash
@@ -238,7 +239,8 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         seed_cloud = _seed_cloud(views, poses, config)
     with timer("counting"):
         all_centres = np.concatenate([c.reshape(-1, 3) for c in centres])
-        count = count_seeds(all_centres, cloud=seed_cloud.points if len(seed_cloud) else None, config=config.counting)
+        on_cloud = config.counting.density_on == "cloud" and len(seed_cloud)
+        count = count_seeds(all_centres, cloud=seed_cloud.points if on_cloud else None, config=config.counting)
     with timer("metric"):
         scores = alpha_beta_scores(points=cloud.points, colours=cloud.colors, images=[f.left for f in frames],
                                    camera_matrix=frames[0].rig.camera.K, poses=poses,
@@ -253,7 +255,8 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         with timer("truth_checks"):
             result["truth"] = truth_summary(views, frames, priors, poses, truth, names)
             if isinstance(scan.ground_truth, PanicleGroundTruth) and scan.ground_truth.visible is not None:
-                sites_truth = _sites_truth(count, all_centres, views, names, scan.ground_truth)
+                sites_truth = _sites_truth(count, all_centres, views, names, scan.ground_truth,
+                                           gauge=None if truth is None else rigid_alignment(poses, truth))
                 result["truth"].update(_sites_summary(sites_truth, scan.ground_truth, count))
         timings["truth_checks"] = timer.seconds["truth_checks"]
     timings["total"] = float(sum(v for k, v in timings.items() if k != "truth_checks"))
@@ -290,8 +293,10 @@ def _counts_2d(views: list[PanicleView], names: list[str]) -> dict:
     return result_entry(panicle_counts_2d([views[names.index(n)].labels for n in quarter], quarter))
 
 
-def _sites_truth(count: SeedCount, centres: np.ndarray, views: list[PanicleView], names: list[str], truth):
-    """Seed sites matched to the true seeds; each centre's true seed from the truth masks."""
+def _sites_truth(count: SeedCount, centres: np.ndarray, views: list[PanicleView], names: list[str], truth,
+                 *, gauge: np.ndarray | None = None):
+    """Seed sites matched to the true seeds (in the truth's frame, ``gauge``); each centre's
+    true seed from the truth masks."""
     from phenoskel.sorghum.site_truth import site_truth
 
     rows = {n: i for i, n in enumerate(truth.view_names)}
@@ -299,7 +304,8 @@ def _sites_truth(count: SeedCount, centres: np.ndarray, views: list[PanicleView]
     detection = None
     if all(v.true_ids is not None for v in views):
         detection = np.concatenate([np.asarray(v.true_ids, np.int64) - 1 for v in views])  # true id 0: none
-    return site_truth(count, truth, centres, detection_seed=detection, views=kept if len(kept) == len(names) else None)
+    return site_truth(count, truth, centres, detection_seed=detection, views=kept if len(kept) == len(names) else None,
+                      gauge=gauge)
 
 
 def _sites_summary(sites, truth, count: SeedCount) -> dict:

@@ -16,6 +16,14 @@ when it has at least ``outlier_min_share`` of that many neighbours. One setting 
 a 0.7 mm radius, 0.45 mm median centre error against the true depth of the same pixels,
 against 0.54 mm without the filter).
 
+The median lies on the face of the seed the view sees, about one semi-axis in front of the
+seed's centre, so views from opposite sides would put the same seed's centres a seed diameter
+apart, and the 3D count (:mod:`phenoskel.sorghum.counting`) would merge neighbours or split a
+seed. Each centre is therefore moved ``centre_depth`` farther along its view ray (ours;
+``centre_depth=0`` is the thesis's median). On three generated 1440 x 1080 panicles the median
+distance of a centre to its true seed's centre falls from 1.74 mm to 0.6 mm (semi-axes about
+2.1 x 1.7 x 1.3 mm).
+
 The landmarks of registration (Sec. 3.3.2) are the kept seeds whose segmentation confidence is
 at least ``min_confidence``.
 
@@ -54,11 +62,14 @@ class SeedPointConfig:
     outlier_min_share: float = 0.2  # neighbours needed, as a share of a facing surface's (ours)
     min_points: int = 8  # a seed with fewer points left has no reliable centre (ours)
     min_confidence: float = 0.5  # landmarks: seeds with at least this confidence (Sec. 3.3.2; ours)
+    centre_depth: float = 0.0016  # metres from the median of a seed's visible surface to its centre along the view ray (ours; 0 is the thesis's median)
 
     def __post_init__(self) -> None:
         for name in ("max_invalid_share", "max_outlier_share", "min_confidence"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"SeedPointConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
+        if not self.centre_depth >= 0:
+            raise ValueError(f"SeedPointConfig.centre_depth must be >= 0 (metres), got {self.centre_depth}")
         if not self.outlier_radius_px > 0 or not 0 <= self.outlier_min_share <= 1 or self.min_points < 1:
             raise ValueError(f"SeedPointConfig needs outlier_radius_px > 0, outlier_min_share in [0, 1], min_points >= 1, got {self}")
 
@@ -187,9 +198,22 @@ def seed_points(
     starts = np.searchsorted(point_seed, ids)
     ends = np.searchsorted(point_seed, ids, side="right")
     centres = np.array([np.median(points[a:b], axis=0) for a, b in zip(starts, ends)]).reshape(-1, 3)
+    centres = _behind_surface(centres, config.centre_depth)
     seed_confidence = confidence[ids - 1]
     return SeedPoints(points, point_seed, pixels, ids, seed_confidence, centres,
                       seed_confidence >= config.min_confidence, detected, dropped)
+
+
+def _behind_surface(centres: np.ndarray, depth: float) -> np.ndarray:
+    """Move each centre ``depth`` farther along its view ray (the camera sits at the origin).
+
+    A view sees one face of a seed, so the median of its points lies on that face, about one
+    semi-axis in front of the seed's centre; views from opposite sides would otherwise put the
+    same seed's centres a seed diameter apart.
+    """
+    if depth == 0 or not len(centres):
+        return centres
+    return centres * (1.0 + depth / np.maximum(np.linalg.norm(centres, axis=1, keepdims=True), 1e-12))
 
 
 def _empty(detected: int, dropped: dict) -> SeedPoints:

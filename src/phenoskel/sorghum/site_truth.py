@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from phenoskel.geometry import transform_points
 from phenoskel.sorghum.counting import SEED_DIAMETER, SeedCount, _as_points
 
 MISS_CAUSES = ("hidden", "never_segmented", "merged", "filtered", "registration")
@@ -109,6 +110,7 @@ def site_truth(
     detection_seed: np.ndarray | None = None,
     views=None,
     radius: float | None = None,
+    gauge: np.ndarray | None = None,
 ) -> SiteTruth:
     """Match the sites of ``result`` to the true seeds and explain every miss.
 
@@ -127,6 +129,12 @@ def site_truth(
         Rows of ``truth.visible`` the centres came from (the kept views); default all.
     radius : float, optional
         Matching radius, metres; default 0.6 x the count's seed diameter.
+    gauge : (4, 4) float array, optional
+        Rigid transform from the frame of the sites and centres to the truth's (for a
+        reconstruction, :func:`phenoskel.sorghum.truth_checks.rigid_alignment` of the registered
+        poses onto the true ones: registration fixes the views relative to each other, while the
+        kinematic prior of the view that anchors them is itself millimetres off, more than the
+        matching radius). Default: the frames are one.
 
     Returns
     -------
@@ -136,6 +144,12 @@ def site_truth(
 
     seeds = _as_points(truth.seed_centres, "truth.seed_centres")
     centres = _as_points(centres, "centres")
+    sites = result.sites
+    if gauge is not None:
+        gauge = np.asarray(gauge, float)
+        if gauge.shape != (4, 4):
+            raise ValueError(f"site_truth: gauge must be a (4, 4) rigid transform, got shape {gauge.shape}")
+        centres, sites = (transform_points(gauge, p) for p in (centres, sites.reshape(-1, 3)))
     if len(centres) != len(result.labels):
         raise ValueError(f"site_truth: {len(centres)} centres but the count has {len(result.labels)} labels")
     radius = 0.6 * float(result.config.get("seed_diameter", SEED_DIAMETER)) if radius is None else float(radius)
@@ -151,7 +165,7 @@ def site_truth(
     detection_seed = np.asarray(detection_seed, dtype=np.int64).reshape(-1)
     if len(detection_seed) != len(centres):
         raise ValueError(f"site_truth: {len(detection_seed)} detection seeds for {len(centres)} centres")
-    site_seed, seed_site = match_sites(result.sites, seeds, radius=radius)
+    site_seed, seed_site = match_sites(sites, seeds, radius=radius)
     n = len(seeds)
     real = detection_seed >= 0
     detected = np.bincount(detection_seed[real], minlength=n) > 0
@@ -170,13 +184,13 @@ def site_truth(
     unmatched = np.flatnonzero(site_seed < 0)
     duplicate = 0
     if len(unmatched) and n:
-        distance, _ = cKDTree(seeds).query(result.sites[unmatched], k=1, distance_upper_bound=radius)
+        distance, _ = cKDTree(seeds).query(sites[unmatched], k=1, distance_upper_bound=radius)
         duplicate = int(np.isfinite(distance).sum())
     matched = int((site_seed >= 0).sum())
-    sites = int(len(result.sites))
+    n_sites = int(len(sites))
     return SiteTruth(
-        seeds=n, visible_seeds=int(visible.sum()), sites=sites, matched=matched,
-        precision=matched / sites if sites else 1.0, recall=matched / n if n else 1.0,
+        seeds=n, visible_seeds=int(visible.sum()), sites=n_sites, matched=matched,
+        precision=matched / n_sites if n_sites else 1.0, recall=matched / n if n else 1.0,
         visible_recall=int((visible & ~missed).sum()) / int(visible.sum()) if visible.any() else 1.0,
         misses={name: int((cause == name).sum()) for name in MISS_CAUSES},
         false_sites={"duplicate": duplicate, "spurious": int(len(unmatched) - duplicate)},
