@@ -57,8 +57,8 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int, scale: int = 
     rendered again at a higher resolution.
     """
     import cv2
-    from tqdm import tqdm
 
+    from phenoskel.progress import track
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
     from phenoskel.synth.vines import generate_vine
 
@@ -67,7 +67,7 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int, scale: int = 
     base = SliderRigConfig()
     rig = SliderRigConfig(positions=positions, width=base.width * scale, height=base.height * scale)
     offsets = range(vines) if vine_seeds is None else [v - seed for v in vine_seeds]
-    for i in tqdm(offsets, desc="rendering vines"):
+    for i in track(offsets, what="rendering vines"):
         name = f"vine{seed + i:04d}"
         if len(list((out / "labels").glob(f"{name}_*.png"))) == 2 * positions:
             continue  # already rendered by an earlier, interrupted call

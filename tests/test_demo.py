@@ -2,6 +2,7 @@
 seeds of a generated panicle and reconstructs and counts it."""
 
 import json
+import logging
 
 import numpy as np
 
@@ -11,9 +12,10 @@ from phenoskel.synth.rig import SliderRigConfig
 from phenoskel.synth.ring_rig import RingRigConfig
 
 
-def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, capsys):
-    run_demo(tmp_path, vine_rig=SliderRigConfig(width=204, height=170, positions=2),
-             panicle_rig=RingRigConfig.full_resolution(views_per_ring=3))  # seeds at the 1440x1080 scale, both cameras see the head
+def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, caplog):
+    caplog.set_level(logging.INFO, logger="phenoskel")
+    final = run_demo(tmp_path, vine_rig=SliderRigConfig(width=204, height=170, positions=2),
+                     panicle_rig=RingRigConfig.full_resolution(views_per_ring=3))  # seeds at the 1440x1080 scale, both cameras see the head
     stereo = tmp_path / "stereo"
     for name in ("left.png", "right.png", "disparity.png", "labels.png", "cloud.ply"):
         assert (stereo / name).stat().st_size > 0, name
@@ -26,8 +28,8 @@ def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, capsys)
     assert phenotypes["cane_voxels"] > 0 and 0.0 <= phenotypes["iou_mean"] <= 1.0
     assert (result / "skeleton" / "skeleton.ply").is_file()
     assert len(list((result / "figures").glob("overlay_*.png"))) == 4
-    printed = capsys.readouterr().out
-    assert str(tmp_path.resolve()) in printed and str((result / "phenotypes.json").resolve()) in printed
+    printed = caplog.text  # what each part found is logged, not printed
+    assert final == tmp_path.resolve() and str(tmp_path.resolve()) in printed and str((result / "phenotypes.json").resolve()) in printed
 
     sorghum = tmp_path / "sorghum"
     scores = json.loads((sorghum / "seeds" / "scores.json").read_text())

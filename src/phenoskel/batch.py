@@ -31,6 +31,7 @@ what ``dataset.csv`` adds to each row (:data:`VINE`, :data:`SORGHUM`).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -427,29 +428,16 @@ SORGHUM = CropBatch(crop="sorghum", command="sorghum batch", result_file="result
                     default_config=_sorghum_config)
 
 
-class _progress_bar:
-    """A rich progress bar over scans; a no-op when disabled."""
+@contextlib.contextmanager
+def _progress_bar(total: int, done: int, *, enabled: bool):
+    """A bar over scans (:mod:`phenoskel.progress`); yields ``advance(name, error)``."""
+    from phenoskel.progress import progress_bar
 
-    def __init__(self, total: int, done: int, *, enabled: bool) -> None:
-        self.total, self.done, self.enabled = total, done, enabled
-
-    def __enter__(self):
-        if not self.enabled:
-            return lambda name, error: None
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self.progress = Progress(TextColumn("scans"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                                 TextColumn("{task.description}"))
-        self.progress.start()
-        self.task = self.progress.add_task("", total=self.total, completed=self.done)
+    with progress_bar(total, what="scans", done=done, enabled=enabled) as bar:
 
         def advance(name: str, error: str | None) -> None:
             if error is not None:
-                self.progress.console.print(f"[red]failed[/red] {name}: {error}")
-            self.progress.update(self.task, advance=1, description=name)
+                bar.print(f"failed {name}: {error}")
+            bar.advance(note=name)
 
-        return advance
-
-    def __exit__(self, *exc) -> None:
-        if self.enabled:
-            self.progress.stop()
+        yield advance

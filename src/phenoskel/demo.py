@@ -18,9 +18,14 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
+
+from phenoskel.classes import CANE, CORDON, POST
+
+log = logging.getLogger(__name__)
 
 DEMO_SEED = 0
 COMMAND = "demo"
@@ -31,9 +36,10 @@ DEMO_VIEWS_PER_RING = 16  # of the rig's 75: neighbours close enough to register
 DEMO_SCORED_VIEWS = 8  # images whose seeds both segmenters score (every k-th view of both rings)
 
 
-def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False) -> None:
-    """Run the three parts of the demo into ``out/stereo``, ``out/vine`` and ``out/sorghum``
-    and say where they are.
+def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False) -> Path:
+    """Run the three parts of the demo into ``out/stereo``, ``out/vine`` and ``out/sorghum``;
+    returns the results folder. What each part found, and where, is logged (INFO, logger
+    ``phenoskel.demo``).
 
     ``out`` is new, empty or an earlier demo result (replaced when the demo completes; see
     :func:`phenoskel.outputs.result_folder`); ``force`` also replaces another command's
@@ -47,7 +53,7 @@ def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False)
         stereo_demo(folder / "stereo", shown=final / "stereo")
         vine_demo(folder / "vine", rig=vine_rig, shown=final / "vine")
         sorghum_demo(folder / "sorghum", rig=panicle_rig, shown=final / "sorghum")
-    print(f"demo results: {final}")
+    return final
 
 
 def stereo_demo(out: Path, *, shown: Path | None = None) -> None:
@@ -85,7 +91,7 @@ def stereo_demo(out: Path, *, shown: Path | None = None) -> None:
     cloud = disparity_to_points(disparity, valid, rig, image=pair.left.rgb, labels=labels)
 
     # 5. How far stereo is from the renderer's true depth, on the canes and overall.
-    canes = check_stereo_depth(disparity, valid, pair.left.depth, rig, mask=pair.left.class_map == 1)
+    canes = check_stereo_depth(disparity, valid, pair.left.depth, rig, mask=pair.left.class_map == CANE)
     everything = check_stereo_depth(disparity, valid, pair.left.depth, rig)
 
     # 6. Pictures and the cloud.
@@ -95,18 +101,18 @@ def stereo_demo(out: Path, *, shown: Path | None = None) -> None:
     write_png(out / "labels.png", _label_overlay(pair.left.rgb, pair.left.class_map, CLASS_COLOURS))
     write_cloud(out / "cloud.ply", cloud)
 
-    print(f"rendered {rig.camera.width}x{rig.camera.height} stereo pair of {scene.triangle_count} triangles")
+    log.info(f"rendered {rig.camera.width}x{rig.camera.height} stereo pair of {scene.triangle_count} triangles")
     for name, r in (("canes", canes), ("all surfaces", everything)):
-        print(
+        log.info(
             f"stereo vs true depth, {name}: median error {1000 * r['median_abs_error_m']:.1f} mm "
             f"({100 * r['median_rel_error']:.2f} % of depth), valid pixels {100 * r['valid_fraction']:.0f} %"
         )
-    print(f"cloud: {len(cloud)} points with colour, class and instance")
-    print(f"wrote left.png right.png disparity.png labels.png cloud.ply to {Path(shown or out).resolve()}")
+    log.info(f"cloud: {len(cloud)} points with colour, class and instance")
+    log.info(f"wrote left.png right.png disparity.png labels.png cloud.ply to {Path(shown or out).resolve()}")
 
 
 def vine_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
-    """Generate one vine scan and run the vine pipeline on it; print where the results are
+    """Generate one vine scan and run the vine pipeline on it; log where the results are
     (under ``shown``, the folder ``out`` ends up as; ``out`` by default)."""
     from phenoskel.datasets import write_scan
     from phenoskel.synth.rig import SliderRigConfig, scan_vine
@@ -114,38 +120,38 @@ def vine_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
     from phenoskel.vine.pipeline import VinePipelineConfig, run_scan
 
     out = Path(out)
-    print("generating one vine and scanning it with the slider rig (14 stereo pairs) ...", flush=True)
+    log.info("generating one vine and scanning it with the slider rig (14 stereo pairs) ...")
     scan = scan_vine(generate_vine(seed=DEMO_SEED), rig or SliderRigConfig(), seed=DEMO_SEED, name="demo_vine")
     scan_folder = write_scan(scan, out / "scan")
-    print("running the vine pipeline (segmentation, stereo, registration, fusion, skeleton, IoU) ...", flush=True)
+    log.info("running the vine pipeline (segmentation, stereo, registration, fusion, skeleton, IoU) ...")
     result = run_scan(scan_folder, out / "result", VinePipelineConfig(labels="model"))
 
     phenotypes = result.phenotypes
     truth = phenotypes.get("truth", {})
     skeleton = truth.get("skeleton", {})
-    print(f"skeleton: {phenotypes['skeleton']['segments']} segments in {phenotypes['clusters']} clusters, "
+    log.info(f"skeleton: {phenotypes['skeleton']['segments']} segments in {phenotypes['clusters']} clusters, "
           f"{phenotypes['skeleton_length']:.1f} m of cane")
-    print(f"reprojection IoU (Sec. 5.4.1): mean {phenotypes['iou_mean']:.3f} over {len(phenotypes['iou_per_image'])} images")
+    log.info(f"reprojection IoU (Sec. 5.4.1): mean {phenotypes['iou_mean']:.3f} over {len(phenotypes['iou_per_image'])} images")
     if skeleton:
-        print("against the true centrelines: "
+        log.info("against the true centrelines: "
               + ", ".join(f"F1@{tau} {skeleton[f'f1@{tau}']:.3f}" for tau in ("5mm", "1cm", "2cm")))
     if "pruning_weight_kg" in truth:
-        print(f"true pruning weight {truth['pruning_weight_kg']:.2f} kg; features: cane voxels "
+        log.info(f"true pruning weight {truth['pruning_weight_kg']:.2f} kg; features: cane voxels "
               f"{phenotypes['cane_voxels']}, cordon voxels {phenotypes['cordon_voxels']}, "
               f"cane pixels {phenotypes['cane_pixels']}")
-    print(f"pipeline time {result.timings['total']:.1f} s: "
+    log.info(f"pipeline time {result.timings['total']:.1f} s: "
           + ", ".join(f"{k} {v:.1f}" for k, v in result.timings.items() if k != "total"))
     shown = Path(shown or out).resolve()
     result_dir = shown / "result"
-    print(f"scan (images, labels, calibration, poses, truth): {shown / scan_folder.name}")
-    print(f"overlays (Fig. 5.9): {result_dir / 'figures'}")
-    print(f"skeleton (PLY, CSV, SWC, PNG): {result_dir / 'skeleton'}")
-    print(f"phenotypes: {result_dir / 'phenotypes.json'}")
+    log.info(f"scan (images, labels, calibration, poses, truth): {shown / scan_folder.name}")
+    log.info(f"overlays (Fig. 5.9): {result_dir / 'figures'}")
+    log.info(f"skeleton (PLY, CSV, SWC, PNG): {result_dir / 'skeleton'}")
+    log.info(f"phenotypes: {result_dir / 'phenotypes.json'}")
 
 
 def sorghum_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
     """Generate and scan one panicle, segment its seeds and score them against the truth;
-    print where the results are (under ``shown``, where ``out`` ends up; ``out`` by default)."""
+    log where the results are (under ``shown``, where ``out`` ends up; ``out`` by default)."""
     from phenoskel.sorghum.seed_data import find_seed_images
     from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter
     from phenoskel.sorghum.seed_metrics import write_seed_report
@@ -154,22 +160,22 @@ def sorghum_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
 
     out = Path(out)
     rig = rig or RingRigConfig.full_resolution(views_per_ring=DEMO_VIEWS_PER_RING)  # the seed model's scale
-    print(f"generating one {DEMO_PANICLE_SPECIES} panicle and scanning it on the double ring "
-          f"({2 * rig.views_per_ring} stereo pairs, {rig.width}x{rig.height}) ...", flush=True)
+    log.info(f"generating one {DEMO_PANICLE_SPECIES} panicle and scanning it on the double ring "
+          f"({2 * rig.views_per_ring} stereo pairs, {rig.width}x{rig.height}) ...")
     panicle = generate_panicle(PanicleConfig(species=DEMO_PANICLE_SPECIES, label="1"), seed=DEMO_SEED)
     scan = write_panicle_scan(panicle, out / "scan", rig, seed=DEMO_SEED, name="demo_panicle")
     row = scan.metadata["row"]
-    print(f"panicle truth: {row['seed_count']} seeds ({row['visible_seeds']} visible in some view, "
+    log.info(f"panicle truth: {row['seed_count']} seeds ({row['visible_seeds']} visible in some view, "
           f"{row['hidden_seeds']} hidden), {row['seed_weight_g']:.1f} g of seed, hand count {row['counted_seeds']}")
 
     images = find_seed_images(out / "scan")
     images = images[:: max(1, len(images) // DEMO_SCORED_VIEWS)][:DEMO_SCORED_VIEWS]
-    print("segmenting the seeds of every image (seed network and classical baseline, Sec. 3.3.1) ...", flush=True)
+    log.info("segmenting the seeds of every image (seed network and classical baseline, Sec. 3.3.1) ...")
     baseline = evaluate_seeds(images, make_segmenter("baseline"))
     try:
         network = evaluate_seeds(images, make_segmenter("network"))
     except FileNotFoundError as exc:  # a source checkout without the shipped seed model
-        print(f"  {exc}; scoring the baseline only")
+        log.warning(f"{exc}; scoring the baseline only")
         network = None
     shown_eval, method = (network, "network") if network is not None else (baseline, "baseline")
     extra = {"method": method, "scan": "demo_panicle",
@@ -179,14 +185,14 @@ def sorghum_demo(out: Path, *, rig=None, shown: Path | None = None) -> None:
         if evaluation is None:
             continue
         scores = evaluation.scores
-        print(f"{label} against the truth masks: F1@IoU0.5 {scores.instance_f1:.3f} (precision {scores.precision:.3f}, "
+        log.info(f"{label} against the truth masks: F1@IoU0.5 {scores.instance_f1:.3f} (precision {scores.precision:.3f}, "
               f"recall {scores.recall:.3f}), touching seeds F1 {scores.touching_f1:.3f}, count error "
               f"{scores.count_mae:.1f} seeds per image, {evaluation.seconds_per_image:.2f} s per image")
     shown = Path(shown or out).resolve()
     reconstruct_demo(out / "scan", out / "reconstruction", seeds=method)
-    print(f"panicle scan (images, seed masks, poses, truth, contact sheet): {shown / 'scan'}")
-    print(f"seed scores and figures: {shown / 'seeds'}")
-    print(f"reconstruction, count and metric (result.json, clouds, seed_sites.ply, figures): {shown / 'reconstruction'}")
+    log.info(f"panicle scan (images, seed masks, poses, truth, contact sheet): {shown / 'scan'}")
+    log.info(f"seed scores and figures: {shown / 'seeds'}")
+    log.info(f"reconstruction, count and metric (result.json, clouds, seed_sites.ply, figures): {shown / 'reconstruction'}")
 
 
 def reconstruct_demo(scan: Path, out: Path, *, seeds: str) -> None:
@@ -194,17 +200,17 @@ def reconstruct_demo(scan: Path, out: Path, *, seeds: str) -> None:
     3D count (Sec. 3.3.3) and the alpha-beta metric (Sec. 3.4), checked against the truth."""
     from phenoskel.sorghum.pipeline import SorghumConfig, run_panicle_scan
 
-    print("reconstructing the panicle: seed landmarks, mask-shift priors, ICP + pose graph, 3D count, "
-          "alpha-beta metric (Sec. 3.3-3.4) ...", flush=True)
+    log.info("reconstructing the panicle: seed landmarks, mask-shift priors, ICP + pose graph, 3D count, "
+          "alpha-beta metric (Sec. 3.3-3.4) ...")
     result = run_panicle_scan(scan, out, SorghumConfig(seeds="model" if seeds == "network" else "baseline"))
     r, truth = result.result, result.result.get("truth", {})
-    print(f"  {len(result.view_names)} views registered in {result.timings['total']:.0f} s; pose error vs truth: "
+    log.info(f"  {len(result.view_names)} views registered in {result.timings['total']:.0f} s; pose error vs truth: "
           f"median {truth['pose_error_mm_median']:.2f} mm, {truth['rotation_mrad_median']:.2f} mrad "
           f"(arm priors {truth['prior_pose_error_mm_median']:.2f} mm, {truth['prior_rotation_mrad_median']:.2f} mrad)")
-    print(f"  seed count {r['seed_count']} (truth: {truth['visible_seeds']} visible in the kept views, "
+    log.info(f"  seed count {r['seed_count']} (truth: {truth['visible_seeds']} visible in the kept views, "
           f"{truth['total_seeds']} on the panicle); seed sites precision {truth['site_precision']:.2f}, "
           f"recall of visible seeds {truth['site_visible_recall']:.2f}")
-    print(f"  alpha-beta-MSE {r['ab_mse']:.4f}, alpha-beta-SSIM {r['ab_ssim']:.4f} (no truth needed)")
+    log.info(f"  alpha-beta-MSE {r['ab_mse']:.4f}, alpha-beta-SSIM {r['ab_ssim']:.4f} (no truth needed)")
 
 
 def demo_scene(rng: np.random.Generator):
@@ -217,8 +223,8 @@ def demo_scene(rng: np.random.Generator):
     metal = Appearance(albedo=(0.35, 0.36, 0.38), texture="metal", texture_scale=0.01, texture_strength=0.4)
     cordon = np.stack([np.linspace(-1.5, 1.5, 30), np.zeros(30), 1.8 + 0.02 * np.sin(np.linspace(0, 6, 30))], 1)
     meshes = [
-        tube_mesh(cordon, 0.02, class_id=2, instance_id=1, appearance=old_wood, sides=12),
-        box_mesh([-0.25, 0.05, 0.95], [0.05, 0.05, 1.9], class_id=3, instance_id=2, appearance=metal),
+        tube_mesh(cordon, 0.02, class_id=CORDON, instance_id=1, appearance=old_wood, sides=12),
+        box_mesh([-0.25, 0.05, 0.95], [0.05, 0.05, 1.9], class_id=POST, instance_id=2, appearance=metal),
     ]
     s = np.linspace(0.0, 1.0, 40)[:, None]
     for k, x in enumerate(np.linspace(-1.2, 1.2, 14)):
@@ -227,7 +233,7 @@ def demo_scene(rng: np.random.Generator):
         droop = np.array([0.0, 0.0, -rng.uniform(0.5, 1.0)])
         line = start + s * reach + s**2 * droop
         radius = rng.uniform(0.004, 0.006) * (1.0 - 0.5 * s[:, 0])
-        meshes.append(tube_mesh(line, radius, class_id=1, instance_id=10 + k, appearance=bark, sides=8))
+        meshes.append(tube_mesh(line, radius, class_id=CANE, instance_id=10 + k, appearance=bark, sides=8))
     return Scene(meshes, ground_height=0.0)
 
 

@@ -2,6 +2,11 @@
 
 Each command group lives in its own module of this package and imports its heavy dependencies
 (numpy, Open3D, torch) inside the command body, so ``phenoskel --help`` stays fast.
+
+Conventions of every command: a command's results go to stdout; what it is doing goes to
+stderr through stdlib ``logging`` (loggers ``phenoskel.*``; ``--verbose`` adds DEBUG,
+``--quiet`` keeps warnings and errors only and hides the progress bars); an option with a
+fixed set of values lists them in its help; any error in the input is one line and exit 2.
 """
 
 from __future__ import annotations
@@ -10,7 +15,7 @@ import typer
 
 from phenoskel import __version__
 from phenoskel.cli import config, demo, seg, skeleton, sorghum, synth, vine
-from phenoskel.cli._common import set_debug
+from phenoskel.cli._common import OneLineUsageErrors, set_debug, set_verbosity
 
 app = typer.Typer(
     name="phenoskel",
@@ -19,6 +24,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=OneLineUsageErrors,
 )
 
 
@@ -36,6 +42,8 @@ def _root(
     debug: bool = typer.Option(
         False, "--debug", help="Show the full traceback of any error instead of a one-line message."
     ),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Also log the details (DEBUG) on stderr."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Log only warnings and errors; no progress bars."),
 ) -> None:
     """phenoskel command line.
 
@@ -43,6 +51,7 @@ def _root(
     wrong), 1 a bug in phenoskel (the traceback is saved to a log file in the temporary folder).
     """
     set_debug(debug)
+    set_verbosity(verbose=verbose, quiet=quiet)
 
 
 app.command("demo")(demo.demo)

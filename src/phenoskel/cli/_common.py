@@ -1,11 +1,18 @@
-"""Helpers shared by the CLI modules: one-line user errors, bug reports, warnings."""
+"""Helpers shared by the CLI modules: one-line user errors, bug reports, warnings, logging."""
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import sys
+from typing import Literal
 
 import typer
+from typer.core import TyperGroup
+
+# ``--device`` of every command that runs a network: 'auto' is CUDA when present, else the CPU
+# (CUDA_VISIBLE_DEVICES picks the card).
+Device = Literal["auto", "cpu", "cuda"]
 
 USER_ERROR = 2  # the input is wrong: one line says which file and what
 INTERNAL_ERROR = 1  # a bug in phenoskel: a short message and where the traceback went
@@ -53,6 +60,70 @@ def user_errors():
             raise
         typer.echo("phenoskel: interrupted", err=True)
         sys.exit(INTERRUPTED)
+
+
+class OneLineUsageErrors(TyperGroup):
+    """The root command: usage errors (a value that is not one of an option's choices, a
+    missing or unknown option) become one ``phenoskel: error:`` line and exit code 2, like
+    every other error in the input, instead of click's usage block."""
+
+    def make_context(self, *args, **kwargs):
+        with _usage_errors_on_one_line():
+            return super().make_context(*args, **kwargs)
+
+    def invoke(self, ctx):
+        with _usage_errors_on_one_line():
+            return super().invoke(ctx)
+
+
+# typer re-exports click's BadParameter (of the click it runs on, vendored or not); its base
+# class is that click's UsageError, the class of every error in a command line.
+_UsageError = typer.BadParameter.__mro__[1]
+
+
+@contextlib.contextmanager
+def _usage_errors_on_one_line():
+    try:
+        yield
+    except _UsageError as error:
+        if type(error).__name__ == "NoArgsIsHelpError":  # a group without a command: its help was shown
+            raise
+        # typer checks values with pydantic, whose message of a failed check starts so
+        error.message = error.message.removeprefix("Value error, ")
+        message = error.format_message()
+        ctx = getattr(error, "ctx", None)
+        where = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        typer.echo(f"phenoskel: error: {_one_line(message[:1].lower() + message[1:]).rstrip('.')}{where}", err=True)
+        sys.exit(USER_ERROR)
+
+
+def set_verbosity(*, verbose: bool = False, quiet: bool = False) -> None:
+    """What phenoskel's loggers show on stderr for the one command: INFO and up by default,
+    DEBUG too with ``verbose``, only warnings and errors with ``quiet`` (which also hides the
+    progress bars)."""
+    from phenoskel.progress import show_progress
+
+    if verbose and quiet:
+        raise _UsageError("--verbose and --quiet exclude each other")
+    logger = logging.getLogger("phenoskel")
+    if not any(isinstance(handler, _EchoHandler) for handler in logger.handlers):
+        logger.addHandler(_EchoHandler())
+    logger.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
+    show_progress(not quiet)
+
+
+class _EchoHandler(logging.Handler):
+    """Log records on the stderr of the moment (tests swap it per command): INFO as the message
+    itself, other levels as ``phenoskel: <level>: <message>`` like :func:`warn`."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            text = record.getMessage()
+            if record.levelno != logging.INFO:
+                text = f"phenoskel: {record.levelname.lower()}: {text}"
+            typer.echo(text, err=True)
+        except Exception:  # noqa: BLE001  (logging's rule: a broken handler never stops the program)
+            self.handleError(record)
 
 
 def warn(message: str) -> None:

@@ -12,13 +12,18 @@ app = typer.Typer(help="Pipeline settings files (YAML or JSON) for --config.", n
 
 
 class Pipeline(str, Enum):
-    vine = "vine"
+    vine = "vine"  # vine run, vine batch: VinePipelineConfig
+    sorghum = "sorghum"  # sorghum run, sorghum batch: SorghumConfig
 
 
 def _config_class(pipeline: Pipeline) -> type:
+    if pipeline is Pipeline.sorghum:
+        from phenoskel.sorghum.pipeline import SorghumConfig
+
+        return SorghumConfig
     from phenoskel.vine.pipeline import VinePipelineConfig
 
-    return {Pipeline.vine: VinePipelineConfig}[pipeline]
+    return VinePipelineConfig
 
 
 @app.command("show")

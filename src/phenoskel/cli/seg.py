@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import typer
 
-from phenoskel.cli._common import user_errors
+from phenoskel.cli._common import Device, user_errors
+from phenoskel.classes import CLASS_NAMES, IGNORE_INDEX
 
 app = typer.Typer(
     help="Cane segmentation (thesis Ch. 4): train a network on labelled images, evaluate its "
@@ -17,11 +18,18 @@ app = typer.Typer(
 
 _DATA_HELP = (
     "Labelled-image folder: DATA/images/<name>.png (RGB) + DATA/labels/<name>.png (uint8 class "
-    "ids 0 background, 1 cane, 2 cordon, 3 post, 4 leaf, 5 sign; 255 ignored), optional "
+    f"ids {', '.join(f'{i} {name}' for i, name in enumerate(CLASS_NAMES))}; {IGNORE_INDEX} ignored), optional "
     "DATA/groups.csv '<name>,<vine>' (else the vine is the name before the first '_'). A folder "
     "of scans written by 'phenoskel synth vines' works too."
 )
 _CHECKPOINT_HELP = "Model weights (.pt) with a .json beside it; default: the UNet shipped with phenoskel."
+# The fixed choices of the options (phenoskel.segmentation.train checks them too).
+Preset = Literal["cpu", "gpu"]
+Model = Literal["unet", "fcn", "bisenet", "segformer"]  # the cane networks of Sec. 4.3.1
+Schedule = Literal["poly", "cosine"]
+Weighting = Literal["sqrt_inverse", "none"]
+Centring = Literal["image", "class"]
+Split = Literal["test", "val", "train", "all"]
 _FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
 
 
@@ -29,9 +37,9 @@ _FORCE_HELP = "Also replace --out when it holds another phenoskel command's resu
 def train_command(
     data: Path = typer.Argument(..., help=_DATA_HELP),
     out: Path = typer.Option(Path("runs/seg"), "--out", "-o", help="Output folder: model.pt/.json (best validation macro-F1), resume.pt, history.json; new, empty or an earlier 'seg train' run."),
-    preset: str = typer.Option("cpu", help="Starting settings: 'cpu' (narrow UNet, < 30 min on 2 cores) or 'gpu' (wide UNet, 125 epochs, Sec. 4.3.1)."),
+    preset: Preset = typer.Option("cpu", help="Starting settings: 'cpu' (narrow UNet, < 30 min on 2 cores) or 'gpu' (wide UNet, 125 epochs, Sec. 4.3.1)."),
     config: Optional[Path] = typer.Option(None, help="JSON training config (a model.json's 'train_config' or a plain dict); replaces --preset."),
-    model: Optional[str] = typer.Option(None, help="Architecture: unet, fcn, bisenet or segformer (Sec. 4.3.1)."),
+    model: Optional[Model] = typer.Option(None, help="Architecture (Sec. 4.3.1; default unet)."),
     width: Optional[int] = typer.Option(None, help="Channels of the network's first level."),
     unet_depth: Optional[int] = typer.Option(None, help="UNet down-samplings (default 4); 5 doubles the context each pixel's label sees."),
     epochs: Optional[int] = typer.Option(None, help="Training epochs."),
@@ -39,21 +47,21 @@ def train_command(
     batch_size: Optional[int] = typer.Option(None, help="Crops per optimisation step."),
     crop_size: Optional[int] = typer.Option(None, help="Side of the square training crops, pixels."),
     lr: Optional[float] = typer.Option(None, help="Initial AdamW learning rate."),
-    lr_schedule: Optional[str] = typer.Option(None, help="Learning-rate decay: 'poly' (power 0.9) or 'cosine'."),
+    lr_schedule: Optional[Schedule] = typer.Option(None, help="Learning-rate decay: 'poly' (power 0.9) or 'cosine'."),
     val_every: Optional[int] = typer.Option(None, help="Validate every N epochs (and after the last); the best validated epoch is kept. Raise it for large images."),
     ema_decay: Optional[float] = typer.Option(None, help="> 0: validate and save a moving average of the weights with this decay per step (e.g. 0.99); 0 = off."),
     init_checkpoint: Optional[Path] = typer.Option(None, help="Fine-tune: start from this model.pt (same model and width) instead of random weights."),
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the 70/20/10 train/val/test split by vine."),
     dice_weight: Optional[float] = typer.Option(None, help="Weight of the Dice term next to weighted cross-entropy; 0 = CE only."),
-    class_weighting: Optional[str] = typer.Option(None, help="Cross-entropy class weights: 'sqrt_inverse' (1/sqrt(frequency)) or 'none'."),
+    class_weighting: Optional[Weighting] = typer.Option(None, help="Cross-entropy class weights: 'sqrt_inverse' (1/sqrt(frequency)) or 'none'."),
     rare_class_prob: Optional[float] = typer.Option(None, help="Chance that a training crop is centred on a non-background pixel (0-1)."),
-    crop_centring: Optional[str] = typer.Option(None, help="How a centred crop's class is drawn: 'image' (a class of a random image) or 'class' (a random class of the set, then an image showing it: rare classes such as the sign get centred as often as canes)."),
+    crop_centring: Optional[Centring] = typer.Option(None, help="How a centred crop's class is drawn: 'image' (a class of a random image) or 'class' (a random class of the set, then an image showing it: rare classes such as the sign get centred as often as canes)."),
     rotation: Optional[bool] = typer.Option(None, "--rotation/--no-rotation", help="Random rotation augmentation (Sec. 4.3.2)."),
     resize: Optional[bool] = typer.Option(None, "--resize/--no-resize", help="Random resize augmentation, scale 0.5-2 (Sec. 4.3.2)."),
     cutout: Optional[bool] = typer.Option(None, "--cutout/--no-cutout", help="Random cutout augmentation (Sec. 4.3.2)."),
     photometric: Optional[bool] = typer.Option(None, "--photometric/--no-photometric", help="Brightness/contrast/saturation/hue jitter (off by default: it hurt in Sec. 4.3.2)."),
-    device: Optional[str] = typer.Option(None, help="'auto' (CUDA when present, else CPU), 'cpu' or 'cuda'."),
+    device: Optional[Device] = typer.Option(None, help="'auto' (CUDA when present, else CPU; the default), 'cpu' or 'cuda'."),
     resume: bool = typer.Option(True, "--resume/--no-resume", help="Continue an interrupted run found in --out."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice); 1 is fastest when other jobs share the cores."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
@@ -77,10 +85,8 @@ def train_command(
         if config is not None:
             data_dict = json.loads(config.read_text())
             base = TrainConfig.from_dict(data_dict.get("train_config", data_dict))
-        elif preset in ("cpu", "gpu"):
-            base = TrainConfig() if preset == "cpu" else gpu_config()
         else:
-            raise ValueError(f"--preset must be 'cpu' or 'gpu', got {preset!r}")
+            base = TrainConfig() if preset == "cpu" else gpu_config()
         overrides = {
             "model": model, "width": width, "unet_depth": unet_depth, "epochs": epochs, "crops_per_epoch": crops_per_epoch,
             "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr, "lr_schedule": lr_schedule, "ema_decay": ema_decay,
@@ -107,7 +113,7 @@ def train_command(
 def eval_command(
     data: Path = typer.Argument(..., help=_DATA_HELP),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
-    split: str = typer.Option("test", help="Which images to score: 'test', 'val', 'train' (the 70/20/10 split by vine) or 'all'."),
+    split: Split = typer.Option("test", help="Which images to score: 'test', 'val', 'train' (the 70/20/10 split by vine) or 'all'."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the split; default: the one the checkpoint was trained with."),
     out: Path = typer.Option(Path("runs/seg_eval"), "--out", "-o", help="Folder for scores_<split>.json, the confusion-matrix PNG and the dilation sweep; new, empty or an earlier 'seg eval' folder (other splits' files are kept)."),
     tile: int = typer.Option(640, help="Inference tile side, pixels."),
@@ -136,7 +142,7 @@ def predict_command(
     overlap: int = typer.Option(64, help="Overlap of neighbouring tiles, pixels."),
     probabilities: bool = typer.Option(False, "--probabilities", help="Also write the class probabilities, float16 (6, H, W) .npy."),
     dilate: Optional[int] = typer.Option(None, help="Also write <name>_cane.png, the cane mask after dilation for precision by this many px (Sec. 4.4; 3 in the thesis)."),
-    device: str = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
+    device: Device = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Segment every image of a folder at full resolution by overlapping tiles."""
@@ -146,7 +152,7 @@ def predict_command(
 
         from phenoskel.datasets.io import write_png
         from phenoskel.outputs import check_out, result_folder
-        from phenoskel.segmentation import CANE
+        from phenoskel.classes import CANE
         from phenoskel.segmentation.dilation import dilate_for_precision
         from phenoskel.segmentation.infer import find_images, predict_folder
         from phenoskel.segmentation.train import load_checkpoint

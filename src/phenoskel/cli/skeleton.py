@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import typer
 
 from phenoskel.cli._common import user_errors, warn
 
 
+Units = Literal["m", "mm", "auto"]  # phenoskel.skeleton.scale.UNIT_TO_METRES and auto
+
+
 def skeletonize(
     cloud: Path = typer.Argument(..., help="Point cloud: PLY, PCD, XYZ, NPZ (LAS/LAZ with laspy)."),
     out: Path = typer.Option(..., "--out", "-o", help="Output folder for skeleton.ply, segments.csv, skeleton.swc, skeleton.png: new, empty or an earlier 'skeletonize' result (replaced atomically)."),
     config: Path = typer.Option(None, "--config", help="JSON or YAML file of SkeletonConfig fields, lengths in the cloud's units; the fields it sets are not scaled."),
-    units: str = typer.Option("auto", "--units", help="Units of the cloud's coordinates: m, mm, or auto (from its extent and point spacing). Outputs use the same units."),
+    units: Units = typer.Option("auto", "--units", help="Units of the cloud's coordinates: m, mm, or auto (from its extent and point spacing). Outputs use the same units."),
     auto_scale: bool = typer.Option(True, "--auto-scale/--vine-scale", help="Derive every length of the config from the cloud's point spacing and branch thickness (default), or keep the vine defaults."),
     thesis: bool = typer.Option(False, "--thesis", help="Start from SkeletonConfig.thesis() (no cylinder fit, no bridging)."),
     png: bool = typer.Option(True, "--png/--no-png", help="Write the three-view PNG."),
@@ -37,8 +41,6 @@ def skeletonize(
         from phenoskel.skeleton.config import LENGTH_FIELDS
         from phenoskel.skeleton.scale import UNIT_TO_METRES, auto_config, detect_units
 
-        if units not in ("m", "mm", "auto"):
-            raise ValueError(f"--units must be m, mm or auto, got {units!r}")
         inputs = [cloud, config]
         check_out(out, command="skeletonize", inputs=inputs, force=force)
         values = _read_config(config) if config is not None else {}

@@ -6,14 +6,23 @@ its counts to the truth (Sec. 3.6)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import typer
 
-from phenoskel.cli._common import report_batch, user_errors
+from phenoskel.cli._common import Device, report_batch, user_errors
 
 app = typer.Typer(help="Sorghum panicles (thesis Ch. 3).", no_args_is_help=True)
 
+# The fixed choices of the options, as the library names them (tests hold the two equal):
+Ablation = Literal["none", "no-shift", "no-final-opt", "full-cloud-icp", "kinematics"]  # sorghum.pipeline.ABLATIONS
+SeedSource = Literal["auto", "model", "baseline", "truth"]  # sorghum.pipeline.SEED_SOURCES
+Method = Literal["network", "baseline"]  # sorghum.seed_eval.METHODS
+Mode = Literal["whole", "tiles"]  # sorghum.seed_tiles.MODES
+TruthCount = Literal["truth.seed_count", "truth.counted_seeds"]
+
+_CONFIG_HELP = ("Pipeline settings, YAML or JSON, nested like SorghumConfig (start from "
+                "'phenoskel config show sorghum'); options given on the command line override it.")
 _CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
 _FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
 _MODE_HELP = "'whole': one pass over the lit part of the image (default: as accurate, faster on a CPU); 'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1)."
@@ -33,31 +42,23 @@ _SEEDS_HELP = (
 def run_command(
     scan: Path = typer.Argument(..., help="Panicle scan folder (phenoskel scan format, or a real panicle folder)."),
     out: Path = typer.Option(..., "--out", "-o", help="Results folder: new, empty or an earlier 'sorghum run' result (replaced atomically)."),
-    ablation: str = typer.Option("none", "--ablation", help=_ABLATION_HELP),
-    seeds: str = typer.Option("auto", "--seeds", help=_SEEDS_HELP),
+    ablation: Optional[Ablation] = typer.Option(None, "--ablation", help=_ABLATION_HELP + " Default: none."),
+    seeds: Optional[SeedSource] = typer.Option(None, "--seeds", help=_SEEDS_HELP),
     checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Seed model weights (.pt) with its .json beside it, for --seeds model; default: the shipped seed model."),
-    spacing: float = typer.Option(0.05, "--spacing", help="Kept views about this far apart along each ring, metres (Sec. 3.3: 5 cm)."),
-    figures: bool = typer.Option(True, "--figures/--no-figures", help="Write the pose-error and seed-scatter figures."),
+    spacing: Optional[float] = typer.Option(None, "--spacing", help="Kept views about this far apart along each ring, metres (Sec. 3.3: 5 cm, the default)."),
+    figures: Optional[bool] = typer.Option(None, "--figures/--no-figures", help="Write the pose-error and seed-scatter figures (default: on)."),
+    config_file: Optional[Path] = typer.Option(None, "--config", help=_CONFIG_HELP),
     force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
     """Reconstruct one panicle (Sec. 3.3): kept views, seed landmarks, mask-shift priors, ICP and pose
     graph; writes OUT/result.json, the colour and seed clouds, seed centres and figures."""
     with user_errors():
-        import dataclasses
-
         from phenoskel.outputs import check_out
-        from phenoskel.sorghum.pipeline import ABLATIONS, COMMAND, SEED_SOURCES, SorghumConfig, run_panicle_scan
+        from phenoskel.sorghum.pipeline import COMMAND, run_panicle_scan
 
-        check_out(out, command=COMMAND, inputs=[scan, checkpoint], force=force)
-        if ablation not in ABLATIONS:
-            raise ValueError(f"--ablation must be one of {', '.join(ABLATIONS)}, got {ablation!r}")
-        if seeds not in SEED_SOURCES:
-            raise ValueError(f"--seeds must be one of {', '.join(SEED_SOURCES)}, got {seeds!r}")
-        if not spacing > 0:
-            raise ValueError(f"--spacing must be a positive number of metres, got {spacing}")
-        config = SorghumConfig(seeds=seeds, checkpoint=None if checkpoint is None else str(checkpoint),
-                               ablation=ablation, figures=figures)
-        config = dataclasses.replace(config, views=dataclasses.replace(config.views, spacing=spacing))
+        check_out(out, command=COMMAND, inputs=[scan, checkpoint, config_file], force=force)
+        config = _config(config_file, seeds=seeds, ablation=ablation, checkpoint=checkpoint, spacing=spacing,
+                         figures=figures)
         result = run_panicle_scan(scan, out, config, force=force)
         from phenoskel.cli._common import warn
 
@@ -110,7 +111,7 @@ def train_command(
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the choice of training and validation images."),
     photometric: Optional[bool] = typer.Option(None, "--photometric/--no-photometric", help="Colour jitter (off by default, Sec. 4.3.2)."),
-    device: Optional[str] = typer.Option(None, help="'auto' (CUDA when present, else CPU), 'cpu' or 'cuda'."),
+    device: Optional[Device] = typer.Option(None, help="'auto' (CUDA when present, else CPU; the default), 'cpu' or 'cuda'."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
@@ -152,8 +153,8 @@ def train_command(
 def eval_command(
     data: Path = typer.Argument(..., help=_DATA_HELP),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
-    method: str = typer.Option("network", help="'network' (the seed model) or 'baseline' (threshold + distance + watershed)."),
-    mode: str = typer.Option("whole", help=_MODE_HELP),
+    method: Method = typer.Option("network", help="'network' (the seed model) or 'baseline' (threshold + distance + watershed)."),
+    mode: Mode = typer.Option("whole", help=_MODE_HELP),
     baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="With --method network, also score the classical baseline on the same images (under 'baseline' in scores.json)."),
     include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained or validated on (left out by default)."),
     out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
@@ -204,9 +205,9 @@ def predict_command(
     scan: Path = typer.Argument(..., help="A phenoskel scan folder, a dataset of scans, or a folder of images (or with an images/ subfolder)."),
     out: Path = typer.Option(Path("runs/seeds_predict"), "--out", "-o", help="Output folder: <name>.png (uint16 seed ids), <name>.json (per-seed confidence, area, centroid, bbox), <name>_overlay.png, seeds.json (counts); built as .<name>.partial and renamed when complete."),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
-    method: str = typer.Option("network", help="'network' or 'baseline'."),
-    mode: str = typer.Option("whole", help=_MODE_HELP),
-    device: str = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
+    method: Method = typer.Option("network", help="'network' or 'baseline'."),
+    mode: Mode = typer.Option("whole", help=_MODE_HELP),
+    device: Device = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
@@ -237,6 +238,7 @@ def batch_command(
     dataset: Path = typer.Argument(..., help="Folder of panicle scan folders (with dataset.csv for the truth columns)."),
     out: Path = typer.Option(..., "--out", "-o", help="Results folder: one subfolder per panicle plus counts.csv/.parquet; new, empty or an earlier 'sorghum batch' result (resumed)."),
     workers: int = typer.Option(1, "--workers", help="Local processes."),
+    config_file: Optional[Path] = typer.Option(None, "--config", help=_CONFIG_HELP),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP + " Also recompute panicles finished with other settings."),
 ) -> None:
     """Run the panicle pipeline (Sec. 3.3) on every scan of DATASET; finished panicles are
@@ -245,8 +247,10 @@ def batch_command(
         from phenoskel.batch import SORGHUM, run_crop_batch
         from phenoskel.outputs import check_out
 
-        check_out(out, command=SORGHUM.command, inputs=[dataset], force=force)
-        result = run_crop_batch(SORGHUM, dataset, out, workers=workers, force=force)
+        check_out(out, command=SORGHUM.command, inputs=[dataset, config_file], force=force)
+        config = _config(config_file)
+        result = run_crop_batch(SORGHUM, dataset, out, config=config, inputs=[config_file, config.checkpoint],
+                                workers=workers, force=force)
         report_batch(result, out / (SORGHUM.table_name + '.csv'))
 
 
@@ -255,7 +259,7 @@ def regress_command(
     table: Path = typer.Argument(..., help="Counts table of 'sorghum batch' (CSV or Parquet): seed_count, truth.seed_count, truth.seed_weight_g, [count_2d_0..3, count_2d_whole]."),
     out: Path = typer.Option(..., "--out", "-o", help="Folder for regression.json/.csv and the figures (new, empty or an earlier 'sorghum regress' result; replaced atomically)."),
     repeats: int = typer.Option(10, "--repeats", help="Random 75/25 train/test splits (Sec. 3.6: 10)."),
-    truth: str = typer.Option("truth.seed_count", "--truth", help="Column of the true count: truth.seed_count (the true total) or truth.counted_seeds (the hand count)."),
+    truth: TruthCount = typer.Option("truth.seed_count", "--truth", help="Column of the true count: truth.seed_count (the true total) or truth.counted_seeds (the hand count)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the splits."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
@@ -286,6 +290,25 @@ def regress_command(
         if summary["rows_dropped"]:
             typer.echo(f"left out (not ok or missing values): {', '.join(summary['rows_dropped'][:10])}")
         typer.echo(f"report: {out}/regression.json, regression.csv, count_fit.png, weight_fit.png")
+
+
+def _config(config_file: Path | None, *, seeds: str | None = None, ablation: str | None = None,
+            checkpoint: Path | None = None, spacing: float | None = None, figures: bool | None = None):
+    """The config file's settings (or the defaults), then the options given on the command line."""
+    import dataclasses
+
+    from phenoskel.config import read_config
+    from phenoskel.sorghum.pipeline import SorghumConfig
+
+    config = SorghumConfig() if config_file is None else read_config(config_file, SorghumConfig)
+    if spacing is not None and not spacing > 0:
+        raise ValueError(f"--spacing must be a positive number of metres, got {spacing}")
+    given = {"seeds": seeds, "ablation": ablation, "figures": figures,
+             "checkpoint": None if checkpoint is None else str(checkpoint)}
+    config = dataclasses.replace(config, **{k: v for k, v in given.items() if v is not None})
+    if spacing is not None:
+        config = dataclasses.replace(config, views=dataclasses.replace(config.views, spacing=spacing))
+    return config
 
 
 def _set_threads(threads: int | None) -> None:

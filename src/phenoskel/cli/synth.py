@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal, get_args
 
 import typer
 
@@ -10,7 +11,12 @@ from phenoskel.cli._common import user_errors
 
 app = typer.Typer(help="Generate synthetic scans with exact ground truth.", no_args_is_help=True)
 
-LIGHTING_CHOICES = ("night", "day", "mixed")
+# The fixed choices of the options, as the generators name them (tests hold the two equal).
+Lighting = Literal["night", "day", "mixed"]  # mixed: each vine draws night or day
+Species = Literal["all", "kafir_compact", "caudatum_red", "durra_dense", "guinea_open", "bicolor_loose", "milo_bronze",
+                  "grain_hybrid_red", "sweet_brown", "forage_tall", "dwarf_white"]  # all + synth.panicles.SPECIES
+Background = Literal["lab", "field"]  # synth.panicles.BACKGROUNDS
+LIGHTING_CHOICES = get_args(Lighting)
 # What decides a panicle of a dataset, and the option that sets it.
 _RECIPE_OPTIONS = {"panicle_seed": "--seed", "species": "--species", "background": "--background",
                    "resolution": "--resolution", "views_per_ring": "--views-per-ring"}
@@ -22,7 +28,7 @@ def vines(
     count: int = typer.Option(144, "--count", help="Number of vines; the thesis scanned 144 (Sec. 4.2)."),
     seed: int = typer.Option(0, "--seed", help="Dataset seed; vine i gets a seed derived from (seed, i)."),
     resolution: str = typer.Option("612x512", "--resolution", help="Image size WxH, or 'full' for 2448x2048."),
-    lighting: str = typer.Option("night", "--lighting", help="night, day, or mixed (each vine draws one)."),
+    lighting: Lighting = typer.Option("night", "--lighting", help="Flash at night, daylight, or mixed (each vine draws one)."),
     force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
     """Generate COUNT dormant Concord vines, each scanned by the slider rig (14 stereo pairs).
@@ -76,8 +82,8 @@ def panicles(
     count: int = typer.Option(100, "--count", help="Number of panicles; the thesis scanned 100 (Sec. 3.2)."),
     seed: int = typer.Option(0, "--seed", help="Dataset seed; panicle i gets a seed derived from (seed, i)."),
     resolution: str = typer.Option("720x540", "--resolution", help="Image size WxH, or 'full' for 1440x1080."),
-    species: str = typer.Option("all", "--species", help="A species preset, or 'all' to cycle through the 10."),
-    background: str = typer.Option("lab", "--background", help="lab (black cloth, flash) or field (stalks, leaves, daylight)."),
+    species: Species = typer.Option("all", "--species", help="A species preset (docs/synth_panicles.md), or 'all' to cycle through the 10."),
+    background: Background = typer.Option("lab", "--background", help="lab (black cloth, flash) or field (stalks, leaves, daylight)."),
     views_per_ring: int = typer.Option(75, "--views-per-ring", help="Stereo pairs per ring (two rings; 75 gives the thesis's ~150)."),
     force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
@@ -150,13 +156,12 @@ def _fill_dataset(out: Path, kind: str, *, count: int, seed: int, recipe, make, 
     (``options``: recipe key -> command-line option) that differs.
     """
     import numpy as np
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from phenoskel.datasets.synthetic import is_complete_scan, read_scan_index
+    from phenoskel.progress import progress_bar
 
     rows, made, skipped = [], 0, 0
-    with Progress(TextColumn(f"{kind}s"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn()) as progress:
-        task = progress.add_task(f"{kind}s", total=count)
+    with progress_bar(count, what=f"{kind}s") as bar:
         for index in range(count):
             name = f"{kind}_{index:04d}"
             folder = out / name
@@ -172,7 +177,7 @@ def _fill_dataset(out: Path, kind: str, *, count: int, seed: int, recipe, make, 
             else:
                 rows.append(make(index, name, folder, scan_seed, wanted))
                 made += 1
-            progress.advance(task)
+            bar.advance(note=name)
     return rows, made, skipped
 
 

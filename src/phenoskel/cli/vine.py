@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal, Optional
 
 import typer
 
@@ -10,6 +11,7 @@ from phenoskel.cli._common import report_batch, user_errors, warn
 
 app = typer.Typer(help="Grapevine pipeline (thesis Ch. 5).", no_args_is_help=True)
 
+Labels = Literal["model", "given"]  # VinePipelineConfig.labels
 _LABELS_HELP = "Class masks: 'model' (segmentation model) or 'given' (the scan's own labels, for ablation)."
 _CHECKPOINT_HELP = "Segmentation checkpoint (.pt with its .json); default: the shipped UNet."
 _MODEL_HELP = "A pruning-weight model saved by 'vine pruning-weight --save-model': adds a predicted weight."
@@ -22,7 +24,7 @@ _FORCE_HELP = "Also replace --out when it holds another phenoskel command's resu
 def run(
     scan: Path = typer.Argument(..., help="Scan folder (phenoskel scan format or a real-scan folder)."),
     out: Path = typer.Option(..., "--out", "-o", help="Results folder: new, empty or an earlier 'vine run' result (replaced atomically)."),
-    labels: str = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
+    labels: Optional[Labels] = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
     model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
     overlays: bool = typer.Option(None, "--overlays/--no-overlays", help="Write a Fig. 5.9 overlay per image (default: on)."),
@@ -54,7 +56,7 @@ def batch(
     dataset: Path = typer.Argument(..., help="Folder of scan folders."),
     out: Path = typer.Option(..., "--out", "-o", help="Results folder: one subfolder per scan plus phenotypes.csv/.parquet; new, empty or an earlier 'vine batch' result (resumed)."),
     workers: int = typer.Option(1, "--workers", help="Local processes."),
-    labels: str = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
+    labels: Optional[Labels] = typer.Option(None, "--labels", help=_LABELS_HELP + " Default: model."),
     checkpoint: Path = typer.Option(None, "--checkpoint", help=_CHECKPOINT_HELP),
     model: Path = typer.Option(None, "--model", help=_MODEL_HELP),
     overlays: bool = typer.Option(None, "--overlays/--no-overlays", help="Write a Fig. 5.9 overlay per image (default: on)."),

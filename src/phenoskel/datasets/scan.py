@@ -20,10 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from phenoskel.classes import CLASS_NAMES, PANICLE_CLASS_NAMES
 from phenoskel.geometry import StereoRig, check_pose
 
-CLASS_NAMES = ("background", "cane", "cordon", "post", "leaf", "sign")
-PANICLE_CLASS_NAMES = ("background", "seed", "glume", "branch", "stem", "label", "field")
 SCAN_KINDS = ("vine", "panicle")
 
 

@@ -10,14 +10,13 @@ One flat module per step, in the order of the chapter:
 - ``metrics``   per-class precision / recall / F1 and macro-F1 (Table 4.1), confusion matrix
 - ``dilation``  dilation for precision: skeleton, dilate by k px, intersect (Sec. 4.4)
 
-Class ids of every label map: 0 background, 1 cane, 2 cordon, 3 post, 4 leaf, 5 sign.
+Class ids of every label map (:mod:`phenoskel.classes`): 0 background, 1 cane, 2 cordon,
+3 post, 4 leaf, 5 sign.
 """
 
 from pathlib import Path
 
-CLASS_NAMES: tuple[str, ...] = ("background", "cane", "cordon", "post", "leaf", "sign")
-CANE: int = 1
-IGNORE_INDEX: int = 255  # label value that is excluded from losses and metrics
+from phenoskel.classes import BACKGROUND, CANE, CLASS_IDS, CLASS_NAMES, CORDON, IGNORE_INDEX, LEAF, POST, SIGN  # noqa: F401
 
 # The small UNet shipped with the package (trained on generated vines, docs/segmentation.md).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "data" / "unet_vine.pt"

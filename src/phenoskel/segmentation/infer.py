@@ -196,9 +196,8 @@ def predict_folder(
     ``..``, absolute names and separators inside a part cannot leave ``out_dir``); two names
     that give the same file are refused before anything is written.
     """
-    from tqdm import tqdm
-
     from phenoskel.outputs import output_path, safe_output_name
+    from phenoskel.progress import track
 
     out_dir = Path(out_dir)
     safe = [safe_output_name(name, subfolders=True) for name, _ in images]
@@ -207,7 +206,7 @@ def predict_folder(
         raise ValueError(f"image names give the same output file twice: {twice}")
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, path in tqdm(images, desc="segmenting", unit="image", disable=not progress):
+    for name, path in track(images, what="segmenting", enabled=progress):
         prediction = predict_image(model, read_image(path), tile=tile, overlap=overlap)
         written.append(write_png(output_path(out_dir, name, suffix=".png", subfolders=True), prediction.labels))
         write_png(output_path(out_dir, name, suffix="_color.png", subfolders=True), colorize(prediction.labels))

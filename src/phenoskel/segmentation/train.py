@@ -34,6 +34,7 @@ from phenoskel.segmentation.augment import AugmentConfig
 from phenoskel.segmentation.data import CropDataset, LabelledImage, read_pair, split_by_vine
 from phenoskel.segmentation.infer import predict_image, to_tensor
 from phenoskel.segmentation.metrics import segmentation_scores
+from phenoskel.progress import progress_bar
 from phenoskel.segmentation.models import build_model
 
 
@@ -175,48 +176,46 @@ def train(
 
     steps_per_epoch = math.ceil(config.crops_per_epoch / config.batch_size)
     total_steps = steps_per_epoch * config.epochs
-    bar = _progress(total_steps, first_epoch * steps_per_epoch, enabled=progress)
-    for epoch in range(first_epoch, config.epochs):
-        torch.manual_seed(config.seed * 100_003 + epoch)
-        dataset.set_epoch(epoch)
-        model.train()
-        losses = []
-        for step in range(steps_per_epoch):
-            global_step = epoch * steps_per_epoch + step
-            for group in optimizer.param_groups:
-                group["lr"] = learning_rate(config, global_step / total_steps)
-            indices = range(step * config.batch_size, min((step + 1) * config.batch_size, len(dataset)))
-            images, labels = dataset.batch(indices)
-            logits = model(to_tensor(images).to(device))
-            loss = segmentation_loss(
-                logits, torch.from_numpy(labels).long().to(device), class_weights=class_weights, dice_weight=config.dice_weight
-            )
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            if ema is not None:
-                _update_ema(ema, model, config.ema_decay)
-            losses.append(loss.item())
-            bar.update(1)
-            bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{best['macro_f1']:.3f}")
-        scored = model if ema is None else ema
-        entry = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": None, "val_f1": None}
-        if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
-            val = _validate(scored, val_pairs, config)
-            entry.update(val_macro_f1=val.macro_f1, val_f1=val.f1)
-            if val.macro_f1 > best["macro_f1"]:
-                best = {"macro_f1": val.macro_f1, "epoch": epoch + 1}
-                save_checkpoint(
-                    scored,
-                    out_dir / "model.pt",
-                    config=config,
-                    metrics={"val_macro_f1": val.macro_f1, "val_f1": val.f1, "epoch": epoch + 1},
+    with progress_bar(total_steps, what="training", done=first_epoch * steps_per_epoch, enabled=progress) as bar:
+        for epoch in range(first_epoch, config.epochs):
+            torch.manual_seed(config.seed * 100_003 + epoch)
+            dataset.set_epoch(epoch)
+            model.train()
+            losses = []
+            for step in range(steps_per_epoch):
+                global_step = epoch * steps_per_epoch + step
+                for group in optimizer.param_groups:
+                    group["lr"] = learning_rate(config, global_step / total_steps)
+                indices = range(step * config.batch_size, min((step + 1) * config.batch_size, len(dataset)))
+                images, labels = dataset.batch(indices)
+                logits = model(to_tensor(images).to(device))
+                loss = segmentation_loss(
+                    logits, torch.from_numpy(labels).long().to(device), class_weights=class_weights, dice_weight=config.dice_weight
                 )
-            bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{val.macro_f1:.3f}")
-        history.append(entry)
-        _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
-        atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best})
-    bar.close()
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                if ema is not None:
+                    _update_ema(ema, model, config.ema_decay)
+                losses.append(loss.item())
+                bar.advance(note=f"epoch {epoch + 1} loss {np.mean(losses):.3f} val F1 {best['macro_f1']:.3f}")
+            scored = model if ema is None else ema
+            entry = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_macro_f1": None, "val_f1": None}
+            if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
+                val = _validate(scored, val_pairs, config)
+                entry.update(val_macro_f1=val.macro_f1, val_f1=val.f1)
+                if val.macro_f1 > best["macro_f1"]:
+                    best = {"macro_f1": val.macro_f1, "epoch": epoch + 1}
+                    save_checkpoint(
+                        scored,
+                        out_dir / "model.pt",
+                        config=config,
+                        metrics={"val_macro_f1": val.macro_f1, "val_f1": val.f1, "epoch": epoch + 1},
+                    )
+                bar.note(f"epoch {epoch + 1} loss {np.mean(losses):.3f} val F1 {val.macro_f1:.3f}")
+            history.append(entry)
+            _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
+            atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best})
     return TrainResult(out_dir / "model.pt", best["macro_f1"], best["epoch"], history, time.time() - start_time)
 
 
@@ -435,9 +434,3 @@ def _load_resume_state(path: Path, model, optimizer, config: TrainConfig, device
         return int(state["epoch"]), json.loads(state["history"]), json.loads(state["best"])
     except (KeyError, TypeError, ValueError, RuntimeError):
         raise ValueError(f"{path}: damaged resume state; delete it or use --no-resume") from None
-
-
-def _progress(total: int, done: int, *, enabled: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=done, desc="training", unit="step", disable=not enabled, dynamic_ncols=True)

@@ -102,12 +102,12 @@ def evaluate_seeds(
 ) -> Evaluation:  # fmt: skip
     """Segment every labelled image and score it (:func:`phenoskel.sorghum.seed_metrics.seed_scores`;
     true seeds under ``min_true_area`` px are unlabelled)."""
-    from tqdm import tqdm
+    from phenoskel.progress import track
 
     if not samples:
         raise ValueError("no labelled images to score")
     truths, predictions, seconds = [], [], 0.0
-    for sample in tqdm(samples, desc=desc, unit="image", disable=not progress):
+    for sample in track(samples, what=desc, enabled=progress):
         image, truth = read_seed_pair(sample)
         start = time.perf_counter()
         predictions.append(segmenter(image))
@@ -143,15 +143,14 @@ def write_predictions(
     """Segment each (name, path) and write ``<out>/<name>.png`` (uint16 seed ids, 0 = none),
     ``<name>.json`` (per-seed id, confidence, area, centroid, bbox), ``<name>_overlay.png`` and
     ``seeds.json`` (the seed count of every image). Returns the instance-map paths."""
-    from tqdm import tqdm
-
     from phenoskel import atomic
     from phenoskel.datasets.io import write_png
     from phenoskel.outputs import output_path
+    from phenoskel.progress import track
 
     out_dir = Path(out_dir)
     written, counts = [], {}
-    for name, path in tqdm(images, desc="segmenting seeds", unit="image", disable=not progress):
+    for name, path in track(images, what="segmenting seeds", enabled=progress):
         image = read_seed_image(path)
         instances = segmenter(image)
         if instances.count > np.iinfo(np.uint16).max:

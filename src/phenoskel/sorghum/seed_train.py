@@ -35,6 +35,7 @@ import torch
 import torch.nn.functional as F
 
 from phenoskel import atomic
+from phenoskel.progress import progress_bar
 from phenoskel.sorghum.seed_data import SeedImage, read_seed_pair, spread_over_species
 from phenoskel.sorghum.seed_decode import DecodeConfig, SeedInstances, seed_targets
 from phenoskel.sorghum.seed_metrics import fit_calibration
@@ -164,40 +165,38 @@ def train_seeds(
     total_steps = steps_per_epoch * config.epochs
     history, best = [], {"f1": -1.0, "epoch": -1}
     names = {"train_images": [s.name for s in train_set], "val_images": [s.name for s in val_set]}
-    bar = _progress(total_steps, enabled=progress)
-    for epoch in range(config.epochs):
-        torch.manual_seed(config.seed * 100_003 + epoch)
-        model.train()
-        losses = []
-        for step in range(steps_per_epoch):
-            for group in optimizer.param_groups:
-                group["lr"] = learning_rate(config, (epoch * steps_per_epoch + step) / total_steps)
-            first = step * config.batch_size
-            images, classes, distance = crops.batch(epoch, range(first, min(first + config.batch_size, config.crops_per_epoch)))
-            loss = seed_loss(model(_to_tensor(images, device)), torch.from_numpy(classes).long().to(device), torch.from_numpy(distance).to(device), config=config)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            losses.append(loss.item())
-            bar.update(1)
-            bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses):.3f}", val_f1=f"{best['f1']:.3f}")
-        entry = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_f1": None}
-        if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
-            scores, confidence, is_tp = _validate(model, val_pairs, config, decode)
-            entry.update(val_f1=scores.instance_f1, val_count_mae=scores.count_mae)
-            f1 = -0.5 if np.isnan(scores.instance_f1) else scores.instance_f1
-            if f1 > best["f1"]:
-                best = {"f1": f1, "epoch": epoch + 1}
-                calibration = fit_calibration(confidence, is_tp) if decode.calibration is None else decode.calibration
-                metrics = {"val_f1": scores.instance_f1, "val_count_mae": scores.count_mae, "val_ece_raw": scores.ece, "epoch": epoch + 1}
-                save_seed_checkpoint(
-                    model, out_dir / "model.pt", model_name=config.model, model_kwargs=config.model_kwargs(),
-                    train_config=config.to_dict(), metrics=metrics,
-                    extra={**names, "decode": asdict(dataclasses.replace(decode, calibration=calibration))},
-                )  # fmt: skip
-        history.append(entry)
-        atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best, **names})
-    bar.close()
+    with progress_bar(total_steps, what="training seeds", enabled=progress) as bar:
+        for epoch in range(config.epochs):
+            torch.manual_seed(config.seed * 100_003 + epoch)
+            model.train()
+            losses = []
+            for step in range(steps_per_epoch):
+                for group in optimizer.param_groups:
+                    group["lr"] = learning_rate(config, (epoch * steps_per_epoch + step) / total_steps)
+                first = step * config.batch_size
+                images, classes, distance = crops.batch(epoch, range(first, min(first + config.batch_size, config.crops_per_epoch)))
+                loss = seed_loss(model(_to_tensor(images, device)), torch.from_numpy(classes).long().to(device), torch.from_numpy(distance).to(device), config=config)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                losses.append(loss.item())
+                bar.advance(note=f"epoch {epoch + 1} loss {np.mean(losses):.3f} val F1 {best['f1']:.3f}")
+            entry = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_f1": None}
+            if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
+                scores, confidence, is_tp = _validate(model, val_pairs, config, decode)
+                entry.update(val_f1=scores.instance_f1, val_count_mae=scores.count_mae)
+                f1 = -0.5 if np.isnan(scores.instance_f1) else scores.instance_f1
+                if f1 > best["f1"]:
+                    best = {"f1": f1, "epoch": epoch + 1}
+                    calibration = fit_calibration(confidence, is_tp) if decode.calibration is None else decode.calibration
+                    metrics = {"val_f1": scores.instance_f1, "val_count_mae": scores.count_mae, "val_ece_raw": scores.ece, "epoch": epoch + 1}
+                    save_seed_checkpoint(
+                        model, out_dir / "model.pt", model_name=config.model, model_kwargs=config.model_kwargs(),
+                        train_config=config.to_dict(), metrics=metrics,
+                        extra={**names, "decode": asdict(dataclasses.replace(decode, calibration=calibration))},
+                    )  # fmt: skip
+            history.append(entry)
+            atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best, **names})
     if config.tune_decode:
         from phenoskel.sorghum.seed_model import load_seed_checkpoint
 
@@ -363,9 +362,3 @@ def _window(image: np.ndarray, instances: np.ndarray, size: int, centre, rng) ->
     crop[y0 - top : y1 - top, x0 - left : x1 - left] = image[y0:y1, x0:x1]
     ids[y0 - top : y1 - top, x0 - left : x1 - left] = instances[y0:y1, x0:x1]
     return crop, ids
-
-
-def _progress(total: int, *, enabled: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="training seeds", unit="step", disable=not enabled, dynamic_ncols=True)

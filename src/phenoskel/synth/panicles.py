@@ -33,12 +33,11 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
+from phenoskel.classes import BRANCH, FIELD, GLUME, LABEL, SEED, STEM
 from phenoskel.datasets.scan import PanicleGroundTruth
 from phenoskel.render.scene import Appearance, Mesh, Scene
 from phenoskel.render.shapes import rectangle_mesh, tube_mesh
 
-# Class ids of the panicle label maps (phenoskel.datasets.scan.PANICLE_CLASS_NAMES).
-SEED, GLUME, BRANCH, STEM, LABEL, FIELD = 1, 2, 3, 4, 5, 6
 SHAPES = ("conical", "cylindrical", "oval")
 BACKGROUNDS = ("lab", "field")
 # Linear-RGB albedos of grain and glume colours (sorghum_facts.md).

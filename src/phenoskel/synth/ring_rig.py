@@ -167,7 +167,7 @@ def render_panicle_frames(
     sensor noise.
     """
     from phenoskel.render.raycast import Renderer
-    from phenoskel.synth.panicles import SEED
+    from phenoskel.classes import SEED
 
     light = lighting_for(panicle.background)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 3]))

@@ -28,14 +28,13 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
+from phenoskel.classes import CANE, CORDON, LEAF, POST, SIGN
 from phenoskel.datasets.scan import Branch, VineGroundTruth
 from phenoskel.render.scene import Appearance, Mesh, Scene
 from phenoskel.render.shapes import rectangle_mesh, tube_mesh
 
 FOOT = 0.3048
 
-# Class ids of the label maps (Sec. 4.1).
-CANE, CORDON, POST, LEAF, SIGN = 1, 2, 3, 4, 5
 # Instance ids: cane i is CANE_ID0 + i; other parts get their own ranges (16-bit instance PNG).
 CANE_ID0, CORDON_ID0, POST_ID, LEAF_ID0, SIGN_ID = 1, 20000, 30000, 40000, 50000
 

@@ -26,9 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from phenoskel.classes import CANE, CORDON
 from phenoskel.pointcloud import voxel_indices
-
-CANE, CORDON = 1, 2  # class ids, Sec. 4.1
 
 THESIS_FEATURES = ("cane_voxels", "cordon_voxels", "pole_distance", "skeleton_length", "cane_pixels")
 UNHELPFUL_FEATURES = ("brightness", "skeleton_2d_pixels")  # dropped by Lasso, Sec. 5.5.1

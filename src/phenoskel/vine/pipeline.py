@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 import time
 from contextlib import contextmanager
@@ -30,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from phenoskel.classes import BACKGROUND, CANE, CORDON, POST
 from phenoskel.geometry import transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, write_cloud
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
@@ -41,10 +43,11 @@ from phenoskel.datasets.io import write_png
 from phenoskel.vine.reprojection import ReprojectionConfig, overlay_image, reprojection_iou, segments_of
 from phenoskel.skeleton import SkeletonConfig, skeletonize, write_skeleton
 
-BACKGROUND, CANE, CORDON, POST = 0, 1, 2, 3  # class ids, Sec. 4.1
 CANE_EDGE = 255  # cane pixels removed by dilation for precision: not cane points, not other classes
 RESULT_FILE = "phenotypes.json"  # written last: its presence marks a finished scan
 COMMAND = "vine run"  # the command recorded in a result folder's manifest
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -475,6 +478,8 @@ def _json_default(value):
 
 
 class _StageTimer:
+    """Seconds per pipeline stage; each stage's time is logged at DEBUG (``phenoskel --verbose``)."""
+
     def __init__(self) -> None:
         self.seconds: dict[str, float] = {}
 
@@ -484,4 +489,6 @@ class _StageTimer:
         try:
             yield
         finally:
-            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+            took = time.perf_counter() - start
+            self.seconds[name] = self.seconds.get(name, 0.0) + took
+            log.debug("stage %s: %.2f s", name, took)

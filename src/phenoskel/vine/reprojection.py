@@ -17,9 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from phenoskel.classes import BACKGROUND, CANE
 from phenoskel.geometry import PinholeCamera, invert_pose, make_pose, transform_points
-
-BACKGROUND, CANE = 0, 1  # class ids, Sec. 4.1
 
 # Fig. 5.9 colours (RGB)
 MATCH_COLOR = (40, 200, 40)  # green: model and cane segmentation agree
