@@ -112,3 +112,110 @@ def test_python_dash_m_runs_the_command_line():
 
     done = subprocess.run([sys.executable, "-m", "phenoskel", "--version"], capture_output=True, text=True, check=True)
     assert done.stdout.startswith("phenoskel ")
+
+
+# --- sorghum: the same --config on sorghum run and sorghum batch ---------------------------
+
+def test_sorghum_defaults_round_trip_through_yaml_is_identity(tmp_path):
+    from phenoskel.sorghum.pipeline import SorghumConfig
+
+    path = tmp_path / "sorghum.yaml"
+    path.write_text(config_to_yaml(SorghumConfig()))
+    assert read_config(path, SorghumConfig) == SorghumConfig()
+    shown = runner.invoke(app, ["config", "show", "sorghum"])
+    assert shown.exit_code == 0 and config_from_dict(SorghumConfig, yaml.safe_load(shown.output)) == SorghumConfig()
+
+
+def test_sorghum_changed_config_round_trips_through_json(tmp_path):
+    from phenoskel.sorghum.pipeline import SorghumConfig
+
+    config = config_from_dict(SorghumConfig, {"ablation": "kinematics", "views": {"spacing": 0.1},
+                                              "registration": {"icp": {"scales": [2.0, 1.0]}}, "counting": {"eps": 0.002}})
+    path = tmp_path / "sorghum.json"
+    path.write_text(json.dumps(config_to_dict(config)))
+    assert read_config(path, SorghumConfig) == config and config.registration.icp.scales == (2.0, 1.0)
+
+
+@pytest.mark.parametrize("values, words", [
+    ({"views": {"spacng": 0.1}}, "views.spacng"),
+    ({"ablation": "sideways"}, "ablation"),  # SorghumConfig's own check
+    ({"counting": {"min_samples": "two"}}, "counting.min_samples"),
+])
+def test_sorghum_bad_values_name_the_key(values, words):
+    from phenoskel.sorghum.pipeline import SorghumConfig
+
+    with pytest.raises(ConfigError, match="s.yaml") as error:
+        config_from_dict(SorghumConfig, values, source="s.yaml")
+    assert words in str(error.value)
+
+
+def test_config_check_sorghum(tmp_path):
+    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
+    good.write_text("ablation: kinematics\nviews:\n  spacing: 0.1\n")
+    bad.write_text("views:\n  spacng: 0.1\n")
+    result = runner.invoke(app, ["config", "check", "sorghum", str(good)])
+    assert result.exit_code == 0 and "2 differ" in result.output and "views.spacing: 0.1 (default 0.05)" in result.output
+    result = runner.invoke(app, ["config", "check", "sorghum", str(bad)])
+    assert result.exit_code == 2 and "views.spacng" in result.output
+
+
+def test_sorghum_command_line_options_override_the_config_file(tmp_path):
+    from phenoskel.cli.sorghum import _config
+    from phenoskel.sorghum.pipeline import SorghumConfig
+
+    assert _config(None) == SorghumConfig()
+    path = tmp_path / "sorghum.yaml"
+    path.write_text("seeds: truth\nablation: kinematics\nfigures: false\nviews:\n  spacing: 0.1\n  max_gap: 3.0\n")
+    config = _config(path)
+    assert (config.seeds, config.ablation, config.figures, config.views.spacing, config.views.max_gap) == \
+        ("truth", "kinematics", False, 0.1, 3.0)
+    config = _config(path, seeds="baseline", ablation="none", figures=True, spacing=0.2, checkpoint=tmp_path / "m.pt")
+    assert (config.seeds, config.ablation, config.figures, config.views.spacing, config.views.max_gap) == \
+        ("baseline", "none", True, 0.2, 3.0)  # what the command line does not set stays the file's
+    assert config.checkpoint == str(tmp_path / "m.pt")
+    with pytest.raises(ValueError, match="--spacing"):
+        _config(path, spacing=0.0)
+
+
+@pytest.mark.parametrize("command", ["run", "batch"])
+def test_sorghum_commands_with_a_bad_config_exit_2_before_writing(tmp_path, command):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("views:\n  spacng: 0.1\n")
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    result = runner.invoke(app, ["sorghum", command, str(scans), "--out", str(tmp_path / "out"), "--config", str(bad)])
+    assert result.exit_code == 2 and "views.spacng" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_sorghum_batch_runs_every_panicle_with_the_config_file(tmp_path, monkeypatch):
+    import dataclasses
+
+    from phenoskel import atomic, batch
+    from phenoskel.outputs import result_folder, settings_hash
+
+    seen = []
+
+    def settings(config, options=None) -> dict:
+        return {"ablation": config.ablation, "spacing": config.views.spacing}
+
+    def run(scan, out, config, options=None) -> None:  # stands in for run_panicle_scan
+        seen.append((scan.name, config.ablation, config.views.spacing))
+        manifest = {"settings_hash": settings_hash(settings(config)), "settings": settings(config)}
+        with result_folder(out, command="sorghum run", manifest=manifest) as folder:
+            atomic.write_json(folder / "result.json", {"scan": scan.name, "seed_count": 1})
+
+    monkeypatch.setattr(batch, "SORGHUM", dataclasses.replace(batch.SORGHUM, run=run, settings=settings))
+    dataset = tmp_path / "panicles"
+    for name in ("panicle_0000", "panicle_0001"):
+        (dataset / name).mkdir(parents=True)
+        (dataset / name / "scan.json").write_text("{}")
+    path = tmp_path / "sorghum.yaml"
+    path.write_text("ablation: kinematics\nviews:\n  spacing: 0.1\n")
+    result = runner.invoke(app, ["sorghum", "batch", str(dataset), "-o", str(tmp_path / "out"), "--config", str(path)])
+    assert result.exit_code == 0, result.output
+    assert seen == [("panicle_0000", "kinematics", 0.1), ("panicle_0001", "kinematics", 0.1)]
+    path.write_text("ablation: none\n")  # other settings than the finished panicles': refused, naming the change
+    again = runner.invoke(app, ["sorghum", "batch", str(dataset), "-o", str(tmp_path / "out"), "--config", str(path)])
+    assert again.exit_code == 2 and "other settings" in again.output and "'kinematics' -> 'none'" in again.output

@@ -397,10 +397,15 @@ def test_cli_run_end_to_end(tiny_panicle, tmp_path):
     assert len(read_cloud(out / "clouds" / "panicle.ply")) > 1000
     manifest = json.loads((out / ".phenoskel.json").read_text())
     assert manifest["command"] == "sorghum run" and manifest["settings"]["seeds"] == "truth"
-    again = _cli(["sorghum", "run", str(folder), "--out", str(out), "--seeds", "truth", "--ablation", "kinematics",
-                  "--no-figures"])
+    settings = tmp_path / "sorghum.yaml"  # the file sets the ablation; --seeds on the command line wins over its seeds
+    settings.write_text("seeds: baseline\nablation: kinematics\nfigures: false\n")
+    again = _cli(["sorghum", "run", str(folder), "--out", str(out), "--seeds", "truth", "--config", str(settings)])
     assert again.exit_code == 0, again.output
-    assert json.loads((out / "result.json").read_text())["ablation"] == "kinematics"
+    data = json.loads((out / "result.json").read_text())
+    assert data["ablation"] == "kinematics" and data["seeds"] == "truth"
+    used = json.loads((out / "config.json").read_text())  # the config used, beside the result
+    assert (used["ablation"], used["seeds"], used["figures"]) == ("kinematics", "truth", False)
+    assert not (out / "figures" / "pose_error.png").exists()
 
 
 def _one_line_error(result, *words):

@@ -393,7 +393,7 @@ def test_cli_generates_resumes_and_writes_table(tmp_path):
     "args, message",
     [
         (["--count", "0"], "--count"),
-        (["--species", "maize"], "unknown species"),
+        (["--species", "maize"], "'maize' is not one of 'all', 'kafir_compact'"),
         (["--resolution", "big"], "--resolution"),
         (["--resolution", "64x"], "--resolution"),
         (["--background", "studio"], "--background"),

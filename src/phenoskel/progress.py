@@ -1,4 +1,5 @@
-"""Progress bars: one look for every long loop of phenoskel (scans, images, training steps).
+"""Progress of long work: one look of progress bar for every long loop of phenoskel (scans,
+images, training steps), and the seconds per stage of a pipeline.
 
 A bar goes to stderr, so a command's own output on stdout stays clean to pipe. It is drawn
 with rich (already there: typer, the command line's library, depends on it); off a terminal
@@ -17,10 +18,13 @@ Examples
 from __future__ import annotations
 
 import contextlib
+import logging
+import time
 from collections.abc import Iterable, Iterator
 from typing import TypeVar
 
 T = TypeVar("T")
+log = logging.getLogger(__name__)
 
 # ``phenoskel --quiet`` turns every bar off for the one command it runs.
 _shown = {"enabled": True}
@@ -94,3 +98,29 @@ def track(items: Iterable[T], *, what: str, total: int | None = None, enabled: b
         for item in items:
             yield item
             bar.advance()
+
+
+class StageTimer:
+    """Seconds spent in each stage of a pipeline, summed over repeats; every stage's time is
+    also logged at DEBUG (``phenoskel --verbose`` shows it).
+
+    >>> timer = StageTimer("example")
+    >>> with timer("load"):
+    ...     pass
+    >>> list(timer.seconds)
+    ['load']
+    """
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.seconds: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, stage: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            took = time.perf_counter() - start
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + took
+            log.debug("%s: %s took %.3f s", self.label, stage, took)

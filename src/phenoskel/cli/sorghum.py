@@ -248,9 +248,8 @@ def batch_command(
         from phenoskel.outputs import check_out
 
         check_out(out, command=SORGHUM.command, inputs=[dataset, config_file], force=force)
-        config = _config(config_file)
-        result = run_crop_batch(SORGHUM, dataset, out, config=config, inputs=[config_file, config.checkpoint],
-                                workers=workers, force=force)
+        config = None if config_file is None else _config(config_file)  # None: the crop's defaults
+        result = run_crop_batch(SORGHUM, dataset, out, config=config, inputs=[config_file], workers=workers, force=force)
         report_batch(result, out / (SORGHUM.table_name + '.csv'))
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from phenoskel.classes import CLASS_NAMES, PANICLE_CLASS_NAMES
+from phenoskel.classes import CLASS_NAMES, PANICLE_CLASS_NAMES  # noqa: F401  (the scan format names them)
 from phenoskel.geometry import StereoRig, check_pose
 
 SCAN_KINDS = ("vine", "panicle")

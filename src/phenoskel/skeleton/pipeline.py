@@ -7,11 +7,9 @@
 
 from __future__ import annotations
 
-import time
-from contextlib import contextmanager
-
 import numpy as np
 
+from phenoskel.progress import StageTimer
 from phenoskel.skeleton import barbs, bridge, cycles, graph, lines, radius, topology, view
 from phenoskel.skeleton.config import SkeletonConfig
 from phenoskel.skeleton.skeleton import Skeleton, skeleton_from_segments
@@ -46,7 +44,7 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
     """
     config = config or SkeletonConfig()
     points = _validate(points)
-    timer = _StageTimer()
+    timer = StageTimer("skeleton")
 
     with timer("downsample"):
         nodes = graph.downsample(points, voxel_size=config.voxel_size)
@@ -169,13 +167,3 @@ def _subsample(points: np.ndarray, limit: int) -> np.ndarray:
     keep = np.random.default_rng(0).choice(len(points), size=limit, replace=False)
     return points[np.sort(keep)]
 
-
-class _StageTimer:
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-
-    @contextmanager
-    def __call__(self, stage: str):
-        start = time.perf_counter()
-        yield
-        self.seconds[stage] = self.seconds.get(stage, 0.0) + time.perf_counter() - start

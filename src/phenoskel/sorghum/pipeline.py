@@ -47,7 +47,8 @@ from phenoskel.sorghum.seed_registration import (SeedRegistration, SeedRegistrat
 from phenoskel.sorghum.shift_prior import ShiftConfig, ShiftPrior, shift_prior
 from phenoskel.sorghum.view_selection import ViewSelection, ViewSelectionConfig, select_views
 from phenoskel.stereo import SGBMConfig
-from phenoskel.vine.pipeline import _StageTimer, _checkpoint_digest, _json_default, settings_hash
+from phenoskel.progress import StageTimer
+from phenoskel.vine.pipeline import _checkpoint_digest, _json_default, settings_hash
 
 COMMAND = "sorghum run"  # the command recorded in a result folder's manifest
 RESULT_FILE = "result.json"  # written last: its presence marks a finished scan
@@ -178,7 +179,7 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         raise ValueError(f"scan {scan.name!r} is a {scan.kind} scan; the sorghum reconstruction reads panicle scans")
     if not scan.frames:
         raise ValueError(f"scan {scan.name!r} has no frames")
-    timer = _StageTimer()
+    timer = StageTimer("panicle pipeline")
     with timer("selection"):
         names_all = [f.name for f in scan.frames]
         selection = select_views(names_all, np.stack([f.T_world_left for f in scan.frames]), config=config.views)

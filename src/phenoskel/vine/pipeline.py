@@ -21,10 +21,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import logging
 import os
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -34,6 +32,7 @@ import numpy as np
 from phenoskel.classes import BACKGROUND, CANE, CORDON, POST
 from phenoskel.geometry import transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, write_cloud
+from phenoskel.progress import StageTimer
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
 from phenoskel.stereo import SGBMConfig, compute_disparity, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
@@ -46,8 +45,6 @@ from phenoskel.skeleton import SkeletonConfig, skeletonize, write_skeleton
 CANE_EDGE = 255  # cane pixels removed by dilation for precision: not cane points, not other classes
 RESULT_FILE = "phenotypes.json"  # written last: its presence marks a finished scan
 COMMAND = "vine run"  # the command recorded in a result folder's manifest
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -133,7 +130,7 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
     config = config or VinePipelineConfig()
     if not scan.frames:
         raise ValueError(f"scan {scan.name!r} has no frames")
-    timer = _StageTimer()
+    timer = StageTimer("vine pipeline")
     with timer("segmentation"):
         class_maps = segment_frames(scan, config)
     with timer("stereo"):
@@ -476,19 +473,3 @@ def _json_default(value):
         return str(value)
     raise TypeError(f"cannot write {type(value).__name__} to JSON")
 
-
-class _StageTimer:
-    """Seconds per pipeline stage; each stage's time is logged at DEBUG (``phenoskel --verbose``)."""
-
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-
-    @contextmanager
-    def __call__(self, name: str):
-        start = time.perf_counter()
-        try:
-            yield
-        finally:
-            took = time.perf_counter() - start
-            self.seconds[name] = self.seconds.get(name, 0.0) + took
-            log.debug("stage %s: %.2f s", name, took)
