@@ -1,11 +1,25 @@
 #!/usr/bin/env bash
 # Create or reuse .venv and install everything phenoskel needs on a fresh machine.
 # Usage: bash tools/bootstrap.sh   (called by `make demo` and `make test`)
+#
+# Environment (all optional):
+#   VENV             the virtual environment (default .venv)
+#   PYTHON           the Python that creates it (default python3, >= 3.11)
+#   TORCH_SPEC       the torch to install before phenoskel (default torch==2.13.0); empty: none,
+#                    pip then takes whatever torch satisfies pyproject.toml, or keeps one it finds
+#   TORCH_INDEX_URL  where that torch comes from (default: pip's own configuration: plain PyPI,
+#                    whose Linux torch is a CUDA build of a few GB). PyTorch's CPU wheels:
+#                    TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu
+#                    a CUDA build: https://download.pytorch.org/whl/cuXXX (see pytorch.org/get-started)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
+TORCH_SPEC=${TORCH_SPEC-torch==2.13.0}
+TORCH_INDEX_URL=${TORCH_INDEX_URL:-}
 STAMP="$VENV/.phenoskel-installed"
+# What was installed: a change of pyproject.toml or of the torch asked for installs again.
+WANTED="torch: ${TORCH_SPEC:-none} from ${TORCH_INDEX_URL:-the index of the pip configuration}"
 
 # Open3D's wheel links against these system libraries.
 SYSTEM_PKGS="libusb-1.0-0 libgl1 libegl1 libgomp1"
@@ -27,11 +41,15 @@ if [ ! -x "$VENV/bin/python" ]; then
   echo "phenoskel setup: creating $VENV"
   "$PYTHON" -m venv "$VENV"
 fi
-if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ]; then
+if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANTED" ]; then
   echo "phenoskel setup: installing Python packages into $VENV (first run takes a few minutes)"
   "$VENV/bin/python" -m pip install -q --upgrade pip
-  # The CPU wheel; any other torch version pulls a multi-GB CUDA build.
-  "$VENV/bin/python" -m pip install -q "torch==2.13.0"
+  if [ -n "$TORCH_SPEC" ]; then
+    # torch first and on its own, so its build (CPU or CUDA) is the one asked for; the torch
+    # range of pyproject.toml then adds nothing.
+    echo "phenoskel setup: $WANTED (set TORCH_SPEC / TORCH_INDEX_URL to change it, see README)"
+    "$VENV/bin/python" -m pip install -q "$TORCH_SPEC" ${TORCH_INDEX_URL:+--index-url "$TORCH_INDEX_URL"}
+  fi
   "$VENV/bin/python" -m pip install -q -e ".[dev]"
-  touch "$STAMP"
+  echo "$WANTED" > "$STAMP"
 fi
