@@ -14,8 +14,8 @@ import pytest
 from typer.testing import CliRunner
 
 from phenoskel.cli import app
-from phenoskel.cli._common import set_verbosity
-from phenoskel.progress import progress_bar, progress_shown, show_progress, track
+from phenoskel.cli._common import reset_verbosity, set_verbosity
+from phenoskel.progress import print_line, progress_bar, progress_shown, show_progress, track
 
 runner = CliRunner()
 SRC = Path(__file__).resolve().parent.parent / "src" / "phenoskel"
@@ -119,7 +119,23 @@ def test_log_lines_follow_verbose_and_quiet(capsys):
             assert capsys.readouterr().err.splitlines() == lines, level
             assert progress_shown() is (level != "quiet")
     finally:
+        reset_verbosity()
+
+
+def test_log_lines_go_above_a_progress_bar(capsys):
+    log = logging.getLogger("phenoskel.test_cli_conventions")
+    try:
         set_verbosity()
+        assert print_line("no bar") is False
+        with progress_bar(2, what="scans") as bar:
+            log.warning("scan_0 looks odd")  # printed through the bar's console, which redraws the bar below it
+            bar.advance(note="scan_0")
+            assert print_line("a line") is True
+        err = capsys.readouterr().err
+        assert "phenoskel: warning: scan_0 looks odd\n" in err and "a line\n" in err and "scans" in err
+        assert "no bar" not in err
+    finally:
+        reset_verbosity()
 
 
 def test_quiet_hides_the_progress_bar_not_the_result(tmp_path):
@@ -127,6 +143,7 @@ def test_quiet_hides_the_progress_bar_not_the_result(tmp_path):
     shown = runner.invoke(app, [*args, "--out", str(tmp_path / "a")])
     quiet = runner.invoke(app, ["--quiet", *args, "--out", str(tmp_path / "b")])
     assert shown.exit_code == quiet.exit_code == 0, shown.output + quiet.output
+    assert progress_shown() and logging.getLogger("phenoskel").level == logging.NOTSET  # undone after the command
     assert "vines" in shown.stderr and "1/1" in shown.stderr  # the bar, on stderr
     assert quiet.stderr == ""
     assert "1 vines written" in shown.stdout and "1 vines written" in quiet.stdout

@@ -28,6 +28,8 @@ log = logging.getLogger(__name__)
 
 # ``phenoskel --quiet`` turns every bar off for the one command it runs.
 _shown = {"enabled": True}
+# The bars drawing now, innermost last: lines printed meanwhile go above them (print_line).
+_live: list = []
 
 
 def show_progress(enabled: bool) -> None:
@@ -38,6 +40,15 @@ def show_progress(enabled: bool) -> None:
 def progress_shown() -> bool:
     """Whether progress bars are shown (False after ``show_progress(False)``)."""
     return _shown["enabled"]
+
+
+def print_line(text: str) -> bool:
+    """Print ``text`` on stderr above the bar being drawn, so the bar stays whole; False (and
+    nothing printed) when no bar is drawn. The command line's log lines go through here."""
+    if not _live:
+        return False
+    _live[-1].console.print(text, markup=False, highlight=False, soft_wrap=True)
+    return True
 
 
 class ProgressBar:
@@ -60,7 +71,7 @@ class ProgressBar:
     def print(self, message: str) -> None:
         """Print ``message`` on a line above the bar (nothing when the bar is hidden)."""
         if self._progress is not None:
-            self._progress.console.print(message, markup=False, highlight=False)
+            self._progress.console.print(message, markup=False, highlight=False, soft_wrap=True)
 
 
 @contextlib.contextmanager
@@ -87,7 +98,11 @@ def progress_bar(total: int | None, *, what: str, done: int = 0, enabled: bool =
     columns = (TextColumn(what, markup=False), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                TextColumn("{task.description}", markup=False))
     with Progress(*columns, console=Console(stderr=True)) as progress:
-        yield ProgressBar(progress, progress.add_task("", total=total, completed=done))
+        _live.append(progress)
+        try:
+            yield ProgressBar(progress, progress.add_task("", total=total, completed=done))
+        finally:
+            _live.remove(progress)
 
 
 def track(items: Iterable[T], *, what: str, total: int | None = None, enabled: bool = True) -> Iterator[T]:

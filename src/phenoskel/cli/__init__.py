@@ -15,7 +15,7 @@ import typer
 
 from phenoskel import __version__
 from phenoskel.cli import config, demo, seg, skeleton, sorghum, synth, vine
-from phenoskel.cli._common import OneLineUsageErrors, set_debug, set_verbosity
+from phenoskel.cli._common import OneLineUsageErrors, reset_verbosity, set_debug, set_verbosity
 
 app = typer.Typer(
     name="phenoskel",
@@ -36,6 +36,7 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(
+    ctx: typer.Context,
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Print the version and exit."
     ),
@@ -52,6 +53,7 @@ def _root(
     """
     set_debug(debug)
     set_verbosity(verbose=verbose, quiet=quiet)
+    ctx.call_on_close(reset_verbosity)  # for the one command: a program that runs app() goes on as before
 
 
 app.command("demo")(demo.demo)

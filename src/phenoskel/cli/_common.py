@@ -112,16 +112,32 @@ def set_verbosity(*, verbose: bool = False, quiet: bool = False) -> None:
     show_progress(not quiet)
 
 
+def reset_verbosity() -> None:
+    """Undo :func:`set_verbosity` once the command is done: phenoskel's loggers as Python
+    leaves them (no handler of ours, no level), progress bars shown."""
+    from phenoskel.progress import show_progress
+
+    logger = logging.getLogger("phenoskel")
+    for handler in [h for h in logger.handlers if isinstance(h, _EchoHandler)]:
+        logger.removeHandler(handler)
+    logger.setLevel(logging.NOTSET)
+    show_progress(True)
+
+
 class _EchoHandler(logging.Handler):
-    """Log records on the stderr of the moment (tests swap it per command): INFO as the message
-    itself, other levels as ``phenoskel: <level>: <message>`` like :func:`warn`."""
+    """Log records on the stderr of the moment (tests swap it per command), above a progress
+    bar when one is drawn: INFO as the message itself, other levels as
+    ``phenoskel: <level>: <message>`` like :func:`warn`."""
 
     def emit(self, record: logging.LogRecord) -> None:
+        from phenoskel.progress import print_line
+
         try:
             text = record.getMessage()
             if record.levelno != logging.INFO:
                 text = f"phenoskel: {record.levelname.lower()}: {text}"
-            typer.echo(text, err=True)
+            if not print_line(text):  # above a progress bar being drawn, else straight to stderr
+                typer.echo(text, err=True)
         except Exception:  # noqa: BLE001  (logging's rule: a broken handler never stops the program)
             self.handleError(record)
 
