@@ -1,7 +1,9 @@
 """Typed pipeline configs to and from plain mappings, YAML and JSON files.
 
-Every pipeline config is a (nested) frozen dataclass, one per concern. A config file holds the
-same nesting as a mapping; keys left out keep their defaults, unknown keys and values of the
+Every pipeline config is a (nested) frozen dataclass, one per concern
+(``phenoskel.vine.pipeline.VinePipelineConfig`` for ``vine run/batch --config``,
+``phenoskel.sorghum.pipeline.SorghumConfig`` for ``sorghum run/batch --config``; ``phenoskel
+config show vine|sorghum`` prints the defaults). A config file holds the same nesting as a mapping; keys left out keep their defaults, unknown keys and values of the
 wrong type are refused with the dotted path of the key::
 
     # vine.yaml: only what differs from the defaults
