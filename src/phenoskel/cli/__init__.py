@@ -9,7 +9,7 @@ from __future__ import annotations
 import typer
 
 from phenoskel import __version__
-from phenoskel.cli import config, demo, seg, skeleton, sorghum, synth, vine
+from phenoskel.cli import config, demo, report, seg, skeleton, sorghum, synth, vine
 from phenoskel.cli._common import set_debug
 
 app = typer.Typer(
@@ -52,6 +52,7 @@ app.add_typer(seg.app, name="seg")
 app.add_typer(vine.app, name="vine")
 app.add_typer(sorghum.app, name="sorghum")
 app.add_typer(config.app, name="config")
+app.command("report")(report.report)
 
 
 def main() -> None:
