@@ -152,26 +152,37 @@ def _read_segments(path: Path):
 
 
 def _point_budget(sizes: list[int], shares: list[float], total: int) -> list[int]:
-    """Points kept of each cloud: proportional to its size, at most ``share`` of ``total`` and
-    never more than it has; what a small cloud leaves goes to the others."""
-    keep = [0] * len(sizes)
-    left, open_ = total, list(range(len(sizes)))
-    while left > 0 and open_:
-        weight = sum(sizes[i] - keep[i] for i in open_)
+    """Points kept of each cloud. A cloud with a ``share`` below 1 (seed sites, cordon: small or
+    context) first gets what it has, up to that share of ``total``; the clouds of share 1
+    split the rest in proportion to their sizes, never more than they have.
+
+    Examples
+    --------
+    >>> _point_budget([10000, 30000], [1.0, 1.0], 2000)
+    [500, 1500]
+    >>> _point_budget([500000, 3000, 4], [1.0, 0.25, 0.25], 20000)
+    [16996, 3000, 4]
+    """
+    keep = [min(n, int(share * total)) if share < 1 else 0 for n, share in zip(sizes, shares)]
+    left = max(total - sum(keep), 0)
+    rest = [i for i, share in enumerate(shares) if share >= 1]
+    while left > 0 and rest:
+        weight = sum(sizes[i] - keep[i] for i in rest)
         if weight <= 0:
             break
         given = 0
-        for i in list(open_):
-            want = int(round(left * (sizes[i] - keep[i]) / weight))
-            cap = min(sizes[i], int(shares[i] * total))
-            add = max(0, min(want, cap - keep[i]))
+        for i in rest:
+            add = min(sizes[i] - keep[i], int(left * (sizes[i] - keep[i]) / weight))
             keep[i] += add
             given += add
-            if keep[i] >= cap:
-                open_.remove(i)
+        rest = [i for i in rest if keep[i] < sizes[i]]
         left -= given
-        if given == 0:
-            break
+        if given == 0:  # rounding left a few points: the largest remaining cloud takes them
+            i = max(rest, key=lambda j: sizes[j] - keep[j])
+            add = min(left, sizes[i] - keep[i])
+            keep[i] += add
+            left -= add
+            rest = [j for j in rest if keep[j] < sizes[j]]
     return keep
 
 

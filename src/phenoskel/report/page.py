@@ -40,7 +40,7 @@ def run_page(run: Run, analyses: list[Analysis], *, points: int, images: Images)
     sections = []
     view = views.add(run, points=points, auto=True)
     if view:
-        sections.append(("view3d", "3D view", view + _view_note(points)))
+        sections.append(("view3d", "3D view", view + _view_note(run, points)))
     sections.append(("phenotypes", "Phenotypes", _key_value_table(run.values, "phenotype")))
     if run.truth:
         sections.append(("truth", "Truth checks", _key_value_table({k[len("truth."):]: v for k, v in run.truth.items()}, "check")))
@@ -99,7 +99,7 @@ def _scan_section(batch: Batch, row: dict, views: "_Views", *, points: int, over
     if run is not None:
         view = views.add(run, points=points, auto=False)
         if view:
-            body.append(view + _view_note(points))
+            body.append(view + _view_note(run, points))
         chosen = _pick_overlays(run.figures, overlays) + [f for f in run.figures if f.kind != "overlay"]
         if chosen:
             body.append('<div class="figures">' + "".join(images.img(f, lazy=True) for f in chosen) + "</div>")
@@ -124,16 +124,21 @@ def _analysis(analysis: Analysis, images: Images) -> str:
 
 
 def _pick_overlays(figures: list[Figure], count: int) -> list[Figure]:
-    """``count`` overlays spread over the IoU ranking: 1 the lowest, 2 the lowest and the highest, ..."""
+    """``count`` overlays spread over the IoU ranking: 1 the lowest, 2 the lowest and the
+    highest, ...; overlays without a finite IoU only when those with one run out."""
     overlays = [f for f in figures if f.kind == "overlay"]
     if count <= 0 or not overlays:
         return []
     if count >= len(overlays):
         return overlays
-    ranked = sorted(overlays, key=lambda f: (f.score is None or f.score != f.score, f.score or 0.0))
-    picks = sorted({round(i * (len(ranked) - 1) / max(count - 1, 1)) for i in range(count)})
-    chosen = {id(ranked[i]) for i in picks}
-    return [f for f in overlays if id(f) in chosen]  # in the frames' order
+    scored = sorted((f for f in overlays if f.score is not None and math.isfinite(f.score)), key=lambda f: f.score)
+    unscored = [f for f in overlays if f not in scored]
+    picked = []
+    if scored:
+        wanted = min(count, len(scored))
+        picked = [scored[i] for i in sorted({round(k * (len(scored) - 1) / max(wanted - 1, 1)) for k in range(wanted)})]
+    picked += unscored[:count - len(picked)]
+    return [f for f in overlays if any(f is p for p in picked)]  # in the frames' order
 
 
 # --- tables ---------------------------------------------------------------------------------
@@ -218,8 +223,9 @@ def _meta(folder: Path, extra: str | None) -> str:
     return f'<p class="meta">{_e(folder)} &middot; phenoskel {_e(__version__)}{more}</p>'
 
 
-def _view_note(points: int) -> str:
-    return (f'<p class="note">Clouds subsampled to at most {points} points in all; the skeleton is whole. '
+def _view_note(run: Run, points: int) -> str:
+    whole = "; the skeleton is whole" if any(layer.kind == "segments" for layer in run.layers) else ""
+    return (f'<p class="note">Clouds subsampled to at most {points} points in all{whole}. '
             "Drag to turn, scroll to zoom; click a legend entry to hide it.</p>")
 
 

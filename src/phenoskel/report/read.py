@@ -43,6 +43,10 @@ CAPTIONS = {
     "count_2d_vs_3d.png": "Fig. 3.17: 2D and 3D counts against the true seed count",
     "count_2d_spread.png": "Fig. 3.18: spread of the four 2D estimates of each panicle",
 }
+TEXT_CAPTIONS = {
+    "table_5_1.txt": "Table 5.1: R^2 and RMSE of each method over the random train/test splits",
+    "drop_one.txt": "Fig. 5.14 as numbers: the model with one variable dropped",
+}
 OVERLAY_CAPTION = "Fig. 5.9 overlay {frame}: IoU {iou} (green: model on cane, orange: cane missed, red: model on background)"
 
 
@@ -91,7 +95,7 @@ class Analysis:
     command: str
     folder: Path
     figures: list[Figure]
-    texts: list[tuple[str, str]]  # (file name, content)
+    texts: list[tuple[str, str]]  # (caption, content)
     tables: list[tuple[str, list[str], list[list]]]  # (file name, columns, rows)
 
 
@@ -133,8 +137,9 @@ def results_kind(folder: str | os.PathLike) -> str:
                              "(still running, or it failed)")
         return command
     if command is not None:
-        raise ValueError(f"{folder}: a 'phenoskel {command}' result; the report reads the results of "
-                         "vine run, vine batch, sorghum run or sorghum batch")
+        also = " (it can join one with --analysis)" if command in ANALYSES else ""
+        raise ValueError(f"{folder}: a 'phenoskel {command}' result; the report is made of the result of "
+                         f"vine run, vine batch, sorghum run or sorghum batch{also}")
     for command, name in RESULT_FILES.items():
         if (folder / name).is_file():
             return command
@@ -213,7 +218,8 @@ def read_analysis(folder: str | os.PathLike) -> Analysis:
         raise ValueError(f"{folder}: not a 'vine pruning-weight' or 'sorghum regress' result (its manifest names "
                          f"{command!r})")
     figures = [Figure(p, CAPTIONS.get(p.name, p.stem.replace("_", " "))) for p in _pngs(folder)]
-    texts = [(p.name, p.read_text(encoding="utf-8", errors="replace")) for p in sorted(folder.glob("*.txt"))]
+    texts = [(TEXT_CAPTIONS.get(p.name, p.name), p.read_text(encoding="utf-8", errors="replace"))
+             for p in sorted(folder.glob("*.txt"))]
     tables = []
     for path in sorted(folder.glob("*.csv")):
         try:
@@ -247,7 +253,7 @@ def _vine_figures(folder: Path, result: dict) -> list[Figure]:
 
 def _vine_layers(folder: Path) -> list[Layer]:
     layers = [Layer("cane", "points", folder / "clouds" / "cane.ply", "#d9a441"),
-              Layer("cordon", "points", folder / "clouds" / "cordon.ply", "#8c5a3c"),
+              Layer("cordon", "points", folder / "clouds" / "cordon.ply", "#8c5a3c", share=0.3),
               Layer("skeleton", "segments", folder / "skeleton" / "segments.csv", "cluster", size=4)]
     return [layer for layer in layers if layer.path.is_file()]
 

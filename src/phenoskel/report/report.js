@@ -121,7 +121,6 @@
     if (target && target.tagName === "DETAILS") {
       target.open = true;
       drawInside(target);
-      target.scrollIntoView();
     }
   }
 
