@@ -63,14 +63,18 @@ def _pruning_result(folder):
         pruning.write_report(report, table, partial, config=config)
 
 
-def _chromium(tmp_path, url, *args):
-    profile = tmp_path / f"profile{len(list(tmp_path.glob('profile*')))}"
+def _chromium(tmp_path, url, *, screenshot: bool = True):
+    """The DOM after the page's scripts ran, and a screenshot of its top (one Chromium run
+    does both; a page scrolled to an #anchor is not captured reliably, so not both then)."""
+    shot = tmp_path / "screenshot.png"
     command = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-               "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={profile}",
-               "--virtual-time-budget=30000", *args, url]
+               "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
+               "--virtual-time-budget=30000", "--window-size=1280,1400", "--dump-dom", url]
+    if screenshot:
+        command.insert(-2, f"--screenshot={shot}")
     done = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
-    return done.stdout
+    return done.stdout, shot if screenshot else None
 
 
 def _not_blank(path) -> None:
@@ -86,7 +90,7 @@ def _not_blank(path) -> None:
 @needs_chromium
 def test_run_report_renders_table_figures_and_3d_view(batch, tmp_path):
     out = write_report(batch / "vine_a", tmp_path / "run.html")
-    dom = _chromium(tmp_path, out.as_uri(), "--dump-dom")
+    dom, shot = _chromium(tmp_path, out.as_uri())
     assert re.search(r'<html[^>]* data-ready-ms="[\d.]+"', dom), "the page never finished its first 3D view"
     assert re.search(r'<div class="view3d[^"]*"[^>]*data-plotted="1"', dom) and "<canvas" in dom  # WebGL drew
     phenotypes = json.loads((batch / "vine_a" / "phenotypes.json").read_text())
@@ -98,8 +102,6 @@ def test_run_report_renders_table_figures_and_3d_view(batch, tmp_path):
     assert _outside_scripts(dom).count('<img src="data:image/png;base64,') == len(overlays) + 1  # and the skeleton figure
     assert 'title="sort"' in dom  # the table script ran
     assert not re.search(r'(src|href)="(https?:|//)', _outside_scripts(dom))  # nothing from the network
-    shot = tmp_path / "run.png"
-    _chromium(tmp_path, out.as_uri(), f"--screenshot={shot}", "--window-size=1280,1600")
     _not_blank(shot)
 
 
@@ -111,7 +113,7 @@ def _outside_scripts(page: str) -> str:
 @needs_chromium
 def test_batch_report_lists_every_scan_and_draws_the_opened_one(batch, tmp_path):
     out = write_report(batch, tmp_path / "batch.html")
-    dom = _chromium(tmp_path, out.as_uri() + "#scan-vine_b", "--dump-dom")
+    dom, _ = _chromium(tmp_path, out.as_uri() + "#scan-vine_b", screenshot=False)
     assert re.search(r'<html[^>]* data-ready-ms="[\d.]+"', dom)
     for scan in ("vine_a", "vine_b", "vine_broken"):
         assert f'<a href="#scan-{scan}">{scan}</a>' in dom
@@ -120,11 +122,11 @@ def test_batch_report_lists_every_scan_and_draws_the_opened_one(batch, tmp_path)
     opened = re.search(r'<details class="scan" id="scan-vine_b" open="">.*?</details>', dom, flags=re.S)
     assert opened and 'data-plotted="1"' in opened.group(0)
     closed = re.search(r'<details class="scan" id="scan-vine_a">.*?</details>', dom, flags=re.S)
-    assert closed and "data-built" not in closed.group(0)  # drawn only when opened
+    assert closed and 'data-built="1"' not in closed.group(0)  # drawn only when opened
     assert "Fig. 5.13" in dom and "Fig. 5.14" in dom and "Table 5.1" in dom
     assert dom.count('<h3>vine pruning-weight: pruning</h3>') == 1
-    shot = tmp_path / "batch.png"
-    _chromium(tmp_path, out.as_uri(), f"--screenshot={shot}", "--window-size=1280,1200")
+    top, shot = _chromium(tmp_path, out.as_uri())
+    assert 'data-built="1"' not in top and re.search(r'<html[^>]* data-ready-ms="[\d.]+"', top)  # nothing drawn unasked
     _not_blank(shot)
 
 
