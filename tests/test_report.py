@@ -8,6 +8,7 @@ import json
 import re
 import shutil
 import subprocess
+import zlib
 
 import numpy as np
 import pandas as pd
@@ -19,7 +20,7 @@ from phenoskel import atomic
 from phenoskel.batch import run_batch
 from phenoskel.cli import app
 from phenoskel.outputs import result_folder
-from phenoskel.report import render_report, write_report
+from phenoskel.report import BATCH_IMAGE_WIDTH, render_report, write_report
 from phenoskel.report.page import _pick_overlays
 from phenoskel.report.read import Figure
 from phenoskel.vine.pipeline import VinePipelineConfig
@@ -134,7 +135,7 @@ def test_batch_report_shrinks_images_and_keeps_plotly_once(batch, tmp_path):
     page = render_report(batch, points=300, overlays=1)
     assert page.count("Plotly.newPlot") <= 2 and page.count("<script>") == 2  # plotly.js, the report's script
     overlays = re.findall(r'<img src="data:image/png;base64,[^"]*" width="(\d+)"[^>]* alt="overlay_[^"]*" loading="lazy">', page)
-    assert len(overlays) == 2 and all(int(w) <= 320 for w in overlays)  # one per finished scan
+    assert len(overlays) == 2 and all(int(w) <= BATCH_IMAGE_WIDTH for w in overlays)  # one per finished scan
     views = [json.loads(v) for v in re.findall(r'<script type="application/json" id="view-\d+">(.*?)</script>', page)]
     assert len(views) == 2
     for view in views:
@@ -169,10 +170,10 @@ def test_view_data_round_trips_the_coordinates(tmp_path):
     view = json.loads(re.search(r'id="view-0">(.*?)</script>', page).group(1))
     layers = {layer["name"]: layer for layer in view["layers"]}
     assert (layers["seed sites"]["n"], layers["seed points"]["n"], layers["panicle"]["n"]) == (7, 50, 943)
-    grid = np.frombuffer(base64.b64decode(layers["seed sites"]["xyz"]), "<i2").reshape(-1, 3)
+    grid = np.frombuffer(zlib.decompress(base64.b64decode(layers["seed sites"]["xyz"])), "<i2").reshape(-1, 3)
     back = np.asarray(view["origin"]) + grid * view["scale"]
     assert np.abs(back - sites).max() <= view["scale"] / 2 + 1e-12
-    rgb = np.frombuffer(base64.b64decode(layers["panicle"]["extra"]), np.uint8).reshape(-1, 3)
+    rgb = np.frombuffer(zlib.decompress(base64.b64decode(layers["panicle"]["extra"])), np.uint8).reshape(-1, 3)
     assert len(rgb) == 943 and any((rgb == c).all(axis=1).any() for c in colours[:200])
 
 

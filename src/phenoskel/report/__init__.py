@@ -38,8 +38,11 @@ from .page import GENERATOR, Images, batch_page, run_page
 from .read import BATCHES, find_analyses, read_analysis, read_batch, read_run, results_kind
 
 RUN_POINTS = 20000  # cloud points of a run's 3D view
-BATCH_POINTS = 2000  # per scan of a batch: 144 views stay a few MB
+BATCH_POINTS = 1500  # per scan of a batch: 144 views take about 6 MB
 BATCH_OVERLAYS = 2  # Fig. 5.9 overlays per scan of a batch: the lowest and the highest IoU
+# A batch's thumbnails: overlays and plots this many pixels wide, in a palette of this many
+# colours (about 16 kB an overlay, 13 kB a skeleton figure): a 144-vine report stays < 20 MB.
+BATCH_IMAGE_WIDTH, BATCH_PLOT_WIDTH, BATCH_COLORS = 200, 480, 16
 
 __all__ = ["write_report", "render_report", "results_kind", "RUN_POINTS", "BATCH_POINTS", "BATCH_OVERLAYS"]
 
@@ -101,7 +104,7 @@ def render_report(results: str | os.PathLike, *, points: int | None = None, over
     command = results_kind(results)
     found = [read_analysis(p) for p in [*find_analyses(results), *map(Path, analyses)]]
     if command in BATCHES:
-        images = Images(overlay_width=320, plot_width=720, colors=64)
+        images = Images(overlay_width=BATCH_IMAGE_WIDTH, plot_width=BATCH_PLOT_WIDTH, colors=BATCH_COLORS)
         return batch_page(read_batch(results, command=command), found, images=images, overlays=overlays,
                           points=BATCH_POINTS if points is None else points)
     images = Images(overlay_width=800, plot_width=1400, colors=None)

@@ -1,14 +1,17 @@
 """What the report inlines: PNG data URIs (optionally shrunk) and the 3D view's data.
 
 The 3D data of a scan is one JSON object: every layer's coordinates as little-endian int16
-in base64, on a common grid (``origin`` + ``scale`` metres per step, the scan's extent over
-32,000 steps: 0.1 mm for a 3 m vine), so a few thousand points cost a few tens of kilobytes.
+on a common grid (``origin`` + ``scale`` metres per step, the scan's extent over 32,000
+steps: 0.1 mm for a 3 m vine), zlib-compressed and in base64 (the browser inflates them with
+its own ``DecompressionStream``), so a few thousand points cost a few tens of kilobytes; a
+skeleton's segments share their ends and compress to about 60 %.
 """
 
 from __future__ import annotations
 
 import base64
 import io
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -109,11 +112,11 @@ def view_data(layers: list[Layer], *, points: int, seed: int = 0) -> dict | None
             if keep == 0:
                 continue
         entry["n"] = int(len(xyz))
-        entry["xyz"] = _int16_base64((xyz.reshape(-1, 3) - origin) / scale)
+        entry["xyz"] = _packed(np.clip(np.rint((xyz.reshape(-1, 3) - origin) / scale), -32767, 32767).astype("<i2"))
         if extra is not None:
-            entry["extra"] = base64.b64encode(np.ascontiguousarray(extra, dtype="<u2" if layer.kind == "segments" else np.uint8).tobytes()).decode("ascii")
+            entry["extra"] = _packed(np.asarray(extra, dtype="<u2" if layer.kind == "segments" else np.uint8))
         out.append(entry)
-    return {"origin": [float(v) for v in origin], "scale": scale, "layers": out}
+    return {"origin": [float(v) for v in origin], "scale": scale, "packing": "zlib", "layers": out}
 
 
 def _read_layer(layer: Layer):
@@ -186,6 +189,6 @@ def _point_budget(sizes: list[int], shares: list[float], total: int) -> list[int
     return keep
 
 
-def _int16_base64(values: np.ndarray) -> str:
-    grid = np.clip(np.rint(values), -32767, 32767).astype("<i2")
-    return base64.b64encode(grid.tobytes()).decode("ascii")
+def _packed(values: np.ndarray) -> str:
+    """base64 of the zlib-compressed bytes of ``values`` (the browser's "deflate" format)."""
+    return base64.b64encode(zlib.compress(np.ascontiguousarray(values).tobytes(), 9)).decode("ascii")

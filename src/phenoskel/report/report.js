@@ -57,8 +57,25 @@
     return out;
   }
 
+  // The layers' arrays are zlib-compressed: inflate them all (the browser's own inflater)
+  // and put the raw bytes back in place of the base64 text.
+  function inflate(b64) {
+    var stream = new Blob([bytes(b64)]).stream().pipeThrough(new DecompressionStream("deflate"));
+    return new Response(stream).arrayBuffer();
+  }
+
+  function unpack(view) {
+    var jobs = [];
+    view.layers.forEach(function (layer) {
+      ["xyz", "extra"].forEach(function (key) {
+        if (layer[key]) jobs.push(inflate(layer[key]).then(function (buffer) { layer[key] = buffer; }));
+      });
+    });
+    return Promise.all(jobs).then(function () { return view; });
+  }
+
   function coordinates(layer, view) {
-    var grid = new Int16Array(bytes(layer.xyz).buffer), n = grid.length / 3;
+    var grid = new Int16Array(layer.xyz), n = grid.length / 3;
     var xyz = [new Array(n), new Array(n), new Array(n)];
     for (var i = 0; i < n; i++) {
       for (var k = 0; k < 3; k++) xyz[k][i] = view.origin[k] + grid[3 * i + k] * view.scale;
@@ -69,7 +86,7 @@
   function pointsTrace(layer, view) {
     var xyz = coordinates(layer, view), color = layer.color;
     if (color === "rgb" && layer.extra) {
-      var rgb = bytes(layer.extra);
+      var rgb = new Uint8Array(layer.extra);
       color = new Array(xyz[0].length);
       for (var i = 0; i < color.length; i++) color[i] = "rgb(" + rgb[3 * i] + "," + rgb[3 * i + 1] + "," + rgb[3 * i + 2] + ")";
     }
@@ -79,7 +96,7 @@
 
   function segmentsTrace(layer, view) {
     var xyz = coordinates(layer, view), s = xyz[0].length / 2;
-    var cluster = layer.extra ? new Uint16Array(bytes(layer.extra).buffer) : new Uint16Array(s);
+    var cluster = layer.extra ? new Uint16Array(layer.extra) : new Uint16Array(s);
     var x = new Array(3 * s), y = new Array(3 * s), z = new Array(3 * s), colors = new Array(3 * s);
     for (var i = 0; i < s; i++) {
       var c = PALETTE[cluster[i] % PALETTE.length];
@@ -96,14 +113,15 @@
   function draw(div) {
     if (div.hasAttribute("data-built")) return;
     div.setAttribute("data-built", "1");
-    var view = JSON.parse(document.getElementById(div.getAttribute("data-view")).textContent);
-    var traces = view.layers.map(function (layer) {
-      return layer.kind === "segments" ? segmentsTrace(layer, view) : pointsTrace(layer, view);
-    });
     var layout = { margin: { l: 0, r: 0, t: 0, b: 0 }, showlegend: true, legend: { x: 0, y: 1 },
                    scene: { aspectmode: "data", xaxis: { title: "x (m)" }, yaxis: { title: "y (m)" }, zaxis: { title: "z (m)" } } };
     waiting += 1;
-    Plotly.newPlot(div, traces, layout, { displaylogo: false, responsive: true }).then(function () {
+    unpack(JSON.parse(document.getElementById(div.getAttribute("data-view")).textContent)).then(function (view) {
+      var traces = view.layers.map(function (layer) {
+        return layer.kind === "segments" ? segmentsTrace(layer, view) : pointsTrace(layer, view);
+      });
+      return Plotly.newPlot(div, traces, layout, { displaylogo: false, responsive: true });
+    }).then(function () {
       div.setAttribute("data-plotted", "1");
       root.setAttribute("data-plots", String(document.querySelectorAll("[data-plotted]").length));
     }).catch(function (error) {
