@@ -9,7 +9,8 @@ setup:
 demo: setup
 	$(VENV)/bin/phenoskel demo --out $(OUT)
 
-test: setup
+test:
+	@bash tools/bootstrap.sh --test
 	$(VENV)/bin/python -m pytest
 
 bench: setup

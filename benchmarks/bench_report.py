@@ -24,8 +24,11 @@ import tempfile
 import time
 from pathlib import Path
 
+# --virtual-time-budget makes --dump-dom wait for the scripts' pending work (the 3D view of a
+# scan opened by #scan-NAME is drawn after the load event); without it the DOM is dumped at
+# the load event, before that view is drawn (the plain page reads the same either way).
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--no-first-run"]
+         "--disable-component-update", "--disable-sync", "--no-first-run", "--virtual-time-budget=60000"]
 
 
 def replicate(batch: Path, out: Path, scans: int) -> Path:

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Create or reuse .venv and install everything phenoskel needs on a fresh machine.
-# Usage: bash tools/bootstrap.sh   (called by `make demo` and `make test`)
+# Usage: bash tools/bootstrap.sh [--test]   (`make demo` calls it plain, `make test` with --test:
+# the tests also need Chromium, to render the HTML report headless)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
@@ -13,12 +14,16 @@ missing=""
 for p in $SYSTEM_PKGS; do
   dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"
 done
+# tests/test_report.py opens the report in headless Chromium (Debian's package `chromium`).
+if [ "${1:-}" = "--test" ] && ! command -v chromium >/dev/null 2>&1 && ! command -v chromium-browser >/dev/null 2>&1; then
+  missing="$missing chromium"
+fi
 if [ -n "$missing" ] && command -v dpkg >/dev/null 2>&1; then
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     echo "phenoskel setup: installing system packages:$missing"
     (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing) >/dev/null
   else
-    echo "phenoskel setup: Open3D needs the system packages:$missing" >&2
+    echo "phenoskel setup: missing system packages:$missing (Open3D needs the libraries; the report test, chromium)" >&2
     echo "  install them with: sudo apt-get install$missing" >&2
   fi
 fi

@@ -13,7 +13,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from phenoskel.outputs import output_path, read_manifest
+from phenoskel.outputs import output_path, read_manifest, safe_output_name
 
 # command -> (crop, what it is): the results a report is made of.
 RUNS = {"vine run": "vine", "sorghum run": "sorghum"}
@@ -154,7 +154,7 @@ def read_run(folder: str | os.PathLike, *, command: str | None = None) -> Run:
     crop = RUNS[command]
     result = _read_json(folder / RESULT_FILES[command])
     flat = _flat_result(result)
-    values = {k: v for k, v in flat.items() if not k.startswith("truth.")}
+    values = {k: v for k, v in flat.items() if not k.startswith(("truth.", "timings."))}  # timings: a table of their own
     truth = {k: v for k, v in flat.items() if k.startswith("truth.")}
     timings = _read_json(folder / "timings.json") if (folder / "timings.json").is_file() else result.get("timings", {})
     manifest = read_manifest(folder) or {}
@@ -188,7 +188,7 @@ def read_batch(folder: str | os.PathLike, *, command: str | None = None) -> Batc
     runs = {}
     for row in rows:
         scan = str(row["scan"])
-        sub = folder / scan
+        sub = folder / safe_output_name(scan)  # a folder directly inside the batch, whatever the table says
         if row.get("status", "ok") == "ok" and (sub / RESULT_FILES[_run_of(crop)]).is_file():
             runs[scan] = read_run(sub, command=_run_of(crop))
     timings = []
