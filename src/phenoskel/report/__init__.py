@@ -40,9 +40,11 @@ from .read import BATCHES, find_analyses, read_analysis, read_batch, read_run, r
 RUN_POINTS = 20000  # cloud points of a run's 3D view
 BATCH_POINTS = 1500  # per scan of a batch: 144 views take about 6 MB
 BATCH_OVERLAYS = 2  # Fig. 5.9 overlays per scan of a batch: the lowest and the highest IoU
-# A batch's thumbnails: overlays and plots this many pixels wide, in a palette of this many
-# colours (about 16 kB an overlay, 13 kB a skeleton figure): a 144-vine report stays < 20 MB.
-BATCH_IMAGE_WIDTH, BATCH_PLOT_WIDTH, BATCH_COLORS = 200, 480, 16
+# A batch's thumbnails: overlays and plots this many pixels wide, in palettes of this many
+# colours (about 16 kB an overlay, 17 kB a skeleton figure): a 144-vine report stays < 20 MB.
+# Plots keep more colours than the overlays: 16 turn a plot's blue into grey.
+BATCH_IMAGE_WIDTH, BATCH_PLOT_WIDTH = 200, 480
+BATCH_OVERLAY_COLORS, BATCH_PLOT_COLORS = 16, 64
 
 __all__ = ["write_report", "render_report", "results_kind", "RUN_POINTS", "BATCH_POINTS", "BATCH_OVERLAYS"]
 
@@ -104,10 +106,11 @@ def render_report(results: str | os.PathLike, *, points: int | None = None, over
     command = results_kind(results)
     found = [read_analysis(p) for p in [*find_analyses(results), *map(Path, analyses)]]
     if command in BATCHES:
-        images = Images(overlay_width=BATCH_IMAGE_WIDTH, plot_width=BATCH_PLOT_WIDTH, colors=BATCH_COLORS)
+        images = Images(overlay_width=BATCH_IMAGE_WIDTH, plot_width=BATCH_PLOT_WIDTH,
+                        overlay_colors=BATCH_OVERLAY_COLORS, plot_colors=BATCH_PLOT_COLORS)
         return batch_page(read_batch(results, command=command), found, images=images, overlays=overlays,
                           points=BATCH_POINTS if points is None else points)
-    images = Images(overlay_width=800, plot_width=1400, colors=None)
+    images = Images(overlay_width=800, plot_width=1400)
     return run_page(read_run(results, command=command), found, images=images,
                     points=RUN_POINTS if points is None else points)
 

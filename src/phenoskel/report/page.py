@@ -19,14 +19,18 @@ _SIDE_BY_SIDE = {"phenotypes": ' class="column"', "truth": ' class="column"', "t
 
 
 class Images:
-    """How figures are inlined: widths (pixels) and palette size (None: lossless colours)."""
+    """How figures are inlined: widths (pixels) and palette sizes (None: lossless colours) of
+    the overlays (camera images) and of the plots."""
 
-    def __init__(self, *, overlay_width: int, plot_width: int, colors: int | None) -> None:
-        self.overlay_width, self.plot_width, self.colors = overlay_width, plot_width, colors
+    def __init__(self, *, overlay_width: int, plot_width: int, overlay_colors: int | None = None,
+                 plot_colors: int | None = None) -> None:
+        self.overlay_width, self.plot_width = overlay_width, plot_width
+        self.overlay_colors, self.plot_colors = overlay_colors, plot_colors
 
     def img(self, figure: Figure, *, lazy: bool) -> str:
-        width = self.overlay_width if figure.kind == "overlay" else self.plot_width
-        uri, w, h = png_data_uri(figure.path, max_width=width, colors=self.colors)
+        overlay = figure.kind == "overlay"
+        uri, w, h = png_data_uri(figure.path, max_width=self.overlay_width if overlay else self.plot_width,
+                                 colors=self.overlay_colors if overlay else self.plot_colors)
         loading = ' loading="lazy"' if lazy else ""
         return (f'<figure><img src="{uri}" width="{w}" height="{h}" alt="{_e(figure.path.name)}"{loading}>'
                 f"<figcaption>{_e(figure.caption)}</figcaption></figure>")
@@ -56,7 +60,7 @@ def run_page(run: Run, analyses: list[Analysis], *, points: int, images: Images)
     return _page(f"{run.crop} run {run.name}", parts, sections, views)
 
 
-def run_rows(batch: Batch) -> tuple[list[str], list[str]]:
+def _batch_columns(batch: Batch) -> tuple[list[str], list[str]]:
     """The batch table's value columns and truth columns, in the table's order."""
     values = [c for c in batch.columns if c not in ("scan", "status", *_NOT_IN_TABLE) and not c.startswith("truth.")]
     truth = [c for c in batch.columns if c.startswith("truth.")]
@@ -71,7 +75,7 @@ def batch_page(batch: Batch, analyses: list[Analysis], *, points: int, overlays:
     hashes = sorted({str(r["settings"]) for r in batch.rows if _present(r.get("settings"))})
     parts = [f"<h1>{_e(batch.crop.capitalize())} batch: {len(batch.rows)} scans</h1>",
              _meta(batch.folder, counts + (f"; settings {', '.join(hashes)}" if hashes else ""))]
-    values, truth = run_rows(batch)
+    values, truth = _batch_columns(batch)
     sections = [("scans", "Scans", _batch_table(batch, ["status", *values], link=True))]
     if truth:
         sections.append(("truth", "Truth checks", _batch_table(batch, truth, link=True)))
