@@ -34,6 +34,9 @@ COMMANDS = {
     "sorghum regress": lambda src: ["sorghum", "regress", str(src)],
     "demo": lambda src: ["demo"],
 }
+# Commands whose --out is one file, not a folder: their --out rule (new or their own earlier
+# file, never another file, a folder or a path inside an input) is tested beside them.
+FILE_COMMANDS = {"report": "tests/test_report.py"}
 
 
 def _tree(root: Path) -> dict[str, bytes]:
@@ -58,7 +61,7 @@ def _commands_with_out(group, prefix=()):
 
 
 def test_the_list_covers_every_command_with_an_out():
-    assert _commands_with_out(app) == sorted(COMMANDS)
+    assert _commands_with_out(app) == sorted([*COMMANDS, *FILE_COMMANDS])
 
 
 def test_every_out_option_has_the_short_form_o():
