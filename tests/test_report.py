@@ -126,9 +126,28 @@ def test_batch_report_lists_every_scan_and_draws_the_opened_one(batch, tmp_path)
     assert closed and 'data-built="1"' not in closed.group(0)  # drawn only when opened
     assert "Fig. 5.13" in dom and "Fig. 5.14" in dom and "Table 5.1" in dom
     assert dom.count('<h3>vine pruning-weight: pruning</h3>') == 1
-    top, shot = _chromium(tmp_path, out.as_uri())
+    # A copy of the page that clicks headers once loaded and writes down the rows' order.
+    clicks = tmp_path / "clicks.html"
+    clicks.write_text(out.read_text().replace("</body>", _CLICKS + "</body>"))
+    top, shot = _chromium(tmp_path, clicks.as_uri())
     assert 'data-built="1"' not in top and re.search(r'<html[^>]* data-ready-ms="[\d.]+"', top)  # nothing drawn unasked
+    orders = dict(re.findall(r'data-order-(\w+)="([^"]*)"', top))
+    assert orders["status_up"] == "vine_broken vine_a vine_b" and orders["status_down"] == "vine_a vine_b vine_broken"
+    assert orders["length_up"].endswith("vine_broken") and orders["length_down"].endswith("vine_broken")  # missing last
     _not_blank(shot)
+
+
+_CLICKS = """<script>
+addEventListener("load", function () {
+  var table = document.querySelector("#scans table"), heads = table.tHead.rows[0].cells, root = document.documentElement;
+  function order() { return Array.prototype.map.call(table.tBodies[0].rows, function (r) { return r.cells[0].textContent; }).join(" "); }
+  function column(name) { return Array.prototype.filter.call(heads, function (h) { return h.textContent === name; })[0]; }
+  column("status").click(); root.setAttribute("data-order-status_up", order());
+  column("status").click(); root.setAttribute("data-order-status_down", order());
+  column("skeleton_length").click(); root.setAttribute("data-order-length_up", order());
+  column("skeleton_length").click(); root.setAttribute("data-order-length_down", order());
+});
+</script>"""
 
 
 def test_batch_report_shrinks_images_and_keeps_plotly_once(batch, tmp_path):
