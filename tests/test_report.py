@@ -230,3 +230,21 @@ def test_cli_report_refusals_are_one_line_exit_2(batch, tmp_path):
         assert done.exit_code == 0, done.output
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".html") == ["notes.html", "r.html"]
     assert not list(tmp_path.glob(".r.*"))
+
+
+def test_view_data_of_empty_layers_is_none_and_a_bad_segments_table_is_named(tmp_path):
+    from phenoskel.pointcloud import PointCloud
+    from phenoskel.pointcloud.io import write_cloud
+    from phenoskel.report.encode import view_data
+    from phenoskel.report.read import Layer
+
+    write_cloud(tmp_path / "cane.ply", PointCloud(np.empty((0, 3))))
+    (tmp_path / "segments.csv").write_text("start_x,start_y,start_z,end_x,end_y,end_z,radius,length,cluster\n")
+    layers = [Layer("cane", "points", tmp_path / "cane.ply", "#d9a441"),
+              Layer("skeleton", "segments", tmp_path / "segments.csv", "cluster")]
+    assert view_data(layers, points=100) is None
+    (tmp_path / "segments.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match=r"segments.csv: no column\(s\) start_x"):
+        view_data(layers, points=100)
+    with pytest.raises(ValueError, match="points must be >= 0"):
+        view_data(layers, points=-1)
