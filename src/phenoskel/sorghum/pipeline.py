@@ -659,7 +659,7 @@ def _figures(result: PanicleResult, folder: Path, per_seed: dict | None) -> None
         axes[0].set_title(f"{result.scan}: pose error of each view after one rigid alignment to the truth")
         fig.tight_layout()
         atomic.save_figure(fig, folder / "pose_error.png", dpi=110, format="png")
-    if per_seed:
+    if per_seed and all(len(per_seed[k]) for k in ("prior", "registered")):  # no seed matched in two views: no histogram
         fig, ax = plt.subplots(figsize=(6, 4))
         values = [np.array(list(per_seed[k].values())) for k in ("prior", "registered")]
         top = max(float(np.percentile(np.concatenate(values), 99)), 1e-3)
