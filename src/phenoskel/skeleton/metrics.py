@@ -174,6 +174,29 @@ def _components(edges, n_nodes) -> int:
     return int(len(np.unique(labels[edges.ravel()])))
 
 
+def sample_polylines(centrelines: list[np.ndarray], radii: list[np.ndarray], spacing: float = 0.002):
+    """Points every ``spacing`` along true polylines (segment ends included) with their radius.
+
+    The samples every metric of this module is measured on; returns (N, 3) points and (N,) radii.
+
+    Examples
+    --------
+    >>> pts, r = sample_polylines([np.array([[0.0, 0, 0], [0.01, 0, 0]])], [np.full(2, 0.003)])
+    >>> len(pts), float(r[0])
+    (6, 0.003)
+    """
+    return _sample_polylines(centrelines, radii, spacing)
+
+
+def sample_skeleton(skeleton, spacing: float = 0.002):
+    """Points every ``spacing`` along a skeleton's edges with the edge radius; (N, 3), (N,)."""
+    edges = np.asarray(skeleton.edges, dtype=np.int64).reshape(-1, 2)
+    nodes = np.asarray(skeleton.nodes, dtype=float)
+    if len(edges) == 0:
+        return np.empty((0, 3)), np.empty(0)
+    return _sample_segments(nodes[edges[:, 0]], nodes[edges[:, 1]], np.asarray(skeleton.edge_radius, float), spacing)
+
+
 def _sample_polylines(centrelines, radii, spacing):
     starts, ends, r0, r1 = [], [], [], []
     for line, radius in zip(centrelines, radii):

@@ -152,7 +152,8 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
     phenotypes = _phenotypes(scan, features, ious, skeleton, registration, pruning_model)
     if _has_truth(scan):
         with timer("truth_checks"):
-            phenotypes["truth"] = truth_checks(scan, priors, registration.poses, cane, skeleton)
+            phenotypes["truth"] = truth_checks(scan, priors, registration.poses, cane, skeleton,
+                                               frames=frames, fused=fused, config=config)
         timings["truth_checks"] = timer.seconds["truth_checks"]
     timings["total"] = float(sum(v for k, v in timings.items() if k != "truth_checks"))
     return VineResult(scan.name, config, frames, priors, registration.poses, registration.steps, cane, cordon,
@@ -296,12 +297,19 @@ def scan_features(scan, frames: list[FrameData], cane: PointCloud, cordon: Point
     )
 
 
-def truth_checks(scan, priors: np.ndarray, poses: np.ndarray, cane: PointCloud, skeleton) -> dict:
+def truth_checks(scan, priors: np.ndarray, poses: np.ndarray, cane: PointCloud, skeleton, *,
+                 frames: list[FrameData] | None = None, fused: PointCloud | None = None,
+                 config: VinePipelineConfig | None = None) -> dict:
     """Pose, fused-cloud and skeleton errors against the scan's ground truth.
 
     Cloud and skeleton are first moved by the mean rigid correction from the registered poses
     to the true ones: a common error of all pose priors moves the whole scan, which no image
     can reveal, and would otherwise dominate every distance.
+
+    With the pipeline's ``frames`` and ``fused`` cloud and true depth in every frame, also the
+    visibility ceiling: ``cane_cloud.visible_centreline`` (share of the true centreline some
+    view sees), ``visible_stages`` (share of that visible part still covered after each stage,
+    see :func:`stage_losses`) and ``skeleton.f1@1cm_visible`` etc.
     """
     from phenoskel.vine.truth import cloud_to_truth, pose_errors, scan_alignment, skeleton_to_truth
 
@@ -316,12 +324,62 @@ def truth_checks(scan, priors: np.ndarray, poses: np.ndarray, cane: PointCloud, 
     if gt is not None and gt.canes:
         centrelines, radii = gt.centrelines()
         checks["cane_cloud"] = cloud_to_truth(cane.transformed(scan_motion).points, centrelines, radii)
+        moved = dataclasses.replace(skeleton, nodes=transform_points(scan_motion, skeleton.nodes))
         if len(skeleton.edges):
-            moved = dataclasses.replace(skeleton, nodes=transform_points(scan_motion, skeleton.nodes))
             checks["skeleton"] = skeleton_to_truth(moved, centrelines, radii)
+        if frames is not None and fused is not None and all(
+                f.T_world_left_true is not None and f.depth is not None for f in scan.frames):
+            stages, skeleton_visible = stage_losses(scan, frames, poses, fused, cane, moved, scan_motion,
+                                                    config or VinePipelineConfig())
+            checks["cane_cloud"]["visible_centreline"] = stages.pop("visible_centreline")
+            checks["cane_cloud"]["visible_coverage"] = stages["cane_cloud"]
+            checks["visible_stages"] = stages
+            checks.setdefault("skeleton", {}).update(skeleton_visible)
         checks["pruning_weight_kg"] = float(gt.pruning_weight)
         checks["pruning_weight_true_kg"] = float(gt.pruning_weight_true)
     return checks
+
+
+def stage_losses(scan, frames: list[FrameData], poses: np.ndarray, fused: PointCloud, cane: PointCloud,
+                 skeleton, scan_motion: np.ndarray, config: VinePipelineConfig) -> tuple[dict, dict]:
+    """Where the visible true centreline is lost, stage by stage.
+
+    Returns ``visible_centreline`` (share of the true centreline that at least one frame sees
+    in its true depth buffer, within ``max_depth``) and, as shares of that visible part, what
+    is still there after each stage, in pipeline order: ``labelled`` (it lands on a cane pixel
+    of the class map used, in a frame that sees it), ``stereo`` (a point of a cane pixel near
+    it, frames at their true poses), ``registered`` (the same points at the registered poses),
+    ``dilation`` (only the points dilation for precision keeps), ``far_view`` (after the
+    far-view filter), ``cane_cloud`` (after the isolated-point filter: the skeleton's input)
+    and ``skeleton`` (recall@1cm of the skeleton). The second dict holds the skeleton's
+    ``*_visible`` scores (:func:`phenoskel.vine.truth.visible_scores`). ``skeleton`` and the
+    registered clouds are already moved by ``scan_motion``.
+    """
+    from phenoskel.skeleton.metrics import sample_polylines
+    from phenoskel.vine.truth import centreline_visibility, labelled_in_view, stage_coverage, visible_scores
+
+    centrelines, radii = scan.ground_truth.centrelines()
+    samples, sample_radius = sample_polylines(centrelines, radii)
+    cameras = [f.rig.camera for f in scan.frames]
+    true_poses = np.stack([f.T_world_left_true for f in scan.frames])
+    seen = centreline_visibility(samples, sample_radius, cameras, true_poses, [f.depth for f in scan.frames],
+                                 max_depth=config.max_depth)
+    visible = seen.any(axis=0)
+    labelled = labelled_in_view(samples, seen, cameras, true_poses, [fd.class_map == CANE for fd in frames])
+    cane_like = [np.isin(fd.cloud.attributes["class"], (CANE, CANE_EDGE)) for fd in frames]
+    kept = [fd.cloud.attributes["class"] == CANE for fd in frames]
+    stereo = [transform_points(T, fd.cloud.points[m]) for fd, T, m in zip(frames, true_poses, cane_like)]
+    registered = [transform_points(scan_motion @ T, fd.cloud.points[m]) for fd, T, m in zip(frames, poses, cane_like)]
+    dilated = [transform_points(scan_motion @ T, fd.cloud.points[m]) for fd, T, m in zip(frames, poses, kept)]
+    far_view = fused.points[fused.attributes["class"] == CANE]
+    shares = {"labelled": float(labelled[visible].mean()) if visible.any() else float("nan")}
+    shares.update(stage_coverage(samples, sample_radius, visible, {
+        "stereo": np.concatenate(stereo), "registered": np.concatenate(registered),
+        "dilation": np.concatenate(dilated), "far_view": transform_points(scan_motion, far_view),
+        "cane_cloud": transform_points(scan_motion, cane.points)}))
+    skeleton_visible = visible_scores(skeleton, samples, visible)
+    shares["skeleton"] = skeleton_visible["recall@1cm_visible"]
+    return {"visible_centreline": float(visible.mean()), **shares}, skeleton_visible
 
 
 def write_results(result: VineResult, out: str | os.PathLike, *, inputs=(), force: bool = False) -> Path:
