@@ -20,7 +20,7 @@ Examples
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -176,6 +176,51 @@ def compute_disparity(
         disparity[~lit] = 0.0
     if config.subpixel_iterations:
         disparity = _refine_subpixel(left_grey, right_grey, disparity, valid, config)
+    return disparity.astype(np.float32), valid
+
+
+def compute_disparity_upsampled(
+    left: np.ndarray, right: np.ndarray, config: SGBMConfig = SGBMConfig(), *, factor: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    """SGBM on images upsampled ``factor`` times, the disparity brought back to their grid.
+
+    A cane 1-2 px wide is narrower than any matching block: its pixels take the background's
+    cost and fail the uniqueness, speckle and brightness tests. Upsampled (bicubic) it is
+    2-4 px wide, and the matcher's sub-pixel fit works on a finer grid. ``config`` is given in
+    the images' own pixels (its disparity range is scaled by ``factor``; the block size is
+    kept, so the block covers 1/factor of the original side). Each original pixel gets the
+    mean of its valid sub-pixels' disparities divided by ``factor``, valid when at least one
+    is. Measured on a generated vine (612 x 512, true labels, true poses; ``docs/vine_pipeline.md``):
+    the share of the visible cane centreline with a stereo point near it goes from 0.75 to
+    0.81 and the share of cane points within 1 cm of a true centreline from 0.89 to 0.91, for
+    about four times the matching time.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> left = rng.integers(0, 255, (40, 64), dtype=np.uint8)
+    >>> right = np.roll(left, -4, axis=1)  # every pixel 4 px to the left in the right image
+    >>> d, valid = compute_disparity_upsampled(left, right, SGBMConfig(num_disparities=16, min_brightness=0))
+    >>> bool(abs(np.median(d[valid]) - 4) < 0.25)
+    True
+    """
+    if int(factor) != factor or factor < 1:
+        raise ValueError(f"compute_disparity_upsampled: factor must be a whole number >= 1, got {factor}")
+    factor = int(factor)
+    left_grey, right_grey = _as_grey(left, "left"), _as_grey(right, "right")
+    if factor == 1:
+        return compute_disparity(left_grey, right_grey, config)
+    if left_grey.shape != right_grey.shape:
+        raise ValueError(f"compute_disparity: left and right differ in size: {left_grey.shape} vs {right_grey.shape}")
+    h, w = left_grey.shape
+    size = (w * factor, h * factor)
+    scaled = replace(config, min_disparity=config.min_disparity * factor, num_disparities=config.num_disparities * factor)
+    fine, fine_valid = compute_disparity(cv2.resize(left_grey, size, interpolation=cv2.INTER_CUBIC),
+                                         cv2.resize(right_grey, size, interpolation=cv2.INTER_CUBIC), scaled)
+    blocks = np.where(fine_valid, fine, 0.0).reshape(h, factor, w, factor)
+    count = fine_valid.reshape(h, factor, w, factor).sum(axis=(1, 3))
+    valid = count > 0
+    disparity = np.where(valid, blocks.sum(axis=(1, 3)) / np.maximum(count, 1) / factor, 0.0)
     return disparity.astype(np.float32), valid
 
 

@@ -35,7 +35,7 @@ LENGTH_FIELDS = (
     "voxel_size", "contraction_min_spread", "contraction_radius", "radius_search",
     "loop_min_graph_distance", "barb_length", "segment_length", "cylinder_min_radius",
     "robust_scale", "max_endpoint_shift", "radius_prior", "min_radius", "max_radius",
-    "bridge_max_gap",
+    "bridge_max_gap", "mask_bridge_max_gap",
 )
 
 
@@ -94,11 +94,17 @@ class SkeletonConfig:
     bridge_gaps: bool = True
     bridge_max_gap: float = 0.08  # longest gap bridged (ours)
     bridge_max_angle_deg: float = 30.0  # max angle between end directions and the gap (ours)
+    # Mask-guided bridging (ours; only where the caller passes mask views to skeletonize): a
+    # gap whose straight segment lands on mask pixels in the views that see it is bridged.
+    mask_bridge_max_gap: float = 0.15  # longest gap bridged on the masks' word (ours)
+    mask_bridge_max_angle_deg: float = 60.0  # looser than bridge_max_angle_deg: the masks decide (ours)
+    mask_bridge_min_support: float = 0.8  # share of the gap on mask pixels for a view to agree (ours)
+    mask_bridge_min_views: int = 2  # agreeing views needed, and at least half of those that see it (ours)
 
     def __post_init__(self) -> None:
         positive = (
             "voxel_size", "contraction_radius", "radius_search", "barb_length", "segment_length", "radius_prior",
-            "min_radius", "max_radius", "bridge_max_gap", "max_endpoint_shift",
+            "min_radius", "max_radius", "bridge_max_gap", "max_endpoint_shift", "mask_bridge_max_gap",
         )
         for name in positive:
             if not getattr(self, name) > 0:
@@ -123,7 +129,9 @@ class SkeletonConfig:
             object.__setattr__(self, "view_direction", view)  # JSON/YAML give lists
         if self.min_radius >= self.max_radius:
             raise ValueError("SkeletonConfig.min_radius must be below max_radius")
-        for name in ("fit_rounds", "min_cluster_nodes", "max_batch_endpoints", "max_iterations", "max_fit_points"):
+        if not 0 < self.mask_bridge_min_support <= 1:
+            raise ValueError(f"SkeletonConfig.mask_bridge_min_support must be in (0, 1], got {self.mask_bridge_min_support!r}")
+        for name in ("fit_rounds", "min_cluster_nodes", "mask_bridge_min_views", "max_batch_endpoints", "max_iterations", "max_fit_points"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 1, got {getattr(self, name)!r}")
 

@@ -2,7 +2,8 @@
 
     points -> downsample -> locally connected graph -> MST per cluster -> close MST cycles
            -> detect loop points -> remove barbs -> get topology -> get lines along topology
-           -> radius estimation -> [one-sided view offset] -> [bridge gaps] -> Skeleton
+           -> radius estimation -> [one-sided view offset] -> [bridge along masks]
+           -> [bridge gaps] -> Skeleton
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from phenoskel.skeleton.config import SkeletonConfig
 from phenoskel.skeleton.skeleton import Skeleton, skeleton_from_segments
 
 
-def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Skeleton:
+def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None, *, mask_views=None) -> Skeleton:
     """Skeletonize a cane point cloud (thesis Sec. 5.3.2).
 
     Parameters
@@ -30,6 +31,10 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
         off; ``phenoskel.skeleton.scale.auto_config(points)`` scales the lengths to any plant. Both share
         our choices where the thesis gives no method (axis contraction after downsampling,
         the spring term and box of the line fit).
+    mask_views : sequence of phenoskel.skeleton.bridge.MaskView, optional
+        Posed 2D masks of the plant (a stereo pipeline's cane masks). With ``bridge_gaps``,
+        gaps the masks show as plant are bridged first (:func:`bridge.bridge_along_masks`),
+        then the direction-based bridging runs on the ends left.
 
     Returns
     -------
@@ -83,6 +88,13 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
     if config.view_direction is not None:
         with timer("one_sided_view"):
             fitted = view.offset_one_sided_view(fitted, point_to_line, view_direction=config.view_direction)
+    if config.bridge_gaps and mask_views:
+        with timer("bridge_along_masks"):
+            fitted = bridge.bridge_along_masks(
+                fitted, mask_views, max_gap=config.mask_bridge_max_gap,
+                max_angle_deg=config.mask_bridge_max_angle_deg, min_support=config.mask_bridge_min_support,
+                min_views=config.mask_bridge_min_views,
+            )
     if config.bridge_gaps:
         with timer("bridge_gaps"):
             fitted = bridge.bridge_gaps(

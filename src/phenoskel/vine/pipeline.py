@@ -33,7 +33,7 @@ import numpy as np
 from phenoskel.geometry import transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, write_cloud
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
-from phenoskel.stereo import SGBMConfig, compute_disparity, disparity_to_points
+from phenoskel.stereo import SGBMConfig, compute_disparity_upsampled, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
 from phenoskel import atomic, outputs
 from phenoskel.outputs import settings_hash  # noqa: F401  (the hash of pipeline_settings, stored with each result)
@@ -57,6 +57,7 @@ class VinePipelineConfig:
     dilation_px: int | None = 3  # dilation for precision, 3 px (Sec. 4.4); None = off
     stereo: SGBMConfig | None = None  # None: SGBM search sized to the rig for min..max depth
     use_scan_disparity: bool = False  # use a scan's precomputed disparity.npy instead of SGBM
+    stereo_upsample: int = 2  # SGBM on images upsampled this many times: keeps 1-2 px canes (ours)
     min_depth: float = 0.4  # nearest depth searched by SGBM when sized to the rig (ours)
     max_depth: float = 2.5  # points farther from their camera are the next row (ours)
     registration: SliderRegistrationConfig = field(default_factory=SliderRegistrationConfig)
@@ -65,6 +66,8 @@ class VinePipelineConfig:
     cane_outlier_radius: float = 0.01  # isolated cane points (stereo edge errors) removed (ours)
     cane_outlier_neighbors: int = 4  # ... when fewer neighbours than this within the radius
     skeleton: SkeletonConfig = field(default_factory=SkeletonConfig)
+    mask_bridging: bool = True  # bridge skeleton gaps the cane masks show as cane (ours)
+    mask_bridge_tolerance_px: int = 2  # cane masks widened by this for the bridging (pose error, ours)
     reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     overlays: bool = True  # write a Fig. 5.9 overlay PNG per image
@@ -74,6 +77,10 @@ class VinePipelineConfig:
             raise ValueError(f"VinePipelineConfig.labels must be 'model' or 'given', got {self.labels!r}")
         if self.dilation_px is not None and self.dilation_px < 0:
             raise ValueError(f"VinePipelineConfig.dilation_px must be >= 0 or None, got {self.dilation_px}")
+        if self.mask_bridge_tolerance_px < 0:
+            raise ValueError(f"VinePipelineConfig.mask_bridge_tolerance_px must be >= 0, got {self.mask_bridge_tolerance_px}")
+        if self.stereo_upsample < 1:
+            raise ValueError(f"VinePipelineConfig.stereo_upsample must be >= 1, got {self.stereo_upsample}")
         if not 0 < self.min_depth < self.max_depth:
             raise ValueError(f"VinePipelineConfig: need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
 
@@ -142,7 +149,8 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         cane = _clean_cane(fused.select(fused.attributes["class"] == CANE), config)
         cordon = fused.select(fused.attributes["class"] == CORDON)
     with timer("skeleton"):
-        skeleton = skeletonize(cane.points, config.skeleton) if len(cane) >= 2 else _empty_skeleton()
+        views = mask_views(scan, frames, registration.poses, config) if config.mask_bridging else None
+        skeleton = skeletonize(cane.points, config.skeleton, mask_views=views) if len(cane) >= 2 else _empty_skeleton()
     with timer("reprojection"):
         ious, models = reproject(skeleton, scan.frames, frames, registration.poses, config)
     with timer("features"):
@@ -218,7 +226,7 @@ def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> Fr
         valid = disparity > 0
     else:
         stereo = config.stereo or SGBMConfig.for_depth_range(frame.rig, near=config.min_depth, far=config.max_depth)
-        disparity, valid = compute_disparity(frame.left, frame.right, stereo)
+        disparity, valid = compute_disparity_upsampled(frame.left, frame.right, stereo, factor=config.stereo_upsample)
     depth = np.where(valid, frame.rig.disparity_to_depth(disparity), np.nan)
     with np.errstate(invalid="ignore"):
         valid &= depth <= config.max_depth
@@ -261,6 +269,19 @@ def fuse_frames(frames: list[FrameData], poses: np.ndarray, config: VinePipeline
     if fused.is_empty:
         return fused
     return fused.select(far_view_mask(fused.points, fused.attributes["range"], config=config.far_view))
+
+
+def mask_views(scan, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig) -> list:
+    """Every frame's cane mask (widened by ``mask_bridge_tolerance_px``), registered pose and
+    stereo depth, for the skeleton's mask-guided bridging."""
+    import cv2
+
+    from phenoskel.skeleton.bridge import MaskView
+
+    size = 2 * config.mask_bridge_tolerance_px + 1
+    kernel = np.ones((size, size), np.uint8)
+    return [MaskView(f.rig.camera, pose, cv2.dilate((fd.class_map == CANE).astype(np.uint8), kernel) > 0, fd.depth)
+            for f, fd, pose in zip(scan.frames, frames, poses)]
 
 
 def reproject(skeleton, scan_frames, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig):
