@@ -35,7 +35,7 @@ LENGTH_FIELDS = (
     "voxel_size", "contraction_min_spread", "contraction_radius", "radius_search",
     "loop_min_graph_distance", "barb_length", "segment_length", "cylinder_min_radius",
     "robust_scale", "max_endpoint_shift", "radius_prior", "min_radius", "max_radius",
-    "bridge_max_gap", "mask_bridge_max_gap",
+    "bridge_max_gap", "mask_bridge_max_gap", "min_cluster_length",
 )
 
 
@@ -58,6 +58,9 @@ class SkeletonConfig:
     contraction_radius: float = 0.025  # neighbourhood of those steps (ours, = r_s)
     radius_search: float = 0.025  # r_s, Sec. 5.3.2 "Connect components"
     min_cluster_nodes: int = 3  # clusters with fewer downsampled nodes are noise (ours)
+    # Clusters shorter than this after bridging are dropped; 0 keeps all (ours). Stereo clouds
+    # leave many 1-5 cm fragments of stray points; the vine pipeline sets 10 cm.
+    min_cluster_length: float = 0.0
 
     # Close MST cycles
     loop_min_graph_distance: float = 0.10  # delta_l, Sec. 5.3.2; no value given (ours, 4 r_s)
@@ -109,7 +112,7 @@ class SkeletonConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SkeletonConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("robust_scale", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
+        for name in ("min_cluster_length", "robust_scale", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.line_objective not in ("point_to_line", "cylinder"):

@@ -3,7 +3,7 @@
     points -> downsample -> locally connected graph -> MST per cluster -> close MST cycles
            -> detect loop points -> remove barbs -> get topology -> get lines along topology
            -> radius estimation -> [one-sided view offset] -> [bridge along masks]
-           -> [bridge gaps] -> Skeleton
+           -> [bridge gaps] -> [drop short clusters] -> Skeleton
 """
 
 from __future__ import annotations
@@ -100,7 +100,19 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None, *, mas
             fitted = bridge.bridge_gaps(
                 fitted, max_gap=config.bridge_max_gap, max_angle_deg=config.bridge_max_angle_deg
             )
+    if config.min_cluster_length > 0:
+        fitted = _drop_short_clusters(fitted, config.min_cluster_length)
+    if len(fitted.segments) == 0:
+        raise ValueError(f"no skeleton found: every cluster is shorter than min_cluster_length ({config.min_cluster_length} m)")
     return skeleton_from_segments(fitted.endpoints, fitted.segments, fitted.radius, timer.seconds)
+
+
+def _drop_short_clusters(fitted: lines.Lines, min_length: float) -> lines.Lines:
+    """Segments of clusters whose total length is at least ``min_length``."""
+    length = np.linalg.norm(fitted.endpoints[fitted.segments[:, 1]] - fitted.endpoints[fitted.segments[:, 0]], axis=1)
+    labels, cluster = np.unique(fitted.cluster, return_inverse=True)
+    keep = np.bincount(cluster, weights=length, minlength=len(labels))[cluster] >= min_length
+    return lines.Lines(fitted.endpoints, fitted.segments[keep], fitted.radius[keep], fitted.cluster[keep])
 
 
 def _validate(points) -> np.ndarray:

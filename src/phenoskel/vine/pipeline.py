@@ -65,7 +65,8 @@ class VinePipelineConfig:
     far_view: FarViewConfig = field(default_factory=FarViewConfig)
     cane_outlier_radius: float = 0.01  # isolated cane points (stereo edge errors) removed (ours)
     cane_outlier_neighbors: int = 4  # ... when fewer neighbours than this within the radius
-    skeleton: SkeletonConfig = field(default_factory=SkeletonConfig)
+    # Stereo fragments shorter than 10 cm are dropped (ours): 80 % of the clusters, 1 % of recall.
+    skeleton: SkeletonConfig = field(default_factory=lambda: SkeletonConfig(min_cluster_length=0.1))
     mask_bridging: bool = True  # bridge skeleton gaps the cane masks show as cane (ours)
     mask_bridge_tolerance_px: int = 2  # cane masks widened by this for the bridging (pose error, ours)
     reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
