@@ -69,6 +69,7 @@ class VinePipelineConfig:
     skeleton: SkeletonConfig = field(default_factory=lambda: SkeletonConfig(min_cluster_length=0.1))
     mask_bridging: bool = True  # bridge skeleton gaps the cane masks show as cane (ours)
     mask_bridge_tolerance_px: int = 2  # cane masks widened by this for the bridging (pose error, ours)
+    mask_radius: bool = True  # skeleton radii from the cane masks' widths, not stereo noise (ours)
     reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     overlays: bool = True  # write a Fig. 5.9 overlay PNG per image
@@ -152,6 +153,8 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
     with timer("skeleton"):
         views = mask_views(scan, frames, registration.poses, config) if config.mask_bridging else None
         skeleton = skeletonize(cane.points, config.skeleton, mask_views=views) if len(cane) >= 2 else _empty_skeleton()
+        if config.mask_radius and len(skeleton.edges):
+            skeleton = radii_from_masks(skeleton, mask_views(scan, frames, registration.poses, config, widen_px=0))
     with timer("reprojection"):
         ious, models = reproject(skeleton, scan.frames, frames, registration.poses, config)
     with timer("features"):
@@ -272,17 +275,29 @@ def fuse_frames(frames: list[FrameData], poses: np.ndarray, config: VinePipeline
     return fused.select(far_view_mask(fused.points, fused.attributes["range"], config=config.far_view))
 
 
-def mask_views(scan, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig) -> list:
-    """Every frame's cane mask (widened by ``mask_bridge_tolerance_px``), registered pose and
-    stereo depth, for the skeleton's mask-guided bridging."""
+def mask_views(scan, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig, *,
+               widen_px: int | None = None) -> list:
+    """Every frame's cane mask (widened by ``widen_px``, default ``mask_bridge_tolerance_px``),
+    registered pose and stereo depth, for the skeleton's mask-guided bridging and radii."""
     import cv2
 
     from phenoskel.skeleton.bridge import MaskView
 
-    size = 2 * config.mask_bridge_tolerance_px + 1
+    size = 2 * (config.mask_bridge_tolerance_px if widen_px is None else widen_px) + 1
     kernel = np.ones((size, size), np.uint8)
     return [MaskView(f.rig.camera, pose, cv2.dilate((fd.class_map == CANE).astype(np.uint8), kernel) > 0, fd.depth)
             for f, fd, pose in zip(scan.frames, frames, poses)]
+
+
+def radii_from_masks(skeleton, views):
+    """The skeleton with every edge radius the cane masks measure
+    (:func:`phenoskel.vine.mask_radius.mask_radii`); edges no view measures keep theirs."""
+    from phenoskel.skeleton import skeleton_from_segments
+    from phenoskel.vine.mask_radius import mask_radii
+
+    measured = mask_radii(skeleton.nodes[skeleton.edges[:, 0]], skeleton.nodes[skeleton.edges[:, 1]], views)
+    radius = np.where(np.isfinite(measured), measured, skeleton.edge_radius)
+    return skeleton_from_segments(skeleton.nodes, skeleton.edges, radius, skeleton.stage_seconds)
 
 
 def reproject(skeleton, scan_frames, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig):
