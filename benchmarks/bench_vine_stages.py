@@ -8,7 +8,8 @@ cane, stereo (true poses), registered, dilation, far-view filter, cane cloud, sk
 the pipeline's wall and CPU time.
 
 With ``--labels model`` the shipped UNet's class maps are computed once per vine and reused
-for every ``--config`` given, so settings compare on the same masks.
+for every ``--config`` given, so settings compare on the same masks (passed to the pipeline
+as given labels, with the model's mask width bias for the mask radii).
 
 Usage::
 
@@ -40,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
 
     from phenoskel.config import read_config
-    from phenoskel.vine.pipeline import VinePipelineConfig, load_scan
+    from phenoskel.vine.pipeline import MODEL_MASK_WIDTH_BIAS_PX, VinePipelineConfig, load_scan
 
     configs = [("defaults", VinePipelineConfig())] + [(c, read_config(c, VinePipelineConfig)) for c in args.config]
     if args.config:
@@ -53,6 +54,8 @@ def main() -> None:
             scan, segmentation_s = _with_model_labels(scan)
         for name, config in configs:
             config = dataclasses.replace(config, labels="given", overlays=False)
+            if args.labels == "model" and config.mask_width_bias_px is None:
+                config = dataclasses.replace(config, mask_width_bias_px=MODEL_MASK_WIDTH_BIAS_PX)
             row = run_one(scan, config)
             row.update(scan=path.name, config=name, labels=args.labels, segmentation_s=segmentation_s)
             row["total_s"] += segmentation_s

@@ -28,6 +28,7 @@ def mask_radii(
     max_half_width_px: float = 10.0,
     step_px: float = 0.25,
     depth_tolerance: float = 0.03,
+    width_bias_px: float = 0.0,
 ) -> np.ndarray:
     """Radius of every segment from the widths of the masks, metres; NaN where none measured.
 
@@ -48,6 +49,9 @@ def mask_radii(
     depth_tolerance : float
         The stereo depth at the centre pixel must lie this close to the segment's depth (the
         mask pixel is this cane's, not one in front of it); NaN depth is accepted.
+    width_bias_px : float
+        Subtracted from every measured width (at least half a pixel is kept): how much wider
+        the masks are than the canes, a property of the segmentation model.
 
     Examples
     --------
@@ -75,13 +79,13 @@ def mask_radii(
     offsets = np.arange(-max_half_width_px, max_half_width_px + step_px / 2, step_px)
     radii = [[] for _ in range(n)]
     for view in views:
-        samples, seg = _widths(view, start, end, centres, owner, offsets, step_px, depth_tolerance)
+        samples, seg = _widths(view, start, end, centres, owner, offsets, step_px, depth_tolerance, width_bias_px)
         for s, r in zip(seg.tolist(), samples.tolist()):
             radii[s].append(r)
     return np.array([np.median(r) if r else np.nan for r in radii])
 
 
-def _widths(view, start, end, centres, owner, offsets, step_px, depth_tolerance):
+def _widths(view, start, end, centres, owner, offsets, step_px, depth_tolerance, width_bias_px=0.0):
     """Radii (metres) measured in one view, with the segment each belongs to."""
     mask = np.asarray(view.mask, dtype=bool)
     h, w = mask.shape
@@ -116,6 +120,6 @@ def _widths(view, start, end, centres, owner, offsets, step_px, depth_tolerance)
     left = np.cumprod(hit[:, centre::-1], axis=1).sum(axis=1)
     run = right + left - 1
     closed = (right < len(offsets) - centre) & (left < centre + 1)  # the run ends inside the window
-    width_px = run[closed] * step_px
+    width_px = np.maximum(run[closed] * step_px - width_bias_px, 0.5)
     fx = view.camera.fx
     return width_px * z[idx[closed]] / fx / 2.0, owner[idx[closed]]

@@ -43,6 +43,7 @@ from phenoskel.skeleton import SkeletonConfig, skeletonize, write_skeleton
 
 BACKGROUND, CANE, CORDON, POST = 0, 1, 2, 3  # class ids, Sec. 4.1
 CANE_EDGE = 255  # cane pixels removed by dilation for precision: not cane points, not other classes
+MODEL_MASK_WIDTH_BIAS_PX = 1.0  # the shipped UNet's cane masks minus the true ones, px (see the config)
 RESULT_FILE = "phenotypes.json"  # written last: its presence marks a finished scan
 COMMAND = "vine run"  # the command recorded in a result folder's manifest
 
@@ -70,6 +71,11 @@ class VinePipelineConfig:
     mask_bridging: bool = True  # bridge skeleton gaps the cane masks show as cane (ours)
     mask_bridge_tolerance_px: int = 2  # cane masks widened by this for the bridging (pose error, ours)
     mask_radius: bool = True  # skeleton radii from the cane masks' widths, not stereo noise (ours)
+    # How much wider the cane masks are than the canes, subtracted by the mask radii. None:
+    # 1.0 px with --labels model (the shipped UNet's masks are 1.0 px wider than the true
+    # labels: median of 39k width readings on two generated 612 x 512 vines, 0.9-1.1 px at
+    # every cane width; another checkpoint needs its own value), 0 with --labels given (ours).
+    mask_width_bias_px: float | None = None
     reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     overlays: bool = True  # write a Fig. 5.9 overlay PNG per image
@@ -154,7 +160,11 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         views = mask_views(scan, frames, registration.poses, config) if config.mask_bridging else None
         skeleton = skeletonize(cane.points, config.skeleton, mask_views=views) if len(cane) >= 2 else _empty_skeleton()
         if config.mask_radius and len(skeleton.edges):
-            skeleton = radii_from_masks(skeleton, mask_views(scan, frames, registration.poses, config, widen_px=0))
+            bias = config.mask_width_bias_px
+            if bias is None:
+                bias = MODEL_MASK_WIDTH_BIAS_PX if config.labels == "model" else 0.0
+            skeleton = radii_from_masks(skeleton, mask_views(scan, frames, registration.poses, config, widen_px=0),
+                                        width_bias_px=bias)
     with timer("reprojection"):
         ious, models = reproject(skeleton, scan.frames, frames, registration.poses, config)
     with timer("features"):
@@ -289,13 +299,14 @@ def mask_views(scan, frames: list[FrameData], poses: np.ndarray, config: VinePip
             for f, fd, pose in zip(scan.frames, frames, poses)]
 
 
-def radii_from_masks(skeleton, views):
+def radii_from_masks(skeleton, views, *, width_bias_px: float = 0.0):
     """The skeleton with every edge radius the cane masks measure
     (:func:`phenoskel.vine.mask_radius.mask_radii`); edges no view measures keep theirs."""
     from phenoskel.skeleton import skeleton_from_segments
     from phenoskel.vine.mask_radius import mask_radii
 
-    measured = mask_radii(skeleton.nodes[skeleton.edges[:, 0]], skeleton.nodes[skeleton.edges[:, 1]], views)
+    measured = mask_radii(skeleton.nodes[skeleton.edges[:, 0]], skeleton.nodes[skeleton.edges[:, 1]], views,
+                          width_bias_px=width_bias_px)
     radius = np.where(np.isfinite(measured), measured, skeleton.edge_radius)
     return skeleton_from_segments(skeleton.nodes, skeleton.edges, radius, skeleton.stage_seconds)
 
