@@ -190,10 +190,9 @@ def compute_disparity_upsampled(
     the images' own pixels (its disparity range is scaled by ``factor``; the block size is
     kept, so the block covers 1/factor of the original side). Each original pixel gets the
     mean of its valid sub-pixels' disparities divided by ``factor``, valid when at least one
-    is. Measured on a generated vine (612 x 512, true labels, true poses; ``docs/vine_pipeline.md``):
-    the share of the visible cane centreline with a stereo point near it goes from 0.75 to
-    0.81 and the share of cane points within 1 cm of a true centreline from 0.89 to 0.91, for
-    about four times the matching time.
+    is. Measured on a generated vine (612 x 512, true labels; ``docs/rendering_and_stereo.md``):
+    the share of the visible cane centreline with a stereo point near it goes from 0.745 to
+    0.806, for about four times the matching time.
 
     Examples
     --------
