@@ -116,3 +116,24 @@ def test_blank_images_give_no_valid_disparity():
     black = np.zeros((48, 64, 3), dtype=np.uint8)
     disparity, valid = compute_disparity(black, black, SGBMConfig(num_disparities=16))
     assert valid.sum() == 0 and (disparity == 0).all()
+
+
+def test_upsampled_disparity_is_in_the_images_own_pixels():
+    from phenoskel.stereo import SGBMConfig, compute_disparity, compute_disparity_upsampled
+
+    rng = np.random.default_rng(3)
+    left = rng.integers(30, 255, (60, 120), dtype=np.uint8)
+    right = np.roll(left, -6, axis=1)  # 6 px disparity everywhere
+    config = SGBMConfig(num_disparities=16)
+    plain, plain_valid = compute_disparity(left, right, config)
+    fine, fine_valid = compute_disparity_upsampled(left, right, config, factor=2)
+    assert fine.shape == left.shape and fine_valid.dtype == bool
+    assert np.median(fine[fine_valid]) == pytest.approx(6.0, abs=0.1)
+    assert fine_valid.sum() >= 0.9 * plain_valid.sum()
+    same, same_valid = compute_disparity_upsampled(left, right, config, factor=1)
+    np.testing.assert_array_equal(same, plain)
+    np.testing.assert_array_equal(same_valid, plain_valid)
+    with pytest.raises(ValueError, match="factor"):
+        compute_disparity_upsampled(left, right, config, factor=1.5)
+    with pytest.raises(ValueError, match="differ in size"):
+        compute_disparity_upsampled(left, right[:, :100], config)
