@@ -38,6 +38,15 @@ def test_tiny_scan_end_to_end(scan_folder, tmp_path):
     assert truth["pose_prior"]["translation_mm"] > 0
     assert np.isfinite(truth["pose_registered"]["translation_mm_aligned"])
     assert truth["pruning_weight_kg"] > 0 and "cane_cloud" in truth
+    # The visibility ceiling and the share of the visible centreline kept after each stage.
+    assert 0 < truth["cane_cloud"]["visible_centreline"] <= 1
+    stages = truth["visible_stages"]
+    assert list(stages) == ["labelled", "stereo", "registered", "dilation", "far_view", "cane_cloud", "skeleton"]
+    assert all(0 <= v <= 1 for v in stages.values())
+    assert stages["labelled"] > 0.9  # the scan's own labels: every visible sample is cane in some frame
+    assert stages["dilation"] <= stages["registered"] and stages["cane_cloud"] <= stages["far_view"] <= stages["dilation"]
+    assert truth["cane_cloud"]["visible_coverage"] == stages["cane_cloud"]
+    assert {"f1@5mm_visible", "f1@1cm_visible", "f1@2cm_visible"} <= set(truth["skeleton"])
     timings = json.loads((out / "timings.json").read_text())
     assert {"load", "segmentation", "stereo", "registration", "fusion", "skeleton", "reprojection",
             "features", "total"} <= set(timings)
