@@ -2,7 +2,8 @@
 
     points -> downsample -> locally connected graph -> MST per cluster -> close MST cycles
            -> detect loop points -> remove barbs -> get topology -> get lines along topology
-           -> radius estimation -> [one-sided view offset] -> [bridge gaps] -> Skeleton
+           -> radius estimation -> [one-sided view offset] -> [bridge along masks]
+           -> [bridge gaps] -> [drop short clusters] -> Skeleton
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from phenoskel.skeleton.config import SkeletonConfig
 from phenoskel.skeleton.skeleton import Skeleton, skeleton_from_segments
 
 
-def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Skeleton:
+def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None, *, mask_views=None) -> Skeleton:
     """Skeletonize a cane point cloud (thesis Sec. 5.3.2).
 
     Parameters
@@ -28,6 +29,10 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
         off; ``phenoskel.skeleton.scale.auto_config(points)`` scales the lengths to any plant. Both share
         our choices where the thesis gives no method (axis contraction after downsampling,
         the spring term and box of the line fit).
+    mask_views : sequence of phenoskel.skeleton.bridge.MaskView, optional
+        Posed 2D masks of the plant (a stereo pipeline's cane masks). With ``bridge_gaps``,
+        gaps the masks show as plant are bridged first (:func:`bridge.bridge_along_masks`),
+        then the direction-based bridging runs on the ends left.
 
     Returns
     -------
@@ -81,12 +86,31 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None) -> Ske
     if config.view_direction is not None:
         with timer("one_sided_view"):
             fitted = view.offset_one_sided_view(fitted, point_to_line, view_direction=config.view_direction)
+    if config.bridge_gaps and mask_views:
+        with timer("bridge_along_masks"):
+            fitted = bridge.bridge_along_masks(
+                fitted, mask_views, max_gap=config.mask_bridge_max_gap,
+                max_angle_deg=config.mask_bridge_max_angle_deg, min_support=config.mask_bridge_min_support,
+                min_views=config.mask_bridge_min_views,
+            )
     if config.bridge_gaps:
         with timer("bridge_gaps"):
             fitted = bridge.bridge_gaps(
                 fitted, max_gap=config.bridge_max_gap, max_angle_deg=config.bridge_max_angle_deg
             )
+    if config.min_cluster_length > 0:
+        fitted = _drop_short_clusters(fitted, config.min_cluster_length)
+    if len(fitted.segments) == 0:
+        raise ValueError(f"no skeleton found: every cluster is shorter than min_cluster_length ({config.min_cluster_length} m)")
     return skeleton_from_segments(fitted.endpoints, fitted.segments, fitted.radius, timer.seconds)
+
+
+def _drop_short_clusters(fitted: lines.Lines, min_length: float) -> lines.Lines:
+    """Segments of clusters whose total length is at least ``min_length``."""
+    length = np.linalg.norm(fitted.endpoints[fitted.segments[:, 1]] - fitted.endpoints[fitted.segments[:, 0]], axis=1)
+    labels, cluster = np.unique(fitted.cluster, return_inverse=True)
+    keep = np.bincount(cluster, weights=length, minlength=len(labels))[cluster] >= min_length
+    return lines.Lines(fitted.endpoints, fitted.segments[keep], fitted.radius[keep], fitted.cluster[keep])
 
 
 def _validate(points) -> np.ndarray:
