@@ -391,6 +391,7 @@ def test_cli_run_end_to_end(tiny_panicle, tmp_path):
     for key in ("pose_error_mm_median", "rotation_mrad_median", "per_view"):
         assert key in data["truth"]
     assert {"load", "stereo", "registration", "counting", "metric", "total"} <= set(data["timings"])
+    assert json.loads((out / "timings.json").read_text()) == pytest.approx(data["timings"], abs=1e-3)
     assert data["seed_count"] > 0 and data["counting"]["centres"] >= data["seed_count"]
     assert np.isfinite(data["ab_mse"]) and np.isfinite(data["ab_ssim"]) and data["metric"]["seeds_used"] > 0
     truth = data["truth"]

@@ -74,7 +74,9 @@ def run_command(
             typer.echo(f"pose error vs truth: median {truth['pose_error_mm_median']:.3f} mm, "
                        f"{truth['rotation_mrad_median']:.3f} mrad (priors {truth['prior_pose_error_mm_median']:.3f} mm, "
                        f"{truth['prior_rotation_mrad_median']:.3f} mrad)")
-        if "seed_scatter_mm_median" in truth:
+        if "seed_scatter_mm_median" in truth and truth["seed_scatter_mm_median"] != truth["seed_scatter_mm_median"]:
+            typer.echo("seed-centre scatter: no true seed is matched in two kept views")
+        elif "seed_scatter_mm_median" in truth:
             typer.echo(f"seed-centre scatter: median {truth['seed_scatter_mm_median']:.3f} mm "
                        f"(priors {truth['seed_scatter_prior_mm_median']:.3f} mm)")
         typer.echo(f"result: {out / 'result.json'}; clouds: {out / 'clouds'}/panicle.ply, seeds.ply")

@@ -407,7 +407,8 @@ def write_results(result: PanicleResult, out: str | os.PathLike, *, inputs=(), f
     ``sorghum run`` result, never one of ``inputs``. The manifest records the settings and
     their hash (:func:`pipeline_settings`).
 
-    Layout: ``result.json`` (written last), ``config.json``, ``registration.json`` (poses
+    Layout: ``result.json`` (written last; its ``timings`` are also in ``timings.json``),
+    ``config.json``, ``registration.json`` (poses
     prior / registered / true, edges, shifts), ``clouds/panicle.ply`` (colour cloud),
     ``clouds/seeds.ply`` (seed points with ``view`` and ``seed`` attributes),
     ``seed_centres.csv`` (view, seed id, confidence, world x y z, true id), ``masks/<view>.png``
@@ -608,6 +609,7 @@ def _write_folder(result: PanicleResult, folder: Path) -> None:
     for view in result.views:
         write_png(outputs.output_path(folder / "masks", view.name, suffix=".png"), view.labels.astype(np.uint16))
     _write_json(folder / "config.json", result.config.to_dict())
+    _write_json(folder / "timings.json", result.timings)  # as a vine result: the batch gathers them into timings.csv
     write_cloud(folder / "clouds" / "panicle.ply", result.cloud)
     write_cloud(folder / "clouds" / "seeds.ply", result.seed_cloud)
     if result.count is not None:
