@@ -114,9 +114,17 @@ def test_seed_centre_is_the_median_of_its_points():
     labels[20:31, 30:41] = 1
     disparity[20:31, 30:41] = 25.0
     disparity[20, 30] = 24.5  # one point a little off moves a mean, not the median
-    seeds = seed_points(labels, np.ones(1), disparity, valid, rig, config=SeedPointConfig(outlier_min_share=0.0))
+    thesis = SeedPointConfig(outlier_min_share=0.0, centre_depth=0.0)
+    seeds = seed_points(labels, np.ones(1), disparity, valid, rig, config=thesis)
     expected = rig.camera.backproject(np.array([[35.0, 25.0]]), np.array([rig.disparity_to_depth(25.0)]))[0]
     np.testing.assert_allclose(seeds.centres[0], expected, atol=1e-12)
+    # the default moves the centre behind the seen face, along the view ray (the camera is the origin)
+    behind = seed_points(labels, np.ones(1), disparity, valid, rig, config=SeedPointConfig(outlier_min_share=0.0)).centres[0]
+    depth = SeedPointConfig().centre_depth
+    np.testing.assert_allclose(np.linalg.norm(behind) - np.linalg.norm(expected), depth, atol=1e-12)
+    np.testing.assert_allclose(np.cross(behind, expected), 0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="centre_depth"):
+        SeedPointConfig(centre_depth=-0.001)
 
 
 def test_seed_points_edge_cases():
@@ -383,6 +391,7 @@ def test_cli_run_end_to_end(tiny_panicle, tmp_path):
     for key in ("pose_error_mm_median", "rotation_mrad_median", "per_view"):
         assert key in data["truth"]
     assert {"load", "stereo", "registration", "counting", "metric", "total"} <= set(data["timings"])
+    assert json.loads((out / "timings.json").read_text()) == pytest.approx(data["timings"], abs=1e-3)
     assert data["seed_count"] > 0 and data["counting"]["centres"] >= data["seed_count"]
     assert np.isfinite(data["ab_mse"]) and np.isfinite(data["ab_ssim"]) and data["metric"]["seeds_used"] > 0
     truth = data["truth"]
@@ -397,10 +406,15 @@ def test_cli_run_end_to_end(tiny_panicle, tmp_path):
     assert len(read_cloud(out / "clouds" / "panicle.ply")) > 1000
     manifest = json.loads((out / ".phenoskel.json").read_text())
     assert manifest["command"] == "sorghum run" and manifest["settings"]["seeds"] == "truth"
-    again = _cli(["sorghum", "run", str(folder), "--out", str(out), "--seeds", "truth", "--ablation", "kinematics",
-                  "--no-figures"])
+    settings = tmp_path / "sorghum.yaml"  # the file sets the ablation; --seeds on the command line wins over its seeds
+    settings.write_text("seeds: baseline\nablation: kinematics\nfigures: false\n")
+    again = _cli(["sorghum", "run", str(folder), "--out", str(out), "--seeds", "truth", "--config", str(settings)])
     assert again.exit_code == 0, again.output
-    assert json.loads((out / "result.json").read_text())["ablation"] == "kinematics"
+    data = json.loads((out / "result.json").read_text())
+    assert data["ablation"] == "kinematics" and data["seeds"] == "truth"
+    used = json.loads((out / "config.json").read_text())  # the config used, beside the result
+    assert (used["ablation"], used["seeds"], used["figures"]) == ("kinematics", "truth", False)
+    assert not (out / "figures" / "pose_error.png").exists()
 
 
 def _one_line_error(result, *words):

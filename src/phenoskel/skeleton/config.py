@@ -35,7 +35,7 @@ LENGTH_FIELDS = (
     "voxel_size", "contraction_min_spread", "contraction_radius", "radius_search",
     "loop_min_graph_distance", "barb_length", "segment_length", "cylinder_min_radius",
     "robust_scale", "max_endpoint_shift", "radius_prior", "min_radius", "max_radius",
-    "bridge_max_gap",
+    "bridge_max_gap", "mask_bridge_max_gap", "min_cluster_length",
 )
 
 
@@ -58,6 +58,9 @@ class SkeletonConfig:
     contraction_radius: float = 0.025  # neighbourhood of those steps (ours, = r_s)
     radius_search: float = 0.025  # r_s, Sec. 5.3.2 "Connect components"
     min_cluster_nodes: int = 3  # clusters with fewer downsampled nodes are noise (ours)
+    # Clusters shorter than this after bridging are dropped; 0 keeps all (ours). Stereo clouds
+    # leave many 1-5 cm fragments of stray points; the vine pipeline sets 10 cm.
+    min_cluster_length: float = 0.0
 
     # Close MST cycles
     loop_min_graph_distance: float = 0.10  # delta_l, Sec. 5.3.2; no value given (ours, 4 r_s)
@@ -94,16 +97,22 @@ class SkeletonConfig:
     bridge_gaps: bool = True
     bridge_max_gap: float = 0.08  # longest gap bridged (ours)
     bridge_max_angle_deg: float = 30.0  # max angle between end directions and the gap (ours)
+    # Mask-guided bridging (ours; only where the caller passes mask views to skeletonize): a
+    # gap whose straight segment lands on mask pixels in the views that see it is bridged.
+    mask_bridge_max_gap: float = 0.15  # longest gap bridged on the masks' word (ours)
+    mask_bridge_max_angle_deg: float = 60.0  # looser than bridge_max_angle_deg: the masks decide (ours)
+    mask_bridge_min_support: float = 0.8  # share of the gap on mask pixels for a view to agree (ours)
+    mask_bridge_min_views: int = 2  # agreeing views needed, and at least half of those that see it (ours)
 
     def __post_init__(self) -> None:
         positive = (
             "voxel_size", "contraction_radius", "radius_search", "barb_length", "segment_length", "radius_prior",
-            "min_radius", "max_radius", "bridge_max_gap", "max_endpoint_shift",
+            "min_radius", "max_radius", "bridge_max_gap", "max_endpoint_shift", "mask_bridge_max_gap",
         )
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SkeletonConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("robust_scale", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
+        for name in ("min_cluster_length", "robust_scale", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.line_objective not in ("point_to_line", "cylinder"):
@@ -123,7 +132,9 @@ class SkeletonConfig:
             object.__setattr__(self, "view_direction", view)  # JSON/YAML give lists
         if self.min_radius >= self.max_radius:
             raise ValueError("SkeletonConfig.min_radius must be below max_radius")
-        for name in ("fit_rounds", "min_cluster_nodes", "max_batch_endpoints", "max_iterations", "max_fit_points"):
+        if not 0 < self.mask_bridge_min_support <= 1:
+            raise ValueError(f"SkeletonConfig.mask_bridge_min_support must be in (0, 1], got {self.mask_bridge_min_support!r}")
+        for name in ("fit_rounds", "min_cluster_nodes", "mask_bridge_min_views", "max_batch_endpoints", "max_iterations", "max_fit_points"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 1, got {getattr(self, name)!r}")
 

@@ -23,17 +23,18 @@ import hashlib
 import json
 import os
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
+from phenoskel.classes import BACKGROUND, CANE, CORDON, POST
 from phenoskel.geometry import transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, write_cloud
+from phenoskel.progress import StageTimer
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
-from phenoskel.stereo import SGBMConfig, compute_disparity, disparity_to_points
+from phenoskel.stereo import SGBMConfig, compute_disparity_upsampled, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
 from phenoskel import atomic, outputs
 from phenoskel.outputs import settings_hash  # noqa: F401  (the hash of pipeline_settings, stored with each result)
@@ -41,8 +42,8 @@ from phenoskel.datasets.io import write_png
 from phenoskel.vine.reprojection import ReprojectionConfig, overlay_image, reprojection_iou, segments_of
 from phenoskel.skeleton import SkeletonConfig, skeletonize, write_skeleton
 
-BACKGROUND, CANE, CORDON, POST = 0, 1, 2, 3  # class ids, Sec. 4.1
 CANE_EDGE = 255  # cane pixels removed by dilation for precision: not cane points, not other classes
+MODEL_MASK_WIDTH_BIAS_PX = 1.0  # the shipped UNet's cane masks minus the true ones, px (see the config)
 RESULT_FILE = "phenotypes.json"  # written last: its presence marks a finished scan
 COMMAND = "vine run"  # the command recorded in a result folder's manifest
 
@@ -57,6 +58,7 @@ class VinePipelineConfig:
     dilation_px: int | None = 3  # dilation for precision, 3 px (Sec. 4.4); None = off
     stereo: SGBMConfig | None = None  # None: SGBM search sized to the rig for min..max depth
     use_scan_disparity: bool = False  # use a scan's precomputed disparity.npy instead of SGBM
+    stereo_upsample: int = 2  # SGBM on images upsampled this many times: keeps 1-2 px canes (ours)
     min_depth: float = 0.4  # nearest depth searched by SGBM when sized to the rig (ours)
     max_depth: float = 2.5  # points farther from their camera are the next row (ours)
     registration: SliderRegistrationConfig = field(default_factory=SliderRegistrationConfig)
@@ -64,7 +66,16 @@ class VinePipelineConfig:
     far_view: FarViewConfig = field(default_factory=FarViewConfig)
     cane_outlier_radius: float = 0.01  # isolated cane points (stereo edge errors) removed (ours)
     cane_outlier_neighbors: int = 4  # ... when fewer neighbours than this within the radius
-    skeleton: SkeletonConfig = field(default_factory=SkeletonConfig)
+    # Stereo fragments shorter than 10 cm are dropped (ours): 80 % of the clusters, 1 % of recall.
+    skeleton: SkeletonConfig = field(default_factory=lambda: SkeletonConfig(min_cluster_length=0.1))
+    mask_bridging: bool = True  # bridge skeleton gaps the cane masks show as cane (ours)
+    mask_bridge_tolerance_px: int = 2  # cane masks widened by this for the bridging (pose error, ours)
+    mask_radius: bool = True  # skeleton radii from the cane masks' widths, not stereo noise (ours)
+    # How much wider the cane masks are than the canes, subtracted by the mask radii. None:
+    # 1.0 px with --labels model (the shipped UNet's masks are 1.0 px wider than the true
+    # labels: median of 39k width readings on two generated 612 x 512 vines, 0.9-1.1 px at
+    # every cane width; another checkpoint needs its own value), 0 with --labels given (ours).
+    mask_width_bias_px: float | None = None
     reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     overlays: bool = True  # write a Fig. 5.9 overlay PNG per image
@@ -74,6 +85,10 @@ class VinePipelineConfig:
             raise ValueError(f"VinePipelineConfig.labels must be 'model' or 'given', got {self.labels!r}")
         if self.dilation_px is not None and self.dilation_px < 0:
             raise ValueError(f"VinePipelineConfig.dilation_px must be >= 0 or None, got {self.dilation_px}")
+        if self.mask_bridge_tolerance_px < 0:
+            raise ValueError(f"VinePipelineConfig.mask_bridge_tolerance_px must be >= 0, got {self.mask_bridge_tolerance_px}")
+        if self.stereo_upsample < 1:
+            raise ValueError(f"VinePipelineConfig.stereo_upsample must be >= 1, got {self.stereo_upsample}")
         if not 0 < self.min_depth < self.max_depth:
             raise ValueError(f"VinePipelineConfig: need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
 
@@ -130,7 +145,7 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
     config = config or VinePipelineConfig()
     if not scan.frames:
         raise ValueError(f"scan {scan.name!r} has no frames")
-    timer = _StageTimer()
+    timer = StageTimer("vine pipeline")
     with timer("segmentation"):
         class_maps = segment_frames(scan, config)
     with timer("stereo"):
@@ -142,7 +157,14 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         cane = _clean_cane(fused.select(fused.attributes["class"] == CANE), config)
         cordon = fused.select(fused.attributes["class"] == CORDON)
     with timer("skeleton"):
-        skeleton = skeletonize(cane.points, config.skeleton) if len(cane) >= 2 else _empty_skeleton()
+        views = mask_views(scan, frames, registration.poses, config) if config.mask_bridging else None
+        skeleton = skeletonize(cane.points, config.skeleton, mask_views=views) if len(cane) >= 2 else _empty_skeleton()
+        if config.mask_radius and len(skeleton.edges):
+            bias = config.mask_width_bias_px
+            if bias is None:
+                bias = MODEL_MASK_WIDTH_BIAS_PX if config.labels == "model" else 0.0
+            skeleton = radii_from_masks(skeleton, mask_views(scan, frames, registration.poses, config, widen_px=0),
+                                        width_bias_px=bias)
     with timer("reprojection"):
         ious, models = reproject(skeleton, scan.frames, frames, registration.poses, config)
     with timer("features"):
@@ -152,7 +174,8 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
     phenotypes = _phenotypes(scan, features, ious, skeleton, registration, pruning_model)
     if _has_truth(scan):
         with timer("truth_checks"):
-            phenotypes["truth"] = truth_checks(scan, priors, registration.poses, cane, skeleton)
+            phenotypes["truth"] = truth_checks(scan, priors, registration.poses, cane, skeleton,
+                                               frames=frames, fused=fused, config=config)
         timings["truth_checks"] = timer.seconds["truth_checks"]
     timings["total"] = float(sum(v for k, v in timings.items() if k != "truth_checks"))
     return VineResult(scan.name, config, frames, priors, registration.poses, registration.steps, cane, cordon,
@@ -217,7 +240,7 @@ def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> Fr
         valid = disparity > 0
     else:
         stereo = config.stereo or SGBMConfig.for_depth_range(frame.rig, near=config.min_depth, far=config.max_depth)
-        disparity, valid = compute_disparity(frame.left, frame.right, stereo)
+        disparity, valid = compute_disparity_upsampled(frame.left, frame.right, stereo, factor=config.stereo_upsample)
     depth = np.where(valid, frame.rig.disparity_to_depth(disparity), np.nan)
     with np.errstate(invalid="ignore"):
         valid &= depth <= config.max_depth
@@ -262,6 +285,32 @@ def fuse_frames(frames: list[FrameData], poses: np.ndarray, config: VinePipeline
     return fused.select(far_view_mask(fused.points, fused.attributes["range"], config=config.far_view))
 
 
+def mask_views(scan, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig, *,
+               widen_px: int | None = None) -> list:
+    """Every frame's cane mask (widened by ``widen_px``, default ``mask_bridge_tolerance_px``),
+    registered pose and stereo depth, for the skeleton's mask-guided bridging and radii."""
+    import cv2
+
+    from phenoskel.skeleton.bridge import MaskView
+
+    size = 2 * (config.mask_bridge_tolerance_px if widen_px is None else widen_px) + 1
+    kernel = np.ones((size, size), np.uint8)
+    return [MaskView(f.rig.camera, pose, cv2.dilate((fd.class_map == CANE).astype(np.uint8), kernel) > 0, fd.depth)
+            for f, fd, pose in zip(scan.frames, frames, poses)]
+
+
+def radii_from_masks(skeleton, views, *, width_bias_px: float = 0.0):
+    """The skeleton with every edge radius the cane masks measure
+    (:func:`phenoskel.vine.mask_radius.mask_radii`); edges no view measures keep theirs."""
+    from phenoskel.skeleton import skeleton_from_segments
+    from phenoskel.vine.mask_radius import mask_radii
+
+    measured = mask_radii(skeleton.nodes[skeleton.edges[:, 0]], skeleton.nodes[skeleton.edges[:, 1]], views,
+                          width_bias_px=width_bias_px)
+    radius = np.where(np.isfinite(measured), measured, skeleton.edge_radius)
+    return skeleton_from_segments(skeleton.nodes, skeleton.edges, radius, skeleton.stage_seconds)
+
+
 def reproject(skeleton, scan_frames, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig):
     """Reprojection IoU of the skeleton in every image (Sec. 5.4.1); returns IoUs and model masks."""
     start, end, radius = segments_of(skeleton)
@@ -296,12 +345,19 @@ def scan_features(scan, frames: list[FrameData], cane: PointCloud, cordon: Point
     )
 
 
-def truth_checks(scan, priors: np.ndarray, poses: np.ndarray, cane: PointCloud, skeleton) -> dict:
+def truth_checks(scan, priors: np.ndarray, poses: np.ndarray, cane: PointCloud, skeleton, *,
+                 frames: list[FrameData] | None = None, fused: PointCloud | None = None,
+                 config: VinePipelineConfig | None = None) -> dict:
     """Pose, fused-cloud and skeleton errors against the scan's ground truth.
 
     Cloud and skeleton are first moved by the mean rigid correction from the registered poses
     to the true ones: a common error of all pose priors moves the whole scan, which no image
     can reveal, and would otherwise dominate every distance.
+
+    With the pipeline's ``frames`` and ``fused`` cloud and true depth in every frame, also the
+    visibility ceiling: ``cane_cloud.visible_centreline`` (share of the true centreline some
+    view sees), ``visible_stages`` (share of that visible part still covered after each stage,
+    see :func:`stage_losses`) and ``skeleton.f1@1cm_visible`` etc.
     """
     from phenoskel.vine.truth import cloud_to_truth, pose_errors, scan_alignment, skeleton_to_truth
 
@@ -316,12 +372,62 @@ def truth_checks(scan, priors: np.ndarray, poses: np.ndarray, cane: PointCloud, 
     if gt is not None and gt.canes:
         centrelines, radii = gt.centrelines()
         checks["cane_cloud"] = cloud_to_truth(cane.transformed(scan_motion).points, centrelines, radii)
+        moved = dataclasses.replace(skeleton, nodes=transform_points(scan_motion, skeleton.nodes))
         if len(skeleton.edges):
-            moved = dataclasses.replace(skeleton, nodes=transform_points(scan_motion, skeleton.nodes))
             checks["skeleton"] = skeleton_to_truth(moved, centrelines, radii)
+        if frames is not None and fused is not None and all(
+                f.T_world_left_true is not None and f.depth is not None for f in scan.frames):
+            stages, skeleton_visible = stage_losses(scan, frames, poses, fused, cane, moved, scan_motion,
+                                                    config or VinePipelineConfig())
+            checks["cane_cloud"]["visible_centreline"] = stages.pop("visible_centreline")
+            checks["cane_cloud"]["visible_coverage"] = stages["cane_cloud"]
+            checks["visible_stages"] = stages
+            checks.setdefault("skeleton", {}).update(skeleton_visible)
         checks["pruning_weight_kg"] = float(gt.pruning_weight)
         checks["pruning_weight_true_kg"] = float(gt.pruning_weight_true)
     return checks
+
+
+def stage_losses(scan, frames: list[FrameData], poses: np.ndarray, fused: PointCloud, cane: PointCloud,
+                 skeleton, scan_motion: np.ndarray, config: VinePipelineConfig) -> tuple[dict, dict]:
+    """Where the visible true centreline is lost, stage by stage.
+
+    Returns ``visible_centreline`` (share of the true centreline that at least one frame sees
+    in its true depth buffer, within ``max_depth``) and, as shares of that visible part, what
+    is still there after each stage, in pipeline order: ``labelled`` (it lands on a cane pixel
+    of the class map used, in a frame that sees it), ``stereo`` (a point of a cane pixel near
+    it, frames at their true poses), ``registered`` (the same points at the registered poses),
+    ``dilation`` (only the points dilation for precision keeps), ``far_view`` (after the
+    far-view filter), ``cane_cloud`` (after the isolated-point filter: the skeleton's input)
+    and ``skeleton`` (recall@1cm of the skeleton). The second dict holds the skeleton's
+    ``*_visible`` scores (:func:`phenoskel.vine.truth.visible_scores`). ``skeleton`` and the
+    registered clouds are already moved by ``scan_motion``.
+    """
+    from phenoskel.skeleton.metrics import sample_polylines
+    from phenoskel.vine.truth import centreline_visibility, labelled_in_view, stage_coverage, visible_scores
+
+    centrelines, radii = scan.ground_truth.centrelines()
+    samples, sample_radius = sample_polylines(centrelines, radii)
+    cameras = [f.rig.camera for f in scan.frames]
+    true_poses = np.stack([f.T_world_left_true for f in scan.frames])
+    seen = centreline_visibility(samples, sample_radius, cameras, true_poses, [f.depth for f in scan.frames],
+                                 max_depth=config.max_depth)
+    visible = seen.any(axis=0)
+    labelled = labelled_in_view(samples, seen, cameras, true_poses, [fd.class_map == CANE for fd in frames])
+    cane_like = [np.isin(fd.cloud.attributes["class"], (CANE, CANE_EDGE)) for fd in frames]
+    kept = [fd.cloud.attributes["class"] == CANE for fd in frames]
+    stereo = [transform_points(T, fd.cloud.points[m]) for fd, T, m in zip(frames, true_poses, cane_like)]
+    registered = [transform_points(scan_motion @ T, fd.cloud.points[m]) for fd, T, m in zip(frames, poses, cane_like)]
+    dilated = [transform_points(scan_motion @ T, fd.cloud.points[m]) for fd, T, m in zip(frames, poses, kept)]
+    far_view = fused.points[fused.attributes["class"] == CANE]
+    shares = {"labelled": float(labelled[visible].mean()) if visible.any() else float("nan")}
+    shares.update(stage_coverage(samples, sample_radius, visible, {
+        "stereo": np.concatenate(stereo), "registered": np.concatenate(registered),
+        "dilation": np.concatenate(dilated), "far_view": transform_points(scan_motion, far_view),
+        "cane_cloud": transform_points(scan_motion, cane.points)}))
+    skeleton_visible = visible_scores(skeleton, samples, visible)
+    shares["skeleton"] = skeleton_visible["recall@1cm_visible"]
+    return {"visible_centreline": float(visible.mean()), **shares}, skeleton_visible
 
 
 def write_results(result: VineResult, out: str | os.PathLike, *, inputs=(), force: bool = False) -> Path:
@@ -473,15 +579,3 @@ def _json_default(value):
         return str(value)
     raise TypeError(f"cannot write {type(value).__name__} to JSON")
 
-
-class _StageTimer:
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = {}
-
-    @contextmanager
-    def __call__(self, name: str):
-        start = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
