@@ -1,7 +1,7 @@
 """Data-size sweep of the seed network: F1 against the number of labelled training images.
 
     PYTHONPATH=src:benchmarks python benchmarks/bench_seed_sweep.py DATASET --out runs/seed_sweep \\
-        [--sizes 2 5 10 50] [--holdout species panicle] [--epochs 30] [--max-test 40]
+        [--sizes 2 5 10 50] [--holdout species panicle] [--epochs 30] [--max-test 40] [--val-every 1] [--width 8]
 
 DATASET is a labelled seed folder or a dataset of panicle scans (docs/sorghum_seeds.md). For
 each hold-out kind, whole species (or whole panicles) are set aside as the test set
@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import time
 from pathlib import Path
 
 
@@ -29,6 +30,9 @@ def main() -> None:
     parser.add_argument("--fraction", type=float, default=0.2, help="share of species / panicles held out")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--crops-per-epoch", type=int, default=128)
+    parser.add_argument("--val-every", type=int, default=1, help="validate every N epochs")
+    parser.add_argument("--width", type=int, default=8, help="UNet width")
+    parser.add_argument("--contact-weight", type=float, default=0.0)
     parser.add_argument("--max-test", type=int, default=40)
     parser.add_argument("--mode", default="whole", choices=["tiles", "whole"])
     parser.add_argument("--seed", type=int, default=0)
@@ -47,19 +51,24 @@ def main() -> None:
 
     samples = find_seed_images(args.dataset)
     print(f"{args.dataset}: {describe(samples)}")
-    base_config = SeedTrainConfig(epochs=args.epochs, crops_per_epoch=args.crops_per_epoch, seed=args.seed, split_seed=args.seed, device=args.device)
+    base_config = SeedTrainConfig(
+        epochs=args.epochs, crops_per_epoch=args.crops_per_epoch, val_every=args.val_every, width=args.width,
+        contact_weight=args.contact_weight, seed=args.seed, split_seed=args.seed, device=args.device,
+    )  # fmt: skip
     rows = []
     for by in args.holdout:
         split = held_out_split(samples, by=by, fraction=args.fraction, seed=args.seed)
         test = spread_over_species(split.test, args.max_test, seed=args.seed)
         baseline = evaluate_seeds(test, make_segmenter("baseline")).scores
-        print(f"held out {by}: {split.held_out}; pool {describe(split.pool)}; test {describe(test)}")
+        print(f"held out {by}: {split.held_out}; pool {describe(split.pool)}; test {describe(test)}", flush=True)
         for n in args.sizes:
             if n + 1 > len(split.pool):
                 print(f"  n={n}: skipped, the pool has {len(split.pool)} images")
                 continue
             config = dataclasses.replace(base_config, images=n, val_images=min(2, len(split.pool) - n))
+            cpu = time.process_time()
             trained = train_seeds(split.pool, args.out / f"{by}_{n}", config=config, progress=False)
+            cpu = time.process_time() - cpu
             model, meta = load_seed_checkpoint(trained.checkpoint, device=args.device)
             scores = evaluate_seeds(test, make_segmenter("network", model=model, mode=args.mode, decode=checkpoint_decode_config(meta))).scores
             row = {
@@ -67,14 +76,20 @@ def main() -> None:
                 "instance_f1": scores.instance_f1, "precision": scores.precision, "recall": scores.recall,
                 "mean_iou": scores.mean_iou, "count_mae": scores.count_mae, "touching_f1": scores.touching_f1, "ece": scores.ece,
                 "baseline_f1": baseline.instance_f1, "baseline_count_mae": baseline.count_mae, "baseline_touching_f1": baseline.touching_f1,
-                "training_minutes": trained.seconds / 60,
+                "training_minutes": trained.seconds / 60, "training_cpu_minutes": cpu / 60,
+                "best_epoch": trained.best_epoch, "epochs": config.epochs,
             }  # fmt: skip
             rows.append(row)
-            print(f"  n={n:>3}  F1 {row['instance_f1']:.3f}  count MAE {row['count_mae']:.1f}  touching F1 {row['touching_f1']:.3f}  ECE {row['ece']:.3f}  (baseline F1 {row['baseline_f1']:.3f})")
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "sweep.json").write_text(json.dumps({"dataset": str(args.dataset), "config": base_config.to_dict(), "rows": rows}, indent=2) + "\n")
+            _write(args, base_config, rows)  # after every run, so a cut sweep keeps its rows
+            print(f"  n={n:>3}  F1 {row['instance_f1']:.3f}  count MAE {row['count_mae']:.1f}  touching F1 {row['touching_f1']:.3f}  ECE {row['ece']:.3f}  (baseline F1 {row['baseline_f1']:.3f}; {cpu / 60:.1f} CPU min)", flush=True)
+    _write(args, base_config, rows)
     _plot(rows, args.out / "sweep.png")
     print(f"wrote {args.out / 'sweep.json'} and {args.out / 'sweep.png'}")
+
+
+def _write(args, base_config, rows: list[dict]) -> None:
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "sweep.json").write_text(json.dumps({"dataset": str(args.dataset), "config": base_config.to_dict(), "rows": rows}, indent=2) + "\n")
 
 
 def _plot(rows: list[dict], path: Path) -> None:

@@ -229,3 +229,48 @@ def test_cane_loader_refuses_a_seed_checkpoint(tmp_path):
     cane = save_checkpoint(build_model("unet", 6, width=2, depth=1), tmp_path / "cane.pt", config=TrainConfig(width=2, unet_depth=1))
     assert json.loads(cane.with_suffix(".json").read_text())["task"] == CANE_TASK
     load_checkpoint(cane)  # its own task loads
+
+
+def test_contact_pixels_are_the_line_where_two_seeds_meet():
+    from phenoskel.sorghum.seed_decode import seed_targets
+    from phenoskel.sorghum.seed_train import contact_pixels
+
+    inst = np.zeros((7, 10), np.int32)
+    inst[1:6, 1:5] = 1
+    inst[1:6, 5:9] = 2
+    contact = contact_pixels(torch.from_numpy(seed_targets(inst)[0]).long()[None])[0].numpy()
+    assert contact[2:5, 4:6].all() and contact.sum() == 6  # rows 2-4 of columns 4-5; the rows by the rim see background
+    lone = np.zeros((7, 10), np.int32)
+    lone[1:6, 1:5] = 1
+    assert not contact_pixels(torch.from_numpy(seed_targets(lone)[0]).long()[None]).any()
+    assert not contact_pixels(torch.zeros(1, 4, 4, dtype=torch.long)).any()  # no seeds at all
+
+
+def test_contact_weight_raises_the_loss_of_a_wrong_contact_line():
+    from phenoskel.sorghum.seed_decode import seed_targets
+
+    inst = np.zeros((16, 16), np.int32)
+    inst[3:12, 2:8] = 1
+    inst[3:12, 8:14] = 2
+    classes_np, distance_np = seed_targets(inst)
+    classes, distance = torch.from_numpy(classes_np).long()[None], torch.from_numpy(distance_np)[None]
+    logits = torch.zeros(1, 4, 16, 16)
+    logits[0, 1][classes[0] > 0] = 4.0  # every seed pixel called interior: the contact line is lost
+    plain = seed_loss(logits, classes, distance, config=SeedTrainConfig())
+    weighted = seed_loss(logits, classes, distance, config=SeedTrainConfig(contact_weight=4.0))
+    assert torch.isfinite(weighted) and weighted > plain
+    with pytest.raises(ValueError, match="contact_weight"):
+        SeedTrainConfig(contact_weight=-1.0)
+
+
+def test_pixel_weights_of_one_leave_the_segmentation_loss_unchanged():
+    from phenoskel.segmentation.train import segmentation_loss
+
+    torch.manual_seed(0)
+    logits, labels = torch.randn(2, 3, 8, 8), torch.randint(0, 3, (2, 8, 8))
+    labels[0, 0, 0] = 255  # ignored
+    weights = torch.tensor([0.5, 1.0, 2.0])
+    for cw in (None, weights):
+        a = segmentation_loss(logits, labels, class_weights=cw)
+        b = segmentation_loss(logits, labels, class_weights=cw, pixel_weights=torch.ones(2, 8, 8))
+        assert torch.allclose(a, b, atol=1e-6)

@@ -107,6 +107,8 @@ def train_command(
     batch_size: Optional[int] = typer.Option(None, help="Crops per optimisation step."),
     crop_size: Optional[int] = typer.Option(None, help="Side of the square training crops, pixels."),
     lr: Optional[float] = typer.Option(None, help="Initial AdamW learning rate."),
+    contact_weight: Optional[float] = typer.Option(None, help="Extra loss weight of the pixels where two seeds meet (default 0 = off)."),
+    val_every: Optional[int] = typer.Option(None, help="Validate (and keep the best weights) every N epochs (default 1)."),
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the choice of training and validation images."),
     photometric: Optional[bool] = typer.Option(None, "--photometric/--no-photometric", help="Colour jitter (off by default, Sec. 4.3.2)."),
@@ -136,6 +138,7 @@ def train_command(
         overrides = {
             "images": images, "val_images": val_images, "width": width, "depth": depth, "epochs": epochs,
             "crops_per_epoch": crops_per_epoch, "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr,
+            "contact_weight": contact_weight, "val_every": val_every,
             "seed": seed, "split_seed": split_seed, "photometric": photometric, "device": device,
         }  # fmt: skip
         cfg = dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})

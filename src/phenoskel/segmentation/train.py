@@ -259,14 +259,28 @@ def _update_ema(ema: torch.nn.Module, model: torch.nn.Module, decay: float) -> N
 
 
 def segmentation_loss(
-    logits: torch.Tensor, labels: torch.Tensor, *, class_weights: torch.Tensor | None = None, dice_weight: float = 1.0
+    logits: torch.Tensor,
+    labels: torch.Tensor,
+    *,
+    class_weights: torch.Tensor | None = None,
+    dice_weight: float = 1.0,
+    pixel_weights: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Class-weighted cross-entropy plus ``dice_weight`` times the soft Dice loss.
 
     Pixels labelled ``IGNORE_INDEX`` count in neither term. Dice is averaged over the classes
     present in the batch's labels, so a rare class weighs as much as background.
+    ``pixel_weights`` (``labels``' shape) multiplies each pixel's cross-entropy (a weighted
+    mean); the Dice term is not weighted.
     """
-    loss = F.cross_entropy(logits, labels, weight=class_weights, ignore_index=IGNORE_INDEX)
+    if pixel_weights is None:
+        loss = F.cross_entropy(logits, labels, weight=class_weights, ignore_index=IGNORE_INDEX)
+    else:
+        per_pixel = F.cross_entropy(logits, labels, weight=class_weights, ignore_index=IGNORE_INDEX, reduction="none")
+        norm = pixel_weights * (labels != IGNORE_INDEX)
+        if class_weights is not None:
+            norm = norm * class_weights[labels.clamp(0, logits.shape[1] - 1)]
+        loss = (per_pixel * pixel_weights).sum() / norm.sum().clamp(min=1e-12)
     if dice_weight == 0:
         return loss
     valid = (labels != IGNORE_INDEX).unsqueeze(1)

@@ -60,6 +60,7 @@ class SeedTrainConfig:
     dice_weight: float = 1.0
     distance_weight: float = 1.0
     seed_pixel_weight: float = 4.0  # extra weight of seed pixels in the distance loss
+    contact_weight: float = 0.0  # extra weight of the pixels where two seeds meet, in both losses (ours; 0 = off)
     seed_centred_prob: float = 0.7  # chance that a crop is centred on a seed pixel
     resize_range: tuple[float, float] = (0.8, 1.25)  # seed size varies with the camera distance
     rotation_max_deg: float = 20.0  # 0 = off
@@ -80,6 +81,8 @@ class SeedTrainConfig:
         low, high = self.resize_range
         if not 0 < low <= high:
             raise ValueError(f"SeedTrainConfig.resize_range must satisfy 0 < low <= high, got {self.resize_range}")
+        if self.contact_weight < 0 or self.seed_pixel_weight < 0:
+            raise ValueError(f"SeedTrainConfig: contact_weight and seed_pixel_weight must be >= 0, got {self.contact_weight}, {self.seed_pixel_weight}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -213,15 +216,49 @@ def train_seeds(
 
 
 def seed_loss(logits: torch.Tensor, classes: torch.Tensor, distance: torch.Tensor, *, config: SeedTrainConfig) -> torch.Tensor:
-    """Class loss (CE + Dice) plus the weighted BCE of the centre-distance channel."""
+    """Class loss (CE + Dice) plus the weighted BCE of the centre-distance channel.
+
+    With ``config.contact_weight`` > 0 the pixels where two seeds meet (:func:`contact_pixels`)
+    weigh ``1 + contact_weight`` in the cross-entropy and in the distance loss: they are few, yet
+    they decide whether two touching seeds come out as one mask or two.
+
+    Examples
+    --------
+    >>> classes = torch.zeros(1, 8, 8, dtype=torch.long); classes[0, 2:6, 2:6] = 1
+    >>> loss = seed_loss(torch.zeros(1, 4, 8, 8), classes, torch.zeros(1, 8, 8), config=SeedTrainConfig(contact_weight=2.0))
+    >>> bool(torch.isfinite(loss))
+    True
+    """
     from phenoskel.segmentation.train import segmentation_loss
 
-    loss = segmentation_loss(logits[:, :3], classes, dice_weight=config.dice_weight)
+    pixel_weight = torch.ones_like(distance)
+    if config.contact_weight > 0:
+        pixel_weight = pixel_weight + config.contact_weight * contact_pixels(classes).float()
+    loss = segmentation_loss(logits[:, :3], classes, dice_weight=config.dice_weight, pixel_weights=None if config.contact_weight == 0 else pixel_weight)
     if config.distance_weight == 0:
         return loss
-    weight = 1.0 + config.seed_pixel_weight * (classes > 0).float()
+    weight = pixel_weight * (1.0 + config.seed_pixel_weight * (classes > 0).float())
     bce = F.binary_cross_entropy_with_logits(logits[:, 3], distance, weight=weight, reduction="sum") / weight.sum()
     return loss + config.distance_weight * bce
+
+
+def contact_pixels(classes: torch.Tensor) -> torch.Tensor:
+    """Boundary pixels with no background pixel in their 3x3 neighbourhood: where two seeds meet.
+
+    ``classes`` is ``(N, H, W)`` of background 0 / seed 1 / boundary 2 (:func:`seed_targets`); a
+    boundary pixel on a seed's outer rim has a background neighbour, one on the contact line
+    with another seed has none.
+
+    Examples
+    --------
+    >>> inst = np.zeros((5, 8), np.int32); inst[1:4, 1:4] = 1; inst[1:4, 4:7] = 2  # two seeds side by side
+    >>> classes = torch.from_numpy(seed_targets(inst)[0]).long()[None]
+    >>> contact_pixels(classes)[0, 2].tolist()
+    [False, False, False, True, True, False, False, False]
+    """
+    background = (classes == 0).float().unsqueeze(1)
+    near_background = F.max_pool2d(background, 3, stride=1, padding=1).squeeze(1) > 0
+    return (classes == 2) & ~near_background
 
 
 def _to_tensor(images: np.ndarray, device) -> torch.Tensor:
@@ -247,22 +284,34 @@ def _validate(model, val_pairs, config: SeedTrainConfig, decode: DecodeConfig):
 
 # decoding thresholds tried by tune_decode (the best F1 on the validation images wins; ours)
 DECODE_GRID: dict[str, tuple] = {
-    "marker_threshold": (0.3, 0.4, 0.5),
-    "absorb_area": (0, 20, 40),
-    "min_area": (10, 15, 20),
+    "foreground_threshold": (0.4, 0.5, 0.6),
+    "marker_threshold": (0.3, 0.4, 0.5, 0.6),
+    "absorb_area": (0, 20, 40, 60),
+    "min_area": (10, 15, 20, 30),
 }
 
 
-def tune_decode(model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict[str, tuple] | None = None):
-    """The decoding of ``grid`` (default :data:`DECODE_GRID`, every combination over ``base``)
-    with the best instance F1 on the labelled ``pairs`` (image, instances).
+def tune_decode(model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict[str, tuple] | None = None, rounds: int = 2):
+    """The decoding of ``grid`` (default :data:`DECODE_GRID`) with the best instance F1 on the
+    labelled ``pairs`` (image, instances).
 
-    The network's maps are computed once per image; only the decoding is repeated. Returns
-    ``(DecodeConfig, (SeedScores, confidence, is_tp))`` of the winner, with raw (uncalibrated)
-    confidences for fitting the calibration.
+    Coordinate search from ``base``: each option in turn takes the grid value that scores best
+    with the others held, for ``rounds`` passes over the options (a full product of the default
+    grid is 192 decodings per image; the search needs about 30). The network's maps are
+    computed once per image; only the decoding is repeated. Returns ``(DecodeConfig,
+    (SeedScores, confidence, is_tp))`` of the winner, with raw (uncalibrated) confidences for
+    fitting the calibration.
+
+    Examples
+    --------
+    >>> import torch; from phenoskel.segmentation.models import build_model
+    >>> image = np.zeros((40, 40, 3), np.uint8); image[10:20, 10:20] = 200
+    >>> truth = np.zeros((40, 40), np.int32); truth[10:20, 10:20] = 1
+    >>> _ = torch.manual_seed(0); model = build_model("seed_unet", 4, width=4, depth=2).eval()
+    >>> decode, (scores, confidence, is_tp) = tune_decode(model, [(image, truth)], grid={"min_area": (10, 20)}, rounds=1)
+    >>> decode.min_area in (10, 15, 20) and confidence.shape == is_tp.shape  # 15: the base, kept on a tie
+    True
     """
-    import itertools
-
     from phenoskel.sorghum.seed_decode import decode_seeds
     from phenoskel.sorghum.seed_metrics import aggregate_scores, score_image
     from phenoskel.sorghum.seed_model import seed_maps
@@ -270,24 +319,32 @@ def tune_decode(model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict
 
     if not pairs:
         raise ValueError("tune_decode needs labelled images")
+    if rounds < 1:
+        raise ValueError(f"tune_decode: rounds must be >= 1, got {rounds}")
     grid = DECODE_GRID if grid is None else grid
     maps = []
     for image, truth in pairs:
         box = lit_box(image) or (slice(0, image.shape[0]), slice(0, image.shape[1]))
         probabilities, distance = seed_maps(model, image[box][None])
         maps.append((probabilities[0], distance[0], truth[box]))
-    best = None
-    keys = sorted(grid)
-    for values in itertools.product(*(grid[k] for k in keys)):
-        decode = dataclasses.replace(base, **dict(zip(keys, values)), calibration=None)
-        images = [score_image(truth, decode_seeds(p, d, config=decode)) for p, d, truth in maps]
-        scores = aggregate_scores(images)
-        f1 = -1.0 if np.isnan(scores.instance_f1) else scores.instance_f1
-        if best is None or f1 > best[0]:
+    tried: dict[DecodeConfig, tuple] = {}
+
+    def score(decode: DecodeConfig) -> float:
+        if decode not in tried:
+            images = [score_image(truth, decode_seeds(p, d, config=decode)) for p, d, truth in maps]
+            scores = aggregate_scores(images)
             confidence = np.concatenate([np.asarray(s.confidence, float) for s in images])
             is_tp = np.concatenate([np.asarray(s.is_tp, bool) for s in images])
-            best = (f1, decode, (scores, confidence, is_tp))
-    return best[1], best[2]
+            f1 = -1.0 if np.isnan(scores.instance_f1) else scores.instance_f1
+            tried[decode] = (f1, (scores, confidence, is_tp))
+        return tried[decode][0]
+
+    best = dataclasses.replace(base, calibration=None)
+    for _ in range(rounds):
+        for key in sorted(grid):
+            candidates = [dataclasses.replace(best, **{key: value}) for value in grid[key]]
+            best = max([best, *candidates], key=score)  # ties keep the earlier: the current choice first
+    return best, tried[best][1]
 
 
 class SeedCrops:
