@@ -79,7 +79,8 @@ def test_tiny_training_lowers_the_loss_and_round_trips_the_checkpoint(data, tmp_
     model, meta2 = load_seed_checkpoint(result.checkpoint)
     state = torch.load(result.checkpoint, weights_only=True)
     fresh = {k: v for k, v in model.state_dict().items()}
-    assert all(torch.equal(state[k], fresh[k]) for k in state)
+    assert meta["weights_dtype"] == "float16" and all(v.dtype == torch.float16 for v in state.values() if v.is_floating_point())
+    assert all(torch.equal(state[k].to(fresh[k].dtype), fresh[k]) for k in state)
     probabilities, distance = seed_maps(model, drawn_seeds(9)[0])
     assert probabilities.shape == (1, 3, 48, 64) and np.allclose(probabilities.sum(axis=1), 1, atol=1e-5)
     assert ((distance >= 0) & (distance <= 1)).all()

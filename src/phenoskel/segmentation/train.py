@@ -343,11 +343,15 @@ def save_checkpoint(model: torch.nn.Module, path: str | Path, *, config: TrainCo
     return write_checkpoint_files(model, path, meta)
 
 
-def write_checkpoint_files(model: torch.nn.Module, path: str | Path, meta: dict) -> Path:
+def write_checkpoint_files(model: torch.nn.Module, path: str | Path, meta: dict, *, dtype: torch.dtype | None = None) -> Path:
     """Write the plain ``state_dict`` of ``model`` to ``path`` and ``meta`` to its ``.json``,
-    each atomically; the checkpoint format of every phenoskel network."""
+    each atomically; the checkpoint format of every phenoskel network. ``dtype`` (e.g.
+    ``torch.float16``) stores the floating-point tensors in that precision; loading casts them
+    back to the model's."""
     path = Path(path)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    if dtype is not None:
+        state = {k: v.to(dtype) if v.is_floating_point() else v for k, v in state.items()}
     with atomic.atomic_path(path) as tmp:
         torch.save(state, tmp)
     atomic.write_json(path.with_suffix(".json"), meta)

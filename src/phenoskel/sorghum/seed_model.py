@@ -23,6 +23,8 @@ from phenoskel.sorghum.seed_decode import CLASS_NAMES, DecodeConfig
 TASK = "sorghum_seeds"
 # The seed model shipped with phenoskel (trained on generated panicles, docs/sorghum_seeds.md).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "data" / "seed_unet.pt"
+# Precision of the stored weights: float16 halves the file; inference runs in float32 (ours).
+WEIGHT_DTYPE = torch.float16
 
 
 def resolve_checkpoint(path: str | Path | None = None) -> Path:
@@ -74,7 +76,12 @@ def save_seed_checkpoint(
     model: torch.nn.Module, path: str | Path, *, model_name: str, model_kwargs: dict, train_config: dict,
     metrics: dict | None = None, extra: dict | None = None,
 ) -> Path:  # fmt: skip
-    """Write ``path`` (a plain ``state_dict``) and ``path.with_suffix('.json')`` atomically."""
+    """Write ``path`` (a plain ``state_dict``, float16) and ``path.with_suffix('.json')`` atomically.
+
+    The weights are stored in float16 (:data:`WEIGHT_DTYPE`): half the size, so a width-16
+    network stays under 1 MB; the validation scores of the shipped model do not change
+    (docs/sorghum_seeds.md). Loading casts them back to float32.
+    """
     from phenoskel.segmentation.train import write_checkpoint_files
 
     meta = {
@@ -86,9 +93,10 @@ def save_seed_checkpoint(
         "outputs": "logits of background, seed, boundary; logit of the normalised seed-centre distance",
         "train_config": train_config,
         "metrics": metrics or {},
+        "weights_dtype": str(WEIGHT_DTYPE).removeprefix("torch."),
         **(extra or {}),
     }
-    return write_checkpoint_files(model, path, meta)
+    return write_checkpoint_files(model, path, meta, dtype=WEIGHT_DTYPE)
 
 
 def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
