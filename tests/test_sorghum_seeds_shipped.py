@@ -7,10 +7,10 @@ from phenoskel.sorghum import seed_model
 from phenoskel.sorghum.seed_eval import make_segmenter
 from phenoskel.sorghum.seed_metrics import seed_scores
 
-# Measured on the view below with the shipped checkpoint: network F1 0.667 (whole lit region;
-# 0.634 in 120x90 tiles), baseline F1 0.478; the floors leave room for other BLAS / CPU builds.
-NETWORK_F1_FLOOR = 0.60
-MARGIN_OVER_BASELINE = 0.10
+# Measured on the view below with the shipped checkpoint: network F1 0.938 (whole lit region;
+# 0.931 in 120x90 tiles), baseline F1 0.498; the floors leave room for other BLAS / CPU builds.
+NETWORK_F1_FLOOR = 0.85
+MARGIN_OVER_BASELINE = 0.25
 
 
 @pytest.fixture(scope="module")
