@@ -94,6 +94,7 @@ def _write(args, base_config, rows: list[dict]) -> None:
 
 def _plot(rows: list[dict], path: Path) -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -106,6 +107,9 @@ def _plot(rows: list[dict], path: Path) -> None:
         ax.plot([r["images"] for r in mine], [r["instance_f1"] for r in mine], "o-", color=f"C{k}", label=f"network, held-out {by}")
         ax.axhline(mine[0]["baseline_f1"], color=f"C{k}", ls="--", lw=1, label=f"baseline, held-out {by}")
     ax.set(xscale="log", xlabel="labelled training images", ylabel="instance F1 at IoU 0.5", ylim=(0, 1))
+    sizes = sorted({r["images"] for r in rows})
+    ax.set_xticks(sizes, [str(n) for n in sizes])  # the sizes run, not log-scale powers of ten
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.legend(fontsize=7)
     fig.tight_layout()
     atomic.save_figure(fig, path, dpi=120)
