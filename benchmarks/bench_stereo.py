@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 
+from phenoskel.classes import CANE
 from phenoskel.geometry import PinholeCamera, StereoRig, look_at
 from phenoskel.render.lighting import Lighting
 from phenoskel.render.raycast import Renderer
@@ -27,7 +28,6 @@ from phenoskel.stereo import SGBMConfig, check_stereo_depth, compute_disparity
 
 OVERRIDES = {}
 BANDS = [(0.5, 0.75), (0.75, 1.0), (1.0, 1.25), (1.25, 1.5)]
-CANE = 1
 
 
 def textured_scene(seed: int = 0) -> Scene:

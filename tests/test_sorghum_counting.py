@@ -54,8 +54,12 @@ def test_density_on_the_cloud_gives_the_same_count():
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     u[:, 0] = np.abs(u[:, 0])
     cloud = np.vstack([s + (D / 2) * u[k::3] for k, s in enumerate(seeds)])
-    with_cloud = count_seeds(centres, cloud=cloud)
+    with_cloud = count_seeds(centres, cloud=cloud, config=CountConfig(density_on="cloud"))
     assert with_cloud.count == count_seeds(centres).count == 3
+    on_centres = count_seeds(centres, cloud=cloud)  # the default evaluates on the centres, cloud or not
+    assert np.array_equal(on_centres.points, count_seeds(centres).points)
+    with pytest.raises(ValueError, match="needs the cloud"):
+        count_seeds(centres, config=CountConfig(density_on="cloud"))
     assert len(with_cloud.points) < len(cloud)  # voxel-thinned
     nearest_cloud = np.min(np.linalg.norm(with_cloud.sites[:, None] - cloud[None], axis=2), axis=1)
     assert np.allclose(nearest_cloud, 0.0)  # sites are cloud points

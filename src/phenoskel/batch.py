@@ -40,6 +40,7 @@ what ``dataset.csv`` adds to each row (:data:`VINE`, :data:`SORGHUM`).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -286,6 +287,14 @@ def _run_processes(tasks, *, workers):
                 yield futures[future], f"{type(exc).__name__}: {exc}"
 
 
+def _absolute_checkpoint(config):
+    """``config`` with its ``checkpoint`` (a path, or None for the shipped model) made absolute."""
+    checkpoint = getattr(config, "checkpoint", None)
+    if checkpoint is None or not dataclasses.is_dataclass(config):
+        return config
+    return dataclasses.replace(config, checkpoint=str(Path(checkpoint).resolve()))
+
+
 def _run_dask(tasks, *, workers, scheduler):
     """Run the tasks on a dask.distributed cluster. The scheduler reruns the task of a worker
     that dies; ``retries`` stays 0 because a task never raises (a failing scan returns its
@@ -295,7 +304,7 @@ def _run_dask(tasks, *, workers, scheduler):
 
         # Absolute paths: a worker's working folder is not this process's. A fresh key per
         # task: two batches on one shared scheduler never share a result.
-        futures = {client.submit(_run_one, crop, scan.resolve(), folder, config, options, digest,
+        futures = {client.submit(_run_one, crop, scan.resolve(), folder, _absolute_checkpoint(config), options, digest,
                                  key=f"phenoskel_{crop.crop}-{scan.name}-{uuid.uuid4().hex}"): scan.name
                    for crop, scan, folder, config, options, digest in tasks}
         for future in dask_completed(futures, loop=client.loop):

@@ -5,6 +5,8 @@ its counts to the truth (Sec. 3.6)."""
 
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 from typing import Literal, Optional
 
@@ -74,9 +76,10 @@ def run_command(
             typer.echo(f"pose error vs truth: median {truth['pose_error_mm_median']:.3f} mm, "
                        f"{truth['rotation_mrad_median']:.3f} mrad (priors {truth['prior_pose_error_mm_median']:.3f} mm, "
                        f"{truth['prior_rotation_mrad_median']:.3f} mrad)")
-        if "seed_scatter_mm_median" in truth and truth["seed_scatter_mm_median"] != truth["seed_scatter_mm_median"]:
+        scatter = truth.get("seed_scatter_mm_median", "absent")
+        if scatter is None or (isinstance(scatter, float) and not math.isfinite(scatter)):
             typer.echo("seed-centre scatter: no true seed is matched in two kept views")
-        elif "seed_scatter_mm_median" in truth:
+        elif scatter != "absent":
             typer.echo(f"seed-centre scatter: median {truth['seed_scatter_mm_median']:.3f} mm "
                        f"(priors {truth['seed_scatter_prior_mm_median']:.3f} mm)")
         typer.echo(f"result: {out / 'result.json'}; clouds: {out / 'clouds'}/panicle.ply, seeds.ply")
@@ -256,7 +259,8 @@ def batch_command(
 
         check_out(out, command=SORGHUM.command, inputs=[dataset, config_file], force=force)
         config = None if config_file is None else _config(config_file)  # None: the crop's defaults
-        result = run_crop_batch(SORGHUM, dataset, out, config=config, inputs=[config_file], workers=workers,
+        checkpoint = None if config is None else config.checkpoint
+        result = run_crop_batch(SORGHUM, dataset, out, config=config, inputs=[config_file, checkpoint], workers=workers,
                                 executor=executor, scheduler=scheduler, force=force)
         report_batch(result, out / (SORGHUM.table_name + '.csv'))
 

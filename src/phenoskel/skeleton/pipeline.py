@@ -98,10 +98,10 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None, *, mas
             fitted = bridge.bridge_gaps(
                 fitted, max_gap=config.bridge_max_gap, max_angle_deg=config.bridge_max_angle_deg
             )
-    if config.min_cluster_length > 0:
+    if config.min_cluster_length > 0 and len(fitted.segments):
         fitted = _drop_short_clusters(fitted, config.min_cluster_length)
-    if len(fitted.segments) == 0:
-        raise ValueError(f"no skeleton found: every cluster is shorter than min_cluster_length ({config.min_cluster_length} m)")
+        if len(fitted.segments) == 0:
+            raise ValueError(f"no skeleton found: every cluster is shorter than min_cluster_length ({config.min_cluster_length} m)")
     return skeleton_from_segments(fitted.endpoints, fitted.segments, fitted.radius, timer.seconds)
 
 

@@ -170,7 +170,8 @@ def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, config:
         segmented seed instance's stereo points).
     cloud : (P, 3) float array, optional
         The fused cloud's seed points (or the whole panicle cloud) on which the density is
-        evaluated, as in the thesis; without it, the density is evaluated on the centres.
+        evaluated with ``config.density_on="cloud"``, as in the thesis; needed then, not used
+        with ``"centres"``.
     config : CountConfig
 
     Returns
@@ -186,6 +187,10 @@ def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, config:
     cloud = None if cloud is None else _as_points(cloud, "cloud")
     if not isinstance(config, CountConfig):
         raise ValueError(f"count_seeds: config must be a CountConfig, got {type(config).__name__}")
+    if config.density_on == "cloud" and cloud is None:
+        raise ValueError('count_seeds: density_on="cloud" needs the cloud (cloud=...)')
+    if config.density_on == "centres":
+        cloud = None
     labels = dbscan_labels(centres, eps=config.eps_m, min_samples=config.min_samples)
     clustered = labels >= 0
     kept, kept_labels = centres[clustered], labels[clustered]

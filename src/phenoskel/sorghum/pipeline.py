@@ -9,8 +9,8 @@ panicle -> registered views -> a colour panicle cloud, a seed cloud and seed cen
     registration:  pairwise ICP on the landmark points, pose graph by Levenberg-Marquardt
                    (Sec. 3.3.2)
     fusion:        colour panicle cloud, seed cloud, seed centres of every view in the world
-    counting:      DBSCAN on the seed centres, 3D Gaussian density on the seed cloud, local
-                   maxima: the seed sites and the count (Sec. 3.3.3)
+    counting:      DBSCAN on the seed centres, 3D Gaussian density on the centres (or the seed
+                   cloud, as the thesis), local maxima: the seed sites and the count (Sec. 3.3.3)
     metric:        alpha-beta-MSE and alpha-beta-SSIM of the cloud against the images (Sec. 3.4)
     truth:         pose error of every view, seed-centre scatter, seed sites matched to the
                    true seeds (precision, recall, misses by cause), on generated scans
@@ -240,8 +240,7 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         seed_cloud = _seed_cloud(views, poses, config)
     with timer("counting"):
         all_centres = np.concatenate([c.reshape(-1, 3) for c in centres])
-        on_cloud = config.counting.density_on == "cloud" and len(seed_cloud)
-        count = count_seeds(all_centres, cloud=seed_cloud.points if on_cloud else None, config=config.counting)
+        count = count_seeds(all_centres, cloud=seed_cloud.points, config=config.counting)
     with timer("metric"):
         scores = alpha_beta_scores(points=cloud.points, colours=cloud.colors, images=[f.left for f in frames],
                                    camera_matrix=frames[0].rig.camera.K, poses=poses,

@@ -74,7 +74,7 @@ class VinePipelineConfig:
     # How much wider the cane masks are than the canes, subtracted by the mask radii. None:
     # 1.0 px with --labels model (the shipped UNet's masks are 1.0 px wider than the true
     # labels: median of 39k width readings on two generated 612 x 512 vines, 0.9-1.1 px at
-    # every cane width; another checkpoint needs its own value), 0 with --labels given (ours).
+    # every cane width), 0 with --labels given or another checkpoint (set its own value; ours).
     mask_width_bias_px: float | None = None
     reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
@@ -162,9 +162,12 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         if config.mask_radius and len(skeleton.edges):
             bias = config.mask_width_bias_px
             if bias is None:
-                bias = MODEL_MASK_WIDTH_BIAS_PX if config.labels == "model" else 0.0
+                from phenoskel.segmentation import DEFAULT_CHECKPOINT
+
+                shipped = config.checkpoint is None or Path(config.checkpoint).resolve() == DEFAULT_CHECKPOINT
+                bias = MODEL_MASK_WIDTH_BIAS_PX if config.labels == "model" and shipped else 0.0  # another network: its own bias, unknown
             skeleton = radii_from_masks(skeleton, mask_views(scan, frames, registration.poses, config, widen_px=0),
-                                        width_bias_px=bias)
+                                        width_bias_px=bias, clip=(config.skeleton.min_radius, config.skeleton.max_radius))
     with timer("reprojection"):
         ious, models = reproject(skeleton, scan.frames, frames, registration.poses, config)
     with timer("features"):
@@ -299,15 +302,18 @@ def mask_views(scan, frames: list[FrameData], poses: np.ndarray, config: VinePip
             for f, fd, pose in zip(scan.frames, frames, poses)]
 
 
-def radii_from_masks(skeleton, views, *, width_bias_px: float = 0.0):
+def radii_from_masks(skeleton, views, *, width_bias_px: float = 0.0, clip: tuple[float, float] | None = None):
     """The skeleton with every edge radius the cane masks measure
-    (:func:`phenoskel.vine.mask_radius.mask_radii`); edges no view measures keep theirs."""
+    (:func:`phenoskel.vine.mask_radius.mask_radii`); edges no view measures keep theirs;
+    ``clip`` (min, max) bounds the radii as the skeleton's own (``SkeletonConfig.min_radius``,
+    ``max_radius``)."""
     from phenoskel.skeleton import skeleton_from_segments
     from phenoskel.vine.mask_radius import mask_radii
 
     measured = mask_radii(skeleton.nodes[skeleton.edges[:, 0]], skeleton.nodes[skeleton.edges[:, 1]], views,
                           width_bias_px=width_bias_px)
     radius = np.where(np.isfinite(measured), measured, skeleton.edge_radius)
+    radius = np.clip(radius, clip[0], clip[1]) if clip is not None else radius
     return skeleton_from_segments(skeleton.nodes, skeleton.edges, radius, skeleton.stage_seconds)
 
 
