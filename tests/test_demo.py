@@ -41,3 +41,6 @@ def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, caplog)
     assert reconstruction["seed_count"] > 0 and "pose_error_mm_median" in reconstruction["truth"]
     assert (sorghum / "reconstruction" / "seed_sites.ply").is_file()
     assert str((sorghum / "reconstruction").resolve()) in printed and "seed count" in printed
+    for part in ("vine", "sorghum"):  # each crop's part ends with its HTML report
+        report = tmp_path / part / "report.html"
+        assert "<table" in report.read_text() and str(report.resolve()) in printed

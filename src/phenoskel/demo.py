@@ -52,8 +52,20 @@ def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False)
     with result_folder(out, command=COMMAND, force=force) as folder:
         stereo_demo(folder / "stereo", shown=final / "stereo")
         vine_demo(folder / "vine", rig=vine_rig, shown=final / "vine")
+        report_demo(folder / "vine" / "result", folder / "vine" / "report.html", shown=final / "vine" / "report.html")
         sorghum_demo(folder / "sorghum", rig=panicle_rig, shown=final / "sorghum")
+        report_demo(folder / "sorghum" / "reconstruction", folder / "sorghum" / "report.html",
+                    shown=final / "sorghum" / "report.html")
     return final
+
+
+def report_demo(results: Path, out: Path, *, shown: Path | None = None) -> None:
+    """The HTML report of one part's results (:func:`phenoskel.report.write_report`), as
+    ``phenoskel report RESULTS --out FILE`` writes it."""
+    from phenoskel.report import write_report
+
+    write_report(results, out)
+    log.info(f"HTML report (tables, figures, 3D view; opens offline in a browser): {shown or out}")
 
 
 def stereo_demo(out: Path, *, shown: Path | None = None) -> None:
