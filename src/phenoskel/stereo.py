@@ -186,9 +186,11 @@ def compute_disparity_upsampled(
 
     A cane 1-2 px wide is narrower than any matching block: its pixels take the background's
     cost and fail the uniqueness, speckle and brightness tests. Upsampled (bicubic) it is
-    2-4 px wide, and the matcher's sub-pixel fit works on a finer grid. ``config`` is given in
-    the images' own pixels (its disparity range is scaled by ``factor``; the block size is
-    kept, so the block covers 1/factor of the original side). Each original pixel gets the
+    2-4 px wide, and the matcher's sub-pixel fit works on a finer grid. ``config``'s disparity
+    range is given in the images' own pixels and scaled by ``factor``; its other settings act
+    on the fine grid as they are: the block covers 1/factor of the original side, and
+    ``speckle_range``, ``disp12_max_diff`` (fine pixels) and ``speckle_window_size`` (a fine
+    area) are 1/factor and 1/factor^2 as large in original pixels. Each original pixel gets the
     mean of its valid sub-pixels' disparities divided by ``factor``, valid when at least one
     is. Measured on a generated vine (612 x 512, true labels; ``docs/rendering_and_stereo.md``):
     the share of the visible cane centreline with a stereo point near it goes from 0.745 to

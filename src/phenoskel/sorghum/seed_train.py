@@ -183,7 +183,8 @@ def train_seeds(
                 loss.backward()
                 optimizer.step()
                 losses.append(loss.item())
-                bar.advance(note=f"epoch {epoch + 1} loss {np.mean(losses):.3f} val F1 {best['f1']:.3f}")
+                shown = f"{best['f1']:.3f}" if best["epoch"] >= 0 else "-"  # before the first validation
+                bar.advance(note=f"epoch {epoch + 1} loss {np.mean(losses):.3f} val F1 {shown}")
             entry = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_f1": None}
             if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
                 scores, confidence, is_tp = _validate(model, val_pairs, config, decode)
