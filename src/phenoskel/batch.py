@@ -350,8 +350,9 @@ def _probe_scheduler(address: str) -> None:
         asyncio.run(handshake())
     except (OSError, ValueError, TypeError) as exc:  # refused, timed out, or not an address
         raise OSError(f"dask scheduler {address} is unreachable ({_first_line(exc)})") from None
-    except Exception:  # something answered, but not in dask's protocol
-        raise OSError(f"dask scheduler {address}: what answers there is not a dask scheduler") from None
+    except Exception as exc:  # most often something answered, but not in dask's protocol
+        raise OSError(f"dask scheduler {address}: no dask handshake ({type(exc).__name__}: {_first_line(exc)}); "
+                      "is a dask scheduler listening there?") from None
 
 
 def _first_line(exc: BaseException) -> str:

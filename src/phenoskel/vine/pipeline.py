@@ -157,7 +157,8 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         cane = _clean_cane(fused.select(fused.attributes["class"] == CANE), config)
         cordon = fused.select(fused.attributes["class"] == CORDON)
     with timer("skeleton"):
-        views = mask_views(scan, frames, registration.poses, config) if config.mask_bridging else None
+        bridging = config.mask_bridging and config.skeleton.bridge_gaps  # skeletonize uses the views only to bridge
+        views = mask_views(scan, frames, registration.poses, config) if bridging else None
         skeleton = skeletonize(cane.points, config.skeleton, mask_views=views) if len(cane) >= 2 else _empty_skeleton()
         if config.mask_radius and len(skeleton.edges):
             bias = config.mask_width_bias_px
