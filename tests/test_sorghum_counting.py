@@ -60,6 +60,9 @@ def test_density_on_the_cloud_gives_the_same_count():
     assert np.array_equal(on_centres.points, count_seeds(centres).points)
     with pytest.raises(ValueError, match="needs the cloud"):
         count_seeds(centres, config=CountConfig(density_on="cloud"))
+    for far in (np.zeros((0, 3)), cloud + 1.0):  # an empty cloud, or one in another frame
+        with pytest.raises(ValueError, match="no cloud point"):
+            count_seeds(centres, cloud=far, config=CountConfig(density_on="cloud"))
     assert len(with_cloud.points) < len(cloud)  # voxel-thinned
     nearest_cloud = np.min(np.linalg.norm(with_cloud.sites[:, None] - cloud[None], axis=2), axis=1)
     assert np.allclose(nearest_cloud, 0.0)  # sites are cloud points

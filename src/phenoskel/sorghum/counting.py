@@ -198,6 +198,10 @@ def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, config:
         points, point_cluster = kept, kept_labels
     else:
         points, point_cluster = _cloud_points(cloud, kept, kept_labels, config)
+        if len(kept) and not len(points):  # a count of 0 from seeds that were found would be silently wrong
+            raise ValueError(f"count_seeds: no cloud point lies within cloud_reach ({config.cloud_reach_m:g} m) of the "
+                             f"{len(kept)} clustered seed centres; pass the seed cloud in the centres' frame, "
+                             'or use density_on="centres"')
     density = seed_density(points, kept, point_labels=point_cluster, centre_labels=kept_labels, sigma=config.sigma_m)
     maxima = local_maxima(points, density, radius=config.nms_radius_m, labels=point_cluster)
     maxima = maxima[density[maxima] >= config.min_density]
