@@ -193,3 +193,13 @@ def test_scan_without_class_maps_is_a_clear_error(tmp_path):
     _write_toy_scan(tmp_path, "vine_0000", with_labels=False)
     with pytest.raises(FileNotFoundError, match="has no class label map"):
         find_labelled_images(tmp_path)
+
+
+def test_scan_folders_skip_a_scan_still_being_written(tmp_path):
+    from phenoskel.segmentation.data import scan_folders
+
+    for name in ("b", "a", ".c.partial"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "scan.json").write_text("{}")
+    assert scan_folders(tmp_path) == [tmp_path / "a", tmp_path / "b"]
+    assert scan_folders(tmp_path / "a") == [tmp_path / "a"]

@@ -86,23 +86,31 @@ def find_labelled_images(root: str | Path) -> list[LabelledImage]:
 
 
 def _find_folder_layout(root: Path) -> list[LabelledImage]:
-    images = sorted(p for p in (root / "images").iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    groups = _read_groups(root / "groups.csv")
-    samples = []
+    groups = read_groups(root / "groups.csv", fields=("vine id",))
+    return [LabelledImage(image.stem, image, label, groups.get(image.stem, (image.stem.split("_")[0],))[0])
+            for image, label in paired_images(root, "labels", what="label file")]
+
+
+def paired_images(root: Path, partner: str, *, what: str) -> list[tuple[Path, Path]]:
+    """(image, partner file) of every image in ``root/images``, sorted, whose partner is
+    ``root/<partner>/<stem>.png`` (a label or instance map); an image without one is an error
+    naming both files."""
+    images = sorted(p for p in (root / "images").iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    pairs = []
     for image_path in images:
-        label_path = root / "labels" / f"{image_path.stem}.png"
-        if not label_path.is_file():
-            raise FileNotFoundError(f"image {image_path} has no label file {label_path}")
-        group = groups.get(image_path.stem, image_path.stem.split("_")[0])
-        samples.append(LabelledImage(image_path.stem, image_path, label_path, group))
-    return samples
+        other = root / partner / f"{image_path.stem}.png"
+        if not other.is_file():
+            raise FileNotFoundError(f"image {image_path} has no {what} {other}")
+        pairs.append((image_path, other))
+    return pairs
 
 
 def scan_folders(root: Path) -> list[Path]:
     """``root`` itself if it is a scan (has ``scan.json``), else its scan subfolders."""
     if (root / "scan.json").is_file():
         return [root]
-    return sorted(p.parent for p in root.glob("*/scan.json"))
+    # hidden folders are skipped: a ``.<name>.partial`` is a scan still being written
+    return sorted(p.parent for p in root.glob("*/scan.json") if not p.parent.name.startswith("."))
 
 
 def scan_frames(scan: Path) -> list[tuple[str, Path]]:
@@ -127,7 +135,9 @@ def _find_scan_frames(scan: Path) -> list[LabelledImage]:
     return samples
 
 
-def _read_groups(path: Path) -> dict[str, str]:
+def read_groups(path: Path, *, fields: tuple[str, ...]) -> dict[str, tuple[str, ...]]:
+    """The optional ``groups.csv`` of a labelled-image folder: ``{name: (field, ...)}`` from
+    lines ``<name>,<field>,...`` (``#`` lines are comments); no file gives ``{}``."""
     import io
 
     from phenoskel.datasets.io import read_text
@@ -138,10 +148,11 @@ def _read_groups(path: Path) -> dict[str, str]:
         rows = [row for row in csv.reader(io.StringIO(read_text(path), newline="")) if row and not row[0].startswith("#")]
     except csv.Error as exc:
         raise ValueError(f"{path}: not a readable CSV file ({exc})") from None
-    bad = [row for row in rows if len(row) != 2]
+    bad = [row for row in rows if len(row) != 1 + len(fields)]
     if bad:
-        raise ValueError(f"{path}: every line must be '<name>,<vine id>', got {bad[0]}")
-    return {name.strip(): group.strip() for name, group in rows}
+        layout = ",".join(["<name>", *(f"<{f}>" for f in fields)])
+        raise ValueError(f"{path}: every line must be '{layout}', got {bad[0]}")
+    return {row[0].strip(): tuple(value.strip() for value in row[1:]) for row in rows}
 
 
 def read_image(path: str | Path) -> np.ndarray:

@@ -29,7 +29,6 @@ in front of it cuts its visible part.
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,7 +36,8 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+from phenoskel.segmentation.data import paired_images, read_groups, scan_folders, scan_frames
+
 MIN_IMAGE_SIDE = 16  # px; smaller images cannot show a seed and its surroundings
 
 
@@ -65,7 +65,7 @@ def find_seed_images(root: str | Path) -> list[SeedImage]:
     root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"labelled-image folder {root} does not exist")
-    scans = _scan_folders(root)
+    scans = scan_folders(root)
     if scans:
         samples = [s for scan in scans for s in _scan_images(scan)]
         if not samples:
@@ -87,19 +87,8 @@ def find_unlabelled_images(root: str | Path) -> list[tuple[str, Path]]:
     return find_images(root)
 
 
-def _scan_folders(root: Path) -> list[Path]:
-    if (root / "scan.json").is_file():
-        return [root]
-    if not any(root.glob("*/scan.json")):
-        return []
-    from phenoskel.batch import find_scans
-
-    return [p for p in find_scans(root) if (p / "scan.json").is_file()]
-
-
 def _scan_images(scan: Path) -> list[SeedImage]:
     from phenoskel.datasets.io import read_json
-    from phenoskel.segmentation.data import scan_frames
 
     index = read_json(scan / "scan.json")
     metadata = index.get("metadata", {}) if isinstance(index, dict) else {}
@@ -112,28 +101,13 @@ def _scan_images(scan: Path) -> list[SeedImage]:
 
 
 def _folder_images(root: Path) -> list[SeedImage]:
-    images = sorted(p for p in (root / "images").iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
-    groups = _read_groups(root / "groups.csv")
+    groups = read_groups(root / "groups.csv", fields=("species", "panicle"))
     out = []
-    for image_path in images:
-        instance_path = root / "instances" / f"{image_path.stem}.png"
-        if not instance_path.is_file():
-            raise FileNotFoundError(f"image {image_path} has no instance file {instance_path}")
+    for image_path, instance_path in paired_images(root, "instances", what="instance file"):
         parts = image_path.stem.split("_")
         species, panicle = groups.get(image_path.stem, (parts[0], "_".join(parts[:2])))
         out.append(SeedImage(image_path.stem, image_path, instance_path, species, panicle))
     return out
-
-
-def _read_groups(path: Path) -> dict[str, tuple[str, str]]:
-    if not path.is_file():
-        return {}
-    with path.open(newline="") as f:
-        rows = [row for row in csv.reader(f) if row and not row[0].startswith("#")]
-    bad = [row for row in rows if len(row) != 3]
-    if bad:
-        raise ValueError(f"{path}: every line must be '<name>,<species>,<panicle>', got {bad[0]}")
-    return {name.strip(): (species.strip(), panicle.strip()) for name, species, panicle in rows}
 
 
 def read_seed_image(path: str | Path) -> np.ndarray:
