@@ -75,3 +75,14 @@ def test_write_scores_gives_json_table_and_png(tmp_path):
     assert table[0].split() == ["Class", "1", "Class", "2", "Class", "3", "Class", "4", "Class", "5", "Class", "6"]
     assert table[1].split() == ["background", "cane", "cordon", "post", "leaf", "sign"]
     assert table[2].split() == ["1.000"] * 6
+
+
+def test_macro_over_present_classes_leaves_out_a_class_only_the_prediction_has():
+    truth = np.array([[0, 0, 1, 1]])
+    pred = np.array([[0, 2, 1, 1]])  # one pixel of a class the image does not show
+    scores = segmentation_scores([truth], [pred], class_names=("a", "b", "c"))
+    assert scores.f1[2] == 0.0 and scores.images == 1
+    assert scores.macro_f1 == pytest.approx((2 / 3 + 1.0 + 0.0) / 3)
+    assert scores.macro_f1_present == pytest.approx((2 / 3 + 1.0) / 2)
+    assert "over the classes present 0.833 (1 images)" in scores.table()
+    assert np.isnan(scores_from_confusion(np.zeros((2, 2), int), class_names=("a", "b")).macro_f1_present)

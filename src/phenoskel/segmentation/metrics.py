@@ -2,11 +2,15 @@
 
 ``Precision = TP / (TP + FP)``, ``Recall = TP / (TP + FN)``, ``F1 = TP / (TP + (FP + FN) / 2)``;
 macro-F1 is the mean of the per-class F1 over the classes that occur in the truth or the
-prediction (a class absent from both has no F1 and is left out, reported as NaN).
+prediction (a class absent from both has no F1 and is left out, reported as NaN). A class
+that only the prediction has scores 0 there, so on a few images (a vine without a sign)
+macro-F1 reads low while every class in view is well segmented; ``macro_f1_present``, the
+mean over the classes with true pixels in the scored images, is reported beside it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -24,9 +28,11 @@ class SegmentationScores:
     recall: list[float]
     f1: list[float]
     support: list[int]  # true pixels per class
-    macro_f1: float
+    macro_f1: float  # over the classes in the truth or the prediction
     confusion: list[list[int]]  # confusion[true][predicted], pixels
     class_names: list[str]
+    macro_f1_present: float = float("nan")  # over the classes with true pixels
+    images: int | None = None  # images pooled into the scores, when known
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -40,7 +46,9 @@ class SegmentationScores:
             "".join(f"{name:<{width}}" for name in self.class_names),
             "".join(f"{f:<{width}.3f}" for f in self.f1),
         ]
-        return "\n".join(rows) + f"\nmacro-F1 {self.macro_f1:.3f}"
+        images = "" if self.images is None else f" ({self.images} images)"
+        return "\n".join(rows) + (f"\nmacro-F1 {self.macro_f1:.3f}, over the classes present "
+                                   f"{self.macro_f1_present:.3f}{images}")
 
 
 def confusion_matrix(
@@ -90,6 +98,8 @@ def scores_from_confusion(confusion: np.ndarray, *, class_names: tuple[str, ...]
         recall = np.where(present, np.divide(tp, tp + fn, out=np.zeros_like(tp), where=(tp + fn) > 0), np.nan)
         f1 = np.where(present, tp / (tp + 0.5 * (fp + fn)), np.nan)
     macro = float(np.nanmean(f1)) if present.any() else float("nan")
+    in_truth = confusion.sum(axis=1) > 0
+    macro_present = float(np.mean(f1[in_truth])) if in_truth.any() else float("nan")
     return SegmentationScores(
         precision=precision.tolist(),
         recall=recall.tolist(),
@@ -98,6 +108,7 @@ def scores_from_confusion(confusion: np.ndarray, *, class_names: tuple[str, ...]
         macro_f1=macro,
         confusion=confusion.tolist(),
         class_names=list(class_names),
+        macro_f1_present=macro_present,
     )
 
 
@@ -108,7 +119,7 @@ def segmentation_scores(
     if len(truths) != len(predictions) or not truths:
         raise ValueError(f"need one prediction per truth and at least one, got {len(truths)} and {len(predictions)}")
     total = sum(confusion_matrix(t, p, num_classes=len(class_names)) for t, p in zip(truths, predictions))
-    return scores_from_confusion(total, class_names=class_names)
+    return dataclasses.replace(scores_from_confusion(total, class_names=class_names), images=len(truths))
 
 
 def save_figure(fig, path: str | Path) -> Path:
