@@ -198,3 +198,32 @@ def test_deeper_unet_round_trips_through_its_checkpoint(tmp_path):
     with torch.no_grad():
         assert loaded(x).shape == (1, 6, 37, 70) and torch.equal(model(x), loaded(x))
     assert meta["train_config"]["unet_depth"] == 5
+
+
+def test_patience_stops_a_settled_run_and_a_resumed_run_stays_stopped(samples, tmp_path):
+    config = TrainConfig(**{**TINY.__dict__, "epochs": 10, "learning_rate": 0.0, "patience": 2})  # nothing improves
+    result = train(samples, tmp_path, config=config, progress=False)
+    assert [h["epoch"] for h in result.history] == [1, 2, 3] and result.best_epoch == 1
+    record = json.loads((tmp_path / "history.json").read_text())
+    assert record["settled"] is True and record["epochs_run"] == 3
+    again = train(samples, tmp_path, config=config, progress=False)
+    assert len(again.history) == 3
+    unsettled = train(samples, tmp_path / "all", config=TrainConfig(**{**TINY.__dict__, "learning_rate": 0.0}), progress=False)
+    assert len(unsettled.history) == TINY.epochs
+    with pytest.raises(ValueError, match="patience"):
+        TrainConfig(patience=0)
+
+
+def test_train_images_takes_a_subset_spread_over_the_train_vines(samples, tmp_path):
+    from phenoskel.segmentation.data import split_by_vine, spread_over_vines
+
+    train_split = split_by_vine(samples, seed=TINY.split_seed).train
+    chosen = spread_over_vines(train_split, 2, seed=0)
+    assert len(chosen) == 2 and len({s.group for s in chosen}) == min(2, len({s.group for s in train_split}))
+    assert spread_over_vines(train_split, 2, seed=0) == chosen  # seeded
+    result = train(samples, tmp_path, config=TrainConfig(**{**TINY.__dict__, "epochs": 1, "train_images": 2}), progress=False)
+    assert len(result.history) == 1
+    with pytest.raises(ValueError, match="train split has only"):
+        train(samples, tmp_path / "big", config=TrainConfig(**{**TINY.__dict__, "train_images": 999}), progress=False)
+    with pytest.raises(ValueError, match="cannot take 0 images"):
+        spread_over_vines(train_split, 0)

@@ -53,6 +53,8 @@ def train_command(
     init_checkpoint: Optional[Path] = typer.Option(None, help="Fine-tune: start from this model.pt (same model and width) instead of random weights."),
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the 70/20/10 train/val/test split by vine."),
+    train_images: Optional[int] = typer.Option(None, help="Train on this many of the train split's images, spread over its vines (the thesis trained on 64, Sec. 4.3.1); default all."),
+    patience: Optional[int] = typer.Option(None, help="Stop after this many validations without a new best validation macro-F1 (the run has settled); default: run every epoch."),
     dice_weight: Optional[float] = typer.Option(None, help="Weight of the Dice term next to weighted cross-entropy; 0 = CE only."),
     class_weighting: Optional[Weighting] = typer.Option(None, help="Cross-entropy class weights: 'sqrt_inverse' (1/sqrt(frequency)) or 'none'."),
     rare_class_prob: Optional[float] = typer.Option(None, help="Chance that a training crop is centred on a non-background pixel (0-1)."),
@@ -90,7 +92,7 @@ def train_command(
         overrides = {
             "model": model, "width": width, "unet_depth": unet_depth, "epochs": epochs, "crops_per_epoch": crops_per_epoch,
             "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr, "lr_schedule": lr_schedule, "ema_decay": ema_decay,
-            "val_every": val_every,
+            "val_every": val_every, "train_images": train_images, "patience": patience,
             "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint), "seed": seed,
             "split_seed": split_seed, "dice_weight": dice_weight, "class_weighting": class_weighting, "rare_class_prob": rare_class_prob,
             "crop_centring": crop_centring, "device": device,

@@ -228,6 +228,38 @@ def split_by_vine(
     return Split(*parts)
 
 
+def spread_over_vines(samples: list[LabelledImage], n: int, *, seed: int = 0) -> list[LabelledImage]:
+    """``n`` of ``samples`` spread as evenly as possible over their vines: the vines in turn
+    (in a seeded order), a random image of each, until ``n`` are chosen.
+
+    The training subsets of the Ch. 4 data regime (64 images, Sec. 4.3.1) and of a data-size
+    curve, so a small subset still sees as many vines as it can. Fewer samples than ``n`` is an
+    error, so a subset never silently holds less than asked for.
+
+    Examples
+    --------
+    >>> s = [LabelledImage(f"{i}", Path(f"{i}.png"), Path(f"{i}.png"), f"v{i // 4}") for i in range(12)]
+    >>> sorted({x.group for x in spread_over_vines(s, 3)})
+    ['v0', 'v1', 'v2']
+    """
+    if not 1 <= n <= len(samples):
+        raise ValueError(f"cannot take {n} images from {len(samples)} (need 1..{len(samples)})")
+    rng = np.random.default_rng(seed)
+    by_vine: dict[str, list[LabelledImage]] = {}
+    for sample in samples:
+        by_vine.setdefault(sample.group, []).append(sample)
+    queues = [list(by_vine[v]) for v in sorted(by_vine)]
+    for queue in queues:
+        rng.shuffle(queue)
+    order = rng.permutation(len(queues))
+    chosen: list[LabelledImage] = []
+    while len(chosen) < n:
+        for i in order:
+            if queues[i] and len(chosen) < n:
+                chosen.append(queues[i].pop())
+    return chosen
+
+
 class CropDataset:
     """Random augmented training crops from a list of in-memory labelled images.
 

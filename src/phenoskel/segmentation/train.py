@@ -11,7 +11,7 @@ Files written to the output folder:
 - ``model.pt`` + ``model.json``: best-validation weights (a plain ``state_dict``) and the
   model/config/metrics needed to rebuild it (:func:`load_checkpoint`).
 - ``resume.pt``: weights, optimizer state and history after the last finished epoch.
-- ``history.json``: loss and validation macro-F1 per epoch.
+- ``history.json``: loss and validation macro-F1 per epoch, and whether the run settled (``patience``).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from phenoskel import atomic
 from phenoskel.datasets.schema import MAX_LEVEL_CHANNELS, SegmentationModelMeta, validate
 from phenoskel.segmentation import CLASS_NAMES, IGNORE_INDEX
 from phenoskel.segmentation.augment import AugmentConfig
-from phenoskel.segmentation.data import CropDataset, LabelledImage, read_pair, split_by_vine
+from phenoskel.segmentation.data import CropDataset, LabelledImage, read_pair, split_by_vine, spread_over_vines
 from phenoskel.segmentation.infer import predict_image, to_tensor
 from phenoskel.segmentation.metrics import segmentation_scores
 from phenoskel.progress import progress_bar
@@ -66,8 +66,10 @@ class TrainConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)  # Sec. 4.3.2: geometric only
     split_fractions: tuple[float, float, float] = (0.7, 0.2, 0.1)  # train/val/test, Sec. 4.3.1
     split_seed: int = 0
+    train_images: int | None = None  # train on this many of the train split's images, spread over its vines; None = all (Sec. 4.3.1: 64)
     seed: int = 0
     val_every: int = 1  # epochs between validations (the last epoch is always validated)
+    patience: int | None = None  # stop after this many validations without a new best (converged); None = run every epoch (ours)
     val_tile: int = 640  # tile side for validation inference, pixels (612x512 frames: one tile)
     val_overlap: int = 64
     device: str = "auto"  # "auto" = CUDA when present, else CPU
@@ -75,6 +77,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.val_every < 1:
             raise ValueError(f"TrainConfig: epochs and val_every must be >= 1, got {self.epochs} and {self.val_every}")
+        for name in ("train_images", "patience"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ValueError(f"TrainConfig: {name} must be >= 1 or None, got {getattr(self, name)}")
         if not 1 <= self.width * 2**self.unet_depth <= MAX_LEVEL_CHANNELS:
             # checkpoints of wider networks would be refused when loaded
             raise ValueError(f"TrainConfig: width x 2^unet_depth must be 1..{MAX_LEVEL_CHANNELS}, got {self.width} x 2^{self.unet_depth}")
@@ -126,7 +131,8 @@ def train(
     Parameters
     ----------
     samples : list of LabelledImage
-        The whole labelled set; it is split by vine with ``config.split_fractions``.
+        The whole labelled set; it is split by vine with ``config.split_fractions`` (and the
+        train split cut to ``config.train_images``, spread over its vines).
     out_dir : path
         Folder for ``model.pt``/``model.json``, ``resume.pt`` and ``history.json``.
     config : TrainConfig
@@ -147,7 +153,12 @@ def train(
     if not split.train or not split.val:
         raise ValueError(f"need labelled images of at least 2 vines for train and val, got {len(samples)} images")
     device = resolve_device(config.device)
-    train_pairs = [read_pair(s) for s in split.train]
+    train_samples = split.train
+    if config.train_images is not None:
+        if config.train_images > len(split.train):
+            raise ValueError(f"train_images {config.train_images}: the train split has only {len(split.train)} images")
+        train_samples = spread_over_vines(split.train, config.train_images, seed=config.split_seed)
+    train_pairs = [read_pair(s) for s in train_samples]
     val_pairs = [read_pair(s) for s in split.val]
     dataset = CropDataset(
         [i for i, _ in train_pairs],
@@ -178,6 +189,8 @@ def train(
     total_steps = steps_per_epoch * config.epochs
     with progress_bar(total_steps, what="training", done=first_epoch * steps_per_epoch, enabled=progress) as bar:
         for epoch in range(first_epoch, config.epochs):
+            if _settled(history, best, config.patience):
+                break
             torch.manual_seed(config.seed * 100_003 + epoch)
             dataset.set_epoch(epoch)
             model.train()
@@ -215,8 +228,23 @@ def train(
                 bar.note(f"epoch {epoch + 1} loss {np.mean(losses):.3f} val F1 {val.macro_f1:.3f}")
             history.append(entry)
             _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
-            atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best})
+            atomic.write_json(out_dir / "history.json", _history_record(config, history, best))
+    atomic.write_json(out_dir / "history.json", _history_record(config, history, best))
     return TrainResult(out_dir / "model.pt", best["macro_f1"], best["epoch"], history, time.time() - start_time)
+
+
+def _history_record(config: TrainConfig, history: list[dict], best: dict) -> dict:
+    return {"config": config.to_dict(), "history": history, "best": best,
+            "settled": _settled(history, best, config.patience), "epochs_run": len(history)}
+
+
+def _settled(history: list[dict], best: dict, patience: int | None) -> bool:
+    """True when ``patience`` validations after the best one brought no new best: the run has
+    converged and stops (read from the history, so a resumed run stops where it stopped)."""
+    if patience is None:
+        return False
+    since_best = sum(1 for h in history if h["val_macro_f1"] is not None and h["epoch"] > best["epoch"])
+    return since_best >= patience
 
 
 def learning_rate(config: TrainConfig, progress: float) -> float:
