@@ -8,14 +8,22 @@ Two steps::
     #    make-data --out data/generated/seg_vines_test4x --scale 4 --vine-seeds 1033, then
     #    phenoskel seg eval data/generated/seg_vines_test4x --split all)
 
-    # 2. Fig. 4.5 (four models), Fig. 4.7 (augmentation ablation), Table 4.1 (per-class F1 of
-    #    the best model) and Fig. 4.8 (dilation for precision); JSON + PNG under --out
+    # 2. Fig. 4.5 (four models), Fig. 4.7 (augmentation ablation), the UNet's data-size curve
+    #    (16 / 32 / 64 / all training images), Table 4.1 (per-class F1 of the best model) and
+    #    Fig. 4.8 (dilation for precision); JSON + Markdown + PNG under --out
     python experiments/seg_experiments.py run --data data/generated/seg_vines --out results/seg
 
-``run`` trains every network of the comparisons with the same short CPU schedule
-(``--epochs``); Table 4.1 and Fig. 4.8 use ``--final-run``, a finished run of the default
-config (the one that produced the shipped checkpoint), or else the best comparison run. All
-numbers are on the test split (10 % of the images, by vine).
+``run`` trains every configuration of the comparisons once per seed (``--seeds``, 3 by
+default) in the thesis's data regime (``--train-images 64`` of the train split, spread over its
+vines; validation and test splits the same for every run), each until it has settled: a run
+stops when ``--patience`` validations in a row bring no new best validation macro-F1, or at
+``--epochs``. Every run is resumable and named by its config, so a later call (another
+session, another machine with ``--device cuda``) continues what an earlier one started and
+trains a config shared by two studies once. Each study writes a JSON of every run and of each
+configuration's mean, SD and 95 % interval over seeds, a per-class Markdown table and a
+figure. Table 4.1 and Fig. 4.8 use ``--final-run``, a finished run of the default config (the
+one that produced the shipped checkpoint), or else the best comparison run. All numbers are
+on the test split (10 % of the images, by vine).
 """
 
 from __future__ import annotations
@@ -23,6 +31,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import platform
 import time
 from pathlib import Path
 
@@ -35,7 +44,8 @@ from phenoskel.segmentation.dilation import dilation_sweep, plot_dilation_sweep,
 from phenoskel.segmentation.infer import predict_labelled
 from phenoskel.atomic import write_json
 from phenoskel.segmentation.metrics import save_figure, segmentation_scores, write_scores
-from phenoskel.segmentation.train import TrainConfig, load_checkpoint, train
+from phenoskel.outputs import settings_hash
+from phenoskel.segmentation.train import TrainConfig, load_checkpoint, resolve_device, train
 
 MODEL_WIDTHS = {"unet": 8, "fcn": 8, "bisenet": 8, "segformer": 16}  # ~0.3-0.5 M parameters each
 ABLATIONS = {  # Fig. 4.7: none, one augmentation at a time, all geometric (the default)
@@ -81,13 +91,22 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int, scale: int = 
 
 def run(
     data: Path, out: Path, *, epochs: int, crops_per_epoch: int, augment_crops_per_epoch: int, final_run: Path | None, parts: set[str],
-    val_every: int = 1,
+    val_every: int = 1, seeds: tuple[int, ...] = (0,), train_images: int | None = None, patience: int | None = None,
+    sizes: tuple[int | None, ...] = (16, 32, 64, None), device: str = "auto",
 ) -> None:
+    """Train and score every run of the parts asked for; each run is trained once per seed.
+
+    A run's folder is named by its training config, so the same config in two studies (the
+    UNet of Fig. 4.5 is the default augmentation of Fig. 4.7 and the 64-image point of the
+    data-size curve) is trained once, and an interrupted call resumes every run it started.
+    """
     out.mkdir(parents=True, exist_ok=True)
     samples = find_labelled_images(data)
-    base = TrainConfig(epochs=epochs, crops_per_epoch=crops_per_epoch, val_every=val_every)
+    base = TrainConfig(epochs=epochs, crops_per_epoch=crops_per_epoch, val_every=val_every, train_images=train_images,
+                       patience=patience, device=device)
     split = split_by_vine(samples, fractions=base.split_fractions, seed=base.split_seed)
-    print(f"{len(samples)} images: {len(split.train)} train / {len(split.val)} val / {len(split.test)} test")
+    print(f"{len(samples)} images: {len(split.train)} train / {len(split.val)} val / {len(split.test)} test; "
+          f"training on {train_images or len(split.train)} of the train split, seeds {list(seeds)}")
     cache: dict[str, dict] = {}
 
     def test_scores(name: str, run_dir: Path) -> dict:
@@ -97,75 +116,153 @@ def run(
         scores = segmentation_scores(truths, predictions)
         write_scores(scores, run_dir, stem="scores_test")
         history = json.loads((run_dir / "history.json").read_text())
-        print(f"{name:>24}: test macro-F1 {scores.macro_f1:.3f}, cane F1 {scores.f1[CANE]:.3f}")
+        print(f"{name:>28}: test macro-F1 {scores.macro_f1:.3f} (present classes {scores.macro_f1_present:.3f}), "
+              f"cane F1 {scores.f1[CANE]:.3f}, best epoch {history['best']['epoch']} of {history.get('epochs_run', len(history['history']))}")
         cache[name] = {"truths": truths, "predictions": predictions}
-        return {"name": name, "config": meta["train_config"], "best_epoch": history["best"]["epoch"], "test": scores.to_dict()}
+        return {"name": name, "config": meta["train_config"], "best_epoch": history["best"]["epoch"],
+                "epochs_run": history.get("epochs_run", len(history["history"])), "settled": history.get("settled"),
+                "test": scores.to_dict()}
 
-    def train_and_test(name: str, config: TrainConfig) -> dict:
-        run_dir = out / "runs" / name
-        start = time.time()
-        train(samples, run_dir, config=config)  # resumes / skips a finished run
-        return {**test_scores(name, run_dir), "minutes": (time.time() - start) / 60}
+    def train_and_test(name: str, config: TrainConfig) -> list[dict]:
+        rows = []
+        for seed in seeds:
+            seeded = dataclasses.replace(config, seed=seed)
+            run_dir = out / "runs" / f"{config.model}-{settings_hash(seeded.to_dict())[:10]}"
+            log = run_dir / "run.json"
+            before = json.loads(log.read_text())["minutes"] if log.is_file() else 0.0
+            start = time.time()
+            train(samples, run_dir, config=seeded)  # resumes or skips a finished run
+            minutes = before + (time.time() - start) / 60
+            write_json(log, {"name": name, "seed": seed, "minutes": minutes, "device": str(resolve_device(device)),
+                             "host": platform.node()})
+            rows.append({**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, "minutes": minutes,
+                         "run": run_dir.name})
+        return rows
 
-    results_by_name: dict[str, dict] = {}
-    if "models" in parts or "augment" in parts:
-        results_by_name["unet"] = train_and_test("unet", dataclasses.replace(base, model="unet", width=MODEL_WIDTHS["unet"]))
+    unet = dataclasses.replace(base, model="unet", width=MODEL_WIDTHS["unet"])
+    results_by_name: dict[str, list[dict]] = {}
+    if parts & {"models", "augment", "sizes"}:
+        results_by_name["unet"] = train_and_test("unet", unet)
     if "models" in parts:
         for name in ("fcn", "bisenet", "segformer"):
             results_by_name[name] = train_and_test(name, dataclasses.replace(base, model=name, width=MODEL_WIDTHS[name]))
-        results = [results_by_name[n] for n in ("unet", "fcn", "bisenet", "segformer")]
-        write_json(out / "fig4_5_models.json", {"epochs": epochs, "crops_per_epoch": crops_per_epoch, "results": results})
-        _bar_chart(results, out / "fig4_5_models.png", title=f"Fig. 4.5: the four models, {epochs} epochs (test split)")
+        _write_study(out / "fig4_5_models", [results_by_name[n] for n in ("unet", "fcn", "bisenet", "segformer")],
+                     title=f"Fig. 4.5: the four models ({_regime(base)})")
     if "augment" in parts:
-        results = []
-        ablation_base = dataclasses.replace(base, crops_per_epoch=augment_crops_per_epoch)
+        studies = []
+        ablation_base = dataclasses.replace(unet, crops_per_epoch=augment_crops_per_epoch)
         for name, augment in ABLATIONS.items():
-            if name == "geometric" and ablation_base == base:  # the default, already trained as "unet"
-                results.append({**results_by_name["unet"], "name": name})
-                continue
-            results.append({**train_and_test(f"augment_{name}", dataclasses.replace(ablation_base, augment=augment)), "name": name})
-            write_json(out / "fig4_7_augmentations.json", {"epochs": epochs, "crops_per_epoch": augment_crops_per_epoch, "results": results})
-        _bar_chart(results, out / "fig4_7_augmentations.png", title=f"Fig. 4.7: UNet augmentations, {epochs} epochs of {augment_crops_per_epoch} crops (test split)")
+            rows = train_and_test(f"augment_{name}", dataclasses.replace(ablation_base, augment=augment))
+            studies.append([{**r, "name": name} for r in rows])
+        _write_study(out / "fig4_7_augmentations", studies, title=f"Fig. 4.7: UNet augmentations ({_regime(ablation_base)})")
+    if "sizes" in parts:
+        studies = []
+        for n in sizes:
+            rows = train_and_test(f"images_{n or 'all'}", dataclasses.replace(unet, train_images=n))
+            studies.append([{**r, "name": str(n or len(split.train))} for r in rows])
+        _write_study(out / "data_size", studies, title=f"UNet test F1 by training images ({_regime(unet)})", line=True)
     if final_run is not None:
-        results_by_name["final"] = test_scores("final", final_run)
+        results_by_name["final"] = [test_scores("final", final_run)]
     if not results_by_name:
         return
-    best_name = "final" if final_run is not None else max(results_by_name, key=lambda n: results_by_name[n]["test"]["macro_f1"])
-    best = results_by_name[best_name]
-    table = {"run": best_name, "class_names": list(CLASS_NAMES), **{k: best["test"][k] for k in ("f1", "precision", "recall", "macro_f1")}}
+    best_name = "final" if final_run is not None else max(
+        results_by_name, key=lambda n: np.mean([r["test"]["macro_f1"] for r in results_by_name[n]]))
+    best = results_by_name[best_name][0]
+    table = {"run": best_name, "class_names": list(CLASS_NAMES),
+             **{k: best["test"][k] for k in ("f1", "precision", "recall", "macro_f1", "macro_f1_present", "images")}}
     write_json(out / "table4_1_per_class_f1.json", table)
     print(f"Table 4.1 ({best_name}):")
     print("  ".join(f"{n:>10}" for n in CLASS_NAMES))
     print("  ".join(f"{f:>10.3f}" for f in best["test"]["f1"]))
     if "dilation" in parts:
-        rows = dilation_sweep(cache[best_name]["truths"], cache[best_name]["predictions"])
-        write_json(out / "fig4_8_dilation.json", {"run": best_name, "rows": rows_to_dicts(rows)})
+        key = "final" if final_run is not None else f"{best_name} seed {seeds[0]}"
+        rows = dilation_sweep(cache[key]["truths"], cache[key]["predictions"])
+        write_json(out / "fig4_8_dilation.json", {"run": key, "rows": rows_to_dicts(rows)})
         plot_dilation_sweep(rows, out / "fig4_8_dilation.png")
         for row in rows:
             label = f"{row.k} px" if row.k is not None else "original"
             print(f"  dilation {label:>8}: cane precision {row.precision_mean:.3f} +- {row.precision_std:.3f}, kept {row.kept_fraction:.3f}")
 
 
-def _bar_chart(results: list[dict], path: Path, *, title: str) -> None:
+def _regime(config: TrainConfig) -> str:
+    images = "all" if config.train_images is None else config.train_images
+    stop = f"until {config.patience} validations bring no new best" if config.patience else "every epoch"
+    return f"{images} training images, at most {config.epochs} epochs x {config.crops_per_epoch} crops, {stop}"
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Mean, standard deviation and 95 % confidence interval of the mean (Student t) over the
+    seeds of one configuration, for macro-F1, macro-F1 over the present classes and each
+    class's F1; one seed gives no interval (NaN).
+
+    >>> rows = [{"test": {"macro_f1": m, "macro_f1_present": m, "f1": [m], "images": 4}, "minutes": 1.0,
+    ...          "settled": True, "epochs_run": 10} for m in (0.6, 0.7, 0.8)]
+    >>> s = summarise(rows)["macro_f1"]
+    >>> round(s["mean"], 3), round(s["ci95"], 3)
+    (0.7, 0.248)
+    """
+    from scipy import stats
+
+    def stat(values: list[float]) -> dict:
+        v = np.asarray(values, float)
+        n = len(v)
+        sd = float(v.std(ddof=1)) if n > 1 else float("nan")
+        half = float(stats.t.ppf(0.975, n - 1) * sd / np.sqrt(n)) if n > 1 else float("nan")
+        return {"mean": float(v.mean()), "sd": sd, "ci95": half, "n": n, "values": v.tolist()}
+
+    classes = len(rows[0]["test"]["f1"])
+    return {
+        "macro_f1": stat([r["test"]["macro_f1"] for r in rows]),
+        "macro_f1_present": stat([r["test"]["macro_f1_present"] for r in rows]),
+        "f1": [stat([r["test"]["f1"][c] for r in rows]) for c in range(classes)],
+        "test_images": rows[0]["test"].get("images"),
+        "minutes": [r["minutes"] for r in rows],
+        "settled": [r["settled"] for r in rows],
+        "epochs_run": [r["epochs_run"] for r in rows],
+    }
+
+
+def _write_study(stem: Path, studies: list[list[dict]], *, title: str, line: bool = False) -> None:
+    """One JSON (every run, and each configuration's summary over seeds), a per-class table
+    (Markdown) and a figure of the means with their 95 % intervals and the seeds as points."""
+    summary = [{"name": rows[0]["name"], **summarise(rows)} for rows in studies]
+    write_json(stem.with_suffix(".json"), {"title": title, "summary": summary, "runs": [r for rows in studies for r in rows]})
+    header = "| run | seeds | " + " | ".join(CLASS_NAMES) + " | macro | macro (present) | epochs | settled | minutes |"
+    lines = [header, "|" + " --- |" * (header.count("|") - 1)]
+    for s in summary:
+        cells = [f"{c['mean']:.3f} +- {c['ci95']:.3f}" for c in s["f1"]]
+        lines.append(f"| {s['name']} | {s['macro_f1']['n']} | " + " | ".join(cells)
+                     + f" | {s['macro_f1']['mean']:.3f} +- {s['macro_f1']['ci95']:.3f}"
+                     + f" | {s['macro_f1_present']['mean']:.3f} +- {s['macro_f1_present']['ci95']:.3f}"
+                     + f" | {'/'.join(map(str, s['epochs_run']))} | {sum(map(bool, s['settled']))} of {len(s['settled'])}"
+                     + f" | {'/'.join(f'{m:.0f}' for m in s['minutes'])} |")
+    text = f"{title}; test split, {summary[0]['test_images']} images; mean +- 95 % CI over seeds\n\n" + "\n".join(lines) + "\n"
+    stem.with_suffix(".md").write_text(text)
+    print(text)
+    _interval_chart(summary, stem.with_suffix(".png"), title=title, line=line)
+
+
+def _interval_chart(summary: list[dict], path: Path, *, title: str, line: bool = False) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = [r["name"] for r in results]
-    macro = [r["test"]["macro_f1"] for r in results]
-    cane = [r["test"]["f1"][CANE] for r in results]
+    names = [s["name"] for s in summary]
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(max(5, 1.2 * len(names)), 3.5))
-    ax.bar(x - 0.2, macro, 0.4, label="macro-F1")
-    ax.bar(x + 0.2, cane, 0.4, label="cane F1")
-    for xi, (m, c) in enumerate(zip(macro, cane)):
-        ax.text(xi - 0.2, m + 0.01, f"{m:.2f}", ha="center", fontsize=7)
-        ax.text(xi + 0.2, c + 0.01, f"{c:.2f}", ha="center", fontsize=7)
+    for offset, key, label in ((-0.15, "macro_f1_present", "macro-F1 (present classes)"), (0.15, None, "cane F1")):
+        stats = [s[key] if key else s["f1"][CANE] for s in summary]
+        means = [st["mean"] for st in stats]
+        errors = [0.0 if np.isnan(st["ci95"]) else st["ci95"] for st in stats]
+        xs = x + (0 if line else offset)
+        ax.errorbar(xs, means, yerr=errors, fmt="-o" if line else "o", capsize=4, label=label)
+        for xi, st in zip(xs, stats):
+            ax.plot([xi] * len(st["values"]), st["values"], ".", color="grey", alpha=0.6)
     ax.set_xticks(x, names, rotation=20, ha="right")
-    ax.set_ylim(0, 1.08)
+    ax.set_ylim(0, 1.05)
     ax.set_ylabel("F1 on test images")
-    ax.set_title(title, fontsize=9)
+    ax.set_title(title, fontsize=8)
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)
@@ -181,16 +278,21 @@ def main() -> None:
     make.add_argument("--seed", type=int, default=1000)
     make.add_argument("--scale", type=int, default=1, help="image size factor: 1 = 612x512, 2 = 1224x1024, 4 = 2448x2048")
     make.add_argument("--vine-seeds", type=int, nargs="+", default=None, help="render only these vines (e.g. the test split's), same lighting as in the full set")
-    go = sub.add_parser("run", help="train and evaluate; writes Fig. 4.5, 4.7, 4.8 and Table 4.1")
+    go = sub.add_parser("run", help="train and evaluate; writes Fig. 4.5, 4.7, the data-size curve, 4.8 and Table 4.1")
     go.add_argument("--data", type=Path, default=Path("data/generated/seg_vines"))
     go.add_argument("--out", type=Path, default=Path("results/seg"))
-    go.add_argument("--epochs", type=int, default=12, help="epochs of every comparison run (same schedule for all)")
+    go.add_argument("--epochs", type=int, default=150, help="most epochs of a run (same for all; with --patience a run stops earlier once settled)")
     go.add_argument("--crops-per-epoch", type=int, default=TrainConfig.crops_per_epoch)
     go.add_argument("--augment-crops-per-epoch", type=int, default=None, help="crops per epoch of the ablation runs (default: --crops-per-epoch)")
     go.add_argument("--final-run", type=Path, default=None, help="finished default-config run folder: Table 4.1 and Fig. 4.8 use it")
-    go.add_argument("--val-every", type=int, default=1, help="validate every N epochs (and after the last); raise it for 1224x1024 images")
+    go.add_argument("--val-every", type=int, default=5, help="validate every N epochs (and after the last)")
+    go.add_argument("--patience", type=int, default=4, help="a run has settled (and stops) when this many validations in a row bring no new best; 0 = run every epoch")
+    go.add_argument("--train-images", default="64", help="training images per run, spread over the train split's vines (Sec. 4.3.1: 64), or 'all'")
+    go.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one run per seed of each configuration")
+    go.add_argument("--sizes", nargs="+", default=["16", "32", "64", "all"], help="training images of the data-size curve")
+    go.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     go.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription on shared cores)")
-    go.add_argument("--parts", default="models,augment,dilation", help="comma list of models, augment, dilation")
+    go.add_argument("--parts", default="models,augment,sizes,dilation", help="comma list of models, augment, sizes, dilation")
     args = parser.parse_args()
     if args.command == "make-data":
         make_data(args.out, vines=args.vines, positions=args.positions, seed=args.seed, scale=args.scale, vine_seeds=args.vine_seeds)
@@ -198,9 +300,14 @@ def main() -> None:
         import torch
 
         torch.set_num_threads(args.threads)
-        run(args.data, args.out, epochs=args.epochs, crops_per_epoch=args.crops_per_epoch,
-            augment_crops_per_epoch=args.augment_crops_per_epoch or args.crops_per_epoch, final_run=args.final_run, parts=set(args.parts.split(",")), val_every=args.val_every)
+        def images(value: str) -> int | None:
+            return None if value == "all" else int(value)
 
+        run(args.data, args.out, epochs=args.epochs, crops_per_epoch=args.crops_per_epoch,
+            augment_crops_per_epoch=args.augment_crops_per_epoch or args.crops_per_epoch, final_run=args.final_run,
+            parts=set(args.parts.split(",")), val_every=args.val_every, seeds=tuple(args.seeds),
+            train_images=images(args.train_images), patience=args.patience or None,
+            sizes=tuple(images(v) for v in args.sizes), device=args.device)
 
 if __name__ == "__main__":
     main()

@@ -1,0 +1,48 @@
+"""The Ch. 4 experiment runner: seeds, shared runs trained once, resume, summaries with intervals."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from _seg_toy import write_toy_folder
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
+import seg_experiments  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return write_toy_folder(tmp_path_factory.mktemp("toy"), vines=6, views=2, h=140, w=150)
+
+
+def test_run_trains_each_config_once_per_seed_and_resumes(toy, tmp_path):
+    options = dict(epochs=1, crops_per_epoch=8, augment_crops_per_epoch=8, final_run=None, parts={"models", "sizes"},
+                   val_every=1, seeds=(0, 1), train_images=None, patience=1, sizes=(2, None), device="cpu")
+    seg_experiments.run(toy, tmp_path, **options)
+    runs = sorted(p.name for p in (tmp_path / "runs").iterdir())
+    # 4 models x 2 seeds, plus the 2-image UNet x 2 seeds; the all-image UNet is the models' UNet
+    assert len(runs) == 10
+    models = json.loads((tmp_path / "fig4_5_models.json").read_text())
+    assert [s["name"] for s in models["summary"]] == ["unet", "fcn", "bisenet", "segformer"]
+    unet = models["summary"][0]
+    assert unet["macro_f1"]["n"] == 2 and len(unet["f1"]) == 6 and unet["test_images"] >= 1
+    assert unet["macro_f1"]["ci95"] >= 0 and all(isinstance(s, bool) for s in unet["settled"])
+    sizes = json.loads((tmp_path / "data_size.json").read_text())
+    assert len(sizes["summary"]) == 2 and sizes["runs"][-1]["run"] in {r["run"] for r in models["runs"]}
+    table = (tmp_path / "fig4_5_models.md").read_text()
+    assert "| unet | 2 |" in table and "macro (present)" in table
+    assert (tmp_path / "data_size.png").stat().st_size > 0
+    minutes = json.loads((tmp_path / "runs" / runs[0] / "run.json").read_text())["minutes"]
+    weights = {r: (tmp_path / "runs" / r / "resume.pt").stat().st_mtime_ns for r in runs}
+    seg_experiments.run(toy, tmp_path, **options)  # everything is finished: nothing trains again
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == runs
+    assert {r: (tmp_path / "runs" / r / "resume.pt").stat().st_mtime_ns for r in runs} == weights
+    assert json.loads((tmp_path / "runs" / runs[0] / "run.json").read_text())["minutes"] < minutes + 0.5
+
+
+def test_summary_of_one_seed_has_no_interval():
+    rows = [{"test": {"macro_f1": 0.5, "macro_f1_present": 0.6, "f1": [0.5, 0.5], "images": 2}, "minutes": 1.0,
+             "settled": False, "epochs_run": 3}]
+    summary = seg_experiments.summarise(rows)
+    assert summary["macro_f1"]["mean"] == 0.5 and summary["macro_f1"]["ci95"] != summary["macro_f1"]["ci95"]
