@@ -112,3 +112,20 @@ def test_cli_sorghum_batch_imports_the_pipeline_lazily(dataset, tmp_path, monkey
     assert json.loads((out / "panicle_0000" / "result.json").read_text())["seed_count"] > 1000
     again = CliRunner().invoke(app, ["sorghum", "batch", str(dataset), "--out", str(out)])
     assert "0 computed, 2 already finished, 1 failed" in again.output
+
+
+def test_sorghum_batch_removes_the_old_result_a_killed_swap_left_hidden(dataset, tmp_path):
+    out = tmp_path / "results"
+    run_crop_batch(FAKE, dataset, out, progress=False, only=["panicle_0000"])
+    leftover = out / ".panicle_0000.partial"  # what a worker killed right after a --force swap leaves
+    with result_folder(tmp_path / "old", command="sorghum run") as folder:
+        atomic.write_json(folder / "result.json", {"scan": "panicle_0000"})
+    (tmp_path / "old").rename(leftover)
+    foreign = out / ".panicle_0002.old"
+    run_crop_batch(FAKE, dataset, out, progress=False, only=["panicle_0000"])
+    assert not leftover.exists() and (out / "panicle_0000" / "result.json").is_file()
+    run_crop_batch(FAKE, dataset, out, progress=False, only=["panicle_0002"])
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    assert run_crop_batch(FAKE, dataset, out, progress=False, only=["panicle_0002"]).skipped == ["panicle_0002"]
+    assert (foreign / "notes.txt").read_text() == "mine"  # not phenoskel's: left alone

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from phenoskel.atomic import atomic_path
-from phenoskel.outputs import read_manifest, resumable_folder, settings_hash
+from phenoskel.outputs import read_manifest, remove_swap_leftovers, resumable_folder, settings_hash
 
 TIMINGS_NAME = "timings.csv"
 EXECUTORS = ("processes", "dask")
@@ -245,6 +245,8 @@ def run_crop_batch(
         raise ValueError(f"{out / stale[0]}{more} was computed with other settings ({change}); "
                          "use another --out, or --force to recompute")
     skipped = [s.name for s in scans if finished(s.name, digest)]
+    for name in skipped:  # a worker killed right after swapping a --force result in leaves the old one hidden
+        remove_swap_leftovers(out / name)
     todo = [s for s in scans if s.name not in skipped]
     failed: dict[str, str] = {}
     computed: list[str] = []

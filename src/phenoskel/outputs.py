@@ -260,6 +260,17 @@ def output_path(folder: str | os.PathLike, name: str, *, suffix: str = "", prefi
     return path
 
 
+def remove_swap_leftovers(out: str | os.PathLike) -> None:
+    """Remove the ``.<name>.partial`` / ``.<name>.old`` folders beside ``out`` that a run
+    killed during :func:`result_folder`'s swap left (they hold the old result). A folder there
+    that phenoskel did not write is left alone."""
+    out = Path(out)
+    for suffix in (".partial", ".old"):
+        folder = out.with_name(f".{out.name}{suffix}")
+        if folder.is_dir() and not folder.is_symlink() and (read_manifest(folder) is not None or _unmarked_leftover(folder)):
+            shutil.rmtree(folder)
+
+
 def _remove_leftover(folder: Path) -> None:
     """Remove a ``.partial``/``.old`` folder a killed run left, when it is phenoskel's own."""
     if not folder.exists() and not folder.is_symlink():
