@@ -76,7 +76,14 @@ class SkeletonConfig:
     fit_rounds: int = 3  # associate-and-fit rounds; thesis: 1; rounds > 1 use line_objective
     cylinder_min_radius: float = 0.008  # thinner segments keep point-to-line (ours, swept 0-8 mm)
     robust_scale: float = 0.003  # Cauchy loss scale of rounds > 1; thesis: 0 = squares (ours)
+    # The Cauchy scale of a point-to-line segment is at least this times the mean distance of
+    # its points (ours): below it a full tube or a flat blade pulls the line onto its surface.
+    # 0 for vines (one-sided canes, their figures); scale.auto_config sets it on smaller plants.
+    robust_per_spread: float = 0.0
     line_tension: float = 1e-3  # spring term keeping segment chains taut; 0 = bare thesis (ours)
+    # Bending term on chains (ours): stops a chain zigzagging across a leaf blade wider than its
+    # segments are long. 0 for vines (their figures); scale.auto_config sets it on smaller plants.
+    line_bending: float = 0.0
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
     max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
     max_iterations: int = 40  # L-BFGS-B iterations per batch and round (ours; thesis(): 50, one round)
@@ -112,7 +119,7 @@ class SkeletonConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SkeletonConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("min_cluster_length", "robust_scale", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
+        for name in ("min_cluster_length", "robust_scale", "robust_per_spread", "line_bending", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.line_objective not in ("point_to_line", "cylinder"):

@@ -100,6 +100,8 @@ def get_lines_along_topology(
     max_shift: float = 0.025,
     cylinder_min_radius: float = 0.0,
     robust_scale: float = 0.0,
+    robust_per_spread: float = 0.0,
+    bending: float = 0.0,
 ) -> Lines:
     """Fit the segment endpoints to their associated points by L-BFGS-B, batch by batch.
 
@@ -127,6 +129,18 @@ def get_lines_along_topology(
     robust_scale : float
         With ``"cylinder"`` and > 0, residuals pass through a Cauchy loss of this scale
         (metres), so points of another cane near a crossing barely pull the line.
+    bending : float
+        Weight of a bending term ``bending * k * sum |p - 2 x + q|**2`` over every endpoint
+        ``x`` joining exactly two segments (to ``p`` and ``q``). Where segments are not much
+        longer than the part is wide (a leaf blade), the point terms alone are lower for a
+        chain zigzagging from margin to margin than for the midrib; the spring stops that
+        only by pulling the tips in, the bending term does not shorten a chain. 0 = off.
+    robust_per_spread : float
+        With ``robust_scale`` > 0: the Cauchy scale of a point-to-line segment is at least this
+        times the mean distance of its points to it (its seed radius). A full tube or a flat
+        blade wider than the scale puts all its points beyond it; the loss is then nearly
+        ``log d``, whose minimum lies on the surface, not on the axis (the line zigzags from
+        one side of a stem to the other). 0 keeps one scale for all.
     max_shift : float
         L-BFGS-B box: an endpoint moves at most this far per axis from its start (twice this
         at cane tips, which node contraction pulled in).
@@ -159,7 +173,7 @@ def get_lines_along_topology(
         )
         endpoints, radius = problem.solve(
             endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip,
-            robust_scale if objective == "cylinder" else 0.0,
+            robust_scale if objective == "cylinder" else 0.0, robust_per_spread, bending,
         )
         fitted[problem.free] = True
     out_radius = np.where(as_cylinder, radius, lines.radius) if objective == "cylinder" else lines.radius.copy()
@@ -196,8 +210,30 @@ class _Batch:
              (np.r_[self.seg_a, self.seg_b], np.r_[np.arange(len(batch)), np.arange(len(batch))])),
             shape=(self.n_local, len(batch)),
         )
+        self.bending = self._bending_matrix(segments, local)
 
-    def solve(self, endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip, robust_scale):
+    def _bending_matrix(self, segments, local):
+        """(T, n_local) second differences p - 2 x + q at free endpoints joining two segments."""
+        ends = segments[self.batch]
+        flat = ends.ravel()
+        other = ends[:, ::-1].ravel()
+        degree = np.bincount(segments.ravel(), minlength=len(local))
+        order = np.argsort(flat, kind="stable")
+        flat, other = flat[order], other[order]
+        first = np.r_[True, flat[1:] != flat[:-1]]
+        count = np.bincount(flat, minlength=len(local))
+        middle = flat[first]
+        middle = middle[(count[middle] == 2) & (degree[middle] == 2)]
+        middle = middle[np.isin(middle, self.free)]
+        start = np.searchsorted(flat, middle)
+        p, q = other[start], other[start + 1]
+        rows = np.repeat(np.arange(len(middle)), 3)
+        cols = np.column_stack([local[p], local[middle], local[q]]).ravel()
+        values = np.tile([1.0, -2.0, 1.0], len(middle))
+        return csr_matrix((values, (rows, cols)), shape=(len(middle), self.n_local))
+
+    def solve(self, endpoints, radius, objective, max_iterations, radius_bounds, tension, max_shift, is_tip, robust_scale,
+              robust_per_spread=0.0, bending=0.0):
         fixed = (endpoints[self.fixed] - self.origin) * _SCALE
         x0 = ((endpoints[self.free] - self.origin) * _SCALE).ravel()
         shift = np.repeat(np.where(is_tip[self.free], 2.0, 1.0) * max_shift * _SCALE, 3)
@@ -206,7 +242,12 @@ class _Batch:
             x0 = np.r_[x0, radius[self.batch] * _SCALE]
             bounds += [tuple(v * _SCALE for v in radius_bounds)] * len(self.batch)
         self.spring = tension * len(self.points) / max(len(self.batch), 1)
+        self.bend = bending * len(self.points) / max(len(self.batch), 1)
         self.robust = robust_scale * _SCALE
+        if robust_scale > 0 and robust_per_spread > 0:
+            # Per point: the scale of its segment; cylinder segments fit distance - r and keep one scale.
+            spread = np.where(self.as_cylinder, 0.0, robust_per_spread * radius[self.batch][self.seg_local])
+            self.robust = np.maximum(self.robust, spread * _SCALE)
         fun = self._point_to_line if objective == "point_to_line" else self._cylinder
         # L-BFGS-B's small BLAS calls get much slower with threads (measured 5x on 2 cores).
         with threadpool_limits(1, user_api="blas"):
@@ -231,36 +272,41 @@ class _Batch:
         from_a = self.points - start[self.seg_local]
         ab = span[self.seg_local]
         t = np.clip(np.einsum("ij,ij->i", from_a, ab) * inverse_square[self.seg_local], 0, 1)
-        return t, from_a - t[:, None] * ab, span
+        return t, from_a - t[:, None] * ab, span, positions
 
     def _endpoint_gradient(self, t, weighted_offset):
         # Envelope theorem: t is optimal for each point, so d(dist^2)/da = -2(1-t)(p-q).
         terms = np.concatenate([(1 - t)[:, None] * weighted_offset, t[:, None] * weighted_offset])
         return -(self.scatter @ terms)[: len(self.free)].ravel()
 
-    def _springs(self, span):
+    def _springs(self, span, positions):
         grad = 2.0 * self.spring * (self.spring_scatter @ span)
-        return self.spring * np.einsum("ij,ij->", span, span), grad[: len(self.free)].ravel()
+        value = self.spring * np.einsum("ij,ij->", span, span)
+        if self.bend > 0 and self.bending.shape[0]:
+            second = self.bending @ positions
+            value += self.bend * np.einsum("ij,ij->", second, second)
+            grad = grad + 2.0 * self.bend * (self.bending.T @ second)
+        return value, grad[: len(self.free)].ravel()
 
     def _point_to_line(self, x, fixed):
-        t, offset, span = self._geometry(x, fixed)
-        spring, spring_grad = self._springs(span)
+        t, offset, span, positions = self._geometry(x, fixed)
+        spring, spring_grad = self._springs(span, positions)
         value = np.einsum("ij,ij->", offset, offset) + spring
         return value, self._endpoint_gradient(t, 2.0 * offset) + spring_grad
 
     def _cylinder(self, x, fixed):
-        t, offset, span = self._geometry(x, fixed)
+        t, offset, span, positions = self._geometry(x, fixed)
         # Points past a cane tip are fitted like point-to-line: the cane ends at its points,
         # otherwise sliding the tip outward would cost nothing and overshoot.
         beyond_tip = ((t <= 0) & self.a_tip) | ((t >= 1) & self.b_tip) | ~self.as_cylinder
         radius = np.where(beyond_tip, 0.0, x[3 * len(self.free):][self.seg_local])
         distance = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         residual = distance - radius
-        spring, spring_grad = self._springs(span)
-        if self.robust > 0:
+        spring, spring_grad = self._springs(span, positions)
+        if np.any(self.robust > 0):
             # Cauchy loss c^2 log(1 + e^2 / c^2): points of a neighbouring cane stop pulling.
             c2 = self.robust**2
-            value = c2 * np.log1p(residual**2 / c2).sum() + spring
+            value = np.sum(c2 * np.log1p(residual**2 / c2)) + spring
             residual = residual / (1.0 + residual**2 / c2)
         else:
             value = residual @ residual + spring

@@ -149,7 +149,7 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
     fit_points = _subsample(points, config.max_fit_points)
     fit = dict(max_batch_endpoints=config.max_batch_endpoints, max_iterations=config.max_iterations,
                radius_bounds=(config.min_radius, config.max_radius), tension=config.line_tension,
-               max_shift=config.max_endpoint_shift)
+               max_shift=config.max_endpoint_shift, bending=config.line_bending)
     spacing = config.voxel_size / 2
     # Node contraction pulls cane tips in by a few cm; a wider first association lets the
     # fit reach the tip points again.
@@ -165,7 +165,8 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
         )
         fitted = lines.get_lines_along_topology(
             fit_points, segment_of_point, fitted, objective=config.line_objective,
-            cylinder_min_radius=config.cylinder_min_radius, robust_scale=config.robust_scale, **fit,
+            cylinder_min_radius=config.cylinder_min_radius, robust_scale=config.robust_scale,
+            robust_per_spread=config.robust_per_spread, **fit,
         )
     return fitted
 

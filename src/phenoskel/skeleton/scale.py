@@ -61,6 +61,16 @@ EXTENT_PER_VOXEL = 200.0  # and at least 1/200 of the plant: 1 cm for a 2 m vine
 #   threshold sends flat leaf blades (first-pass radius = half their width) to the cylinder
 #   fit, which tilts the line off the blade (recall within 2 mm 0.62 -> 0.99 on one maize).
 BARB_EXPONENT = 0.7
+# Two terms of the line fit that vines do not use (their canes are 5-10 times thinner than a
+# segment is long) and smaller plants need (tuned on seedling seeds 0-11): on a plant whose
+# segments are about as long as its leaves are wide, the point terms alone are lower for a
+# chain zigzagging from margin to margin of a blade or from side to side of a stem than for
+# its midline (precision 0.88-0.94, length 1.07-1.16x on the larger tomatoes). A bending term
+# keeps chains straight where the points do not bend them, and a Cauchy scale of at least
+# twice a segment's mean point distance keeps a full tube's or a blade's points inliers (with
+# a scale below a stem's radius the loss is lowest on the surface, not on the axis).
+PLANT_LINE_BENDING = 0.01
+PLANT_ROBUST_PER_SPREAD = 2.0
 LINEAR_RATIO = 0.25  # second / first principal variance below this: a line, not a patch
 SAMPLE_POINTS = 1500  # points whose neighbourhoods are examined (fixed seed)
 MAX_THICKNESS_POINTS = 20_000  # the thickness is measured on a random subset of at most this many
@@ -177,6 +187,9 @@ def auto_config(
     config = base.scaled(scale.factor, keep=keep | {"cylinder_min_radius", "barb_length"})
     if "barb_length" not in keep:
         config = dataclasses.replace(config, barb_length=float(f"{base.barb_length * scale.factor ** BARB_EXPONENT:.12g}"))
+    if scale.factor < 1:
+        plant = {"line_bending": PLANT_LINE_BENDING, "robust_per_spread": PLANT_ROBUST_PER_SPREAD}
+        config = dataclasses.replace(config, **{k: v for k, v in plant.items() if k not in keep})
     return config, scale
 
 
