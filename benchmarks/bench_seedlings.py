@@ -4,9 +4,10 @@ Prints one row per plant and units: recall / precision within 2 mm of the true g
 petioles and leaf midribs, sampled every 0.5 mm), total length over the true length,
 components, the scale factor applied to the vine defaults, wall and CPU seconds (detecting
 units, estimating the scale and skeletonizing). Seeds split into those the constants of
-``phenoskel.skeleton.scale`` were tuned on and held-back ones.
+``phenoskel.skeleton.scale`` were tuned on (0-11) and a hold-out never looked at while tuning
+(12-23).
 
-    python benchmarks/bench_seedlings.py [--tuned 0 1 2 3] [--held 4 5 6 7 8 9 10 11]
+    python benchmarks/bench_seedlings.py [--tuned 0 ... 11] [--held 12 ... 23]
 """
 
 from __future__ import annotations
@@ -48,14 +49,14 @@ def score_plant(kind: str, seed: int, units: str) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--tuned", type=int, nargs="*", default=[0, 1, 2, 3])
-    parser.add_argument("--held", type=int, nargs="*", default=[4, 5, 6, 7, 8, 9, 10, 11])
+    parser.add_argument("--tuned", type=int, nargs="*", default=list(range(12)))
+    parser.add_argument("--held", type=int, nargs="*", default=list(range(12, 24)))
     parser.add_argument("--kinds", nargs="*", default=["tomato", "maize"])
     args = parser.parse_args()
     columns = ["plant", "units", "detected", "height_cm", "points", "recall", "precision", "length_ratio",
                "components", "thickness_mm", "factor", "wall_s", "cpu_s"]
     summary = []
-    for label, seeds in (("tuned", args.tuned), ("held-back", args.held)):
+    for label, seeds in (("tuned", args.tuned), ("hold-out", args.held)):
         rows = [score_plant(kind, seed, units) for kind in args.kinds for seed in seeds for units in ("m", "mm")]
         print(f"\n{label} seeds {seeds}\n")
         print("| " + " | ".join(columns) + " |")
@@ -70,10 +71,11 @@ def main() -> None:
             summary.append((label, kind, len(mine), np.mean([r["recall"] for r in mine]),
                             np.min([r["recall"] for r in mine]), np.mean([r["precision"] for r in mine]),
                             np.min([r["precision"] for r in mine]), np.mean([r["length_ratio"] for r in mine]),
-                            np.max([r["wall_s"] for r in mine]), np.max([r["cpu_s"] for r in mine]),
+                            np.max([r["wall_s"] for r in mine]), np.median([r["cpu_s"] for r in mine]),
+                            np.max([r["cpu_s"] for r in mine]),
                             sum(ok), sum(r["cpu_s"] <= 2 for r in mine)))
-    print("\n| seeds | kind | runs (m + mm) | recall mean | recall min | precision mean | precision min | length ratio mean | max wall s | max CPU s | R, P >= 0.95 and length 0.8-1.3x | CPU <= 2 s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("\n| seeds | kind | runs (m + mm) | recall mean | recall min | precision mean | precision min | length ratio mean | max wall s | median CPU s | max CPU s | R, P >= 0.95 and length 0.8-1.3x | CPU <= 2 s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for row in summary:
         print("| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in row) + " |")
 

@@ -1,5 +1,6 @@
 """The cloud's own scale, its units, and skeletons of seedlings with defaults only."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -82,7 +83,7 @@ def test_auto_config_keeps_the_fields_a_user_set(tomato):
     config, scale = auto_config(tomato.points, SkeletonConfig(segment_length=0.01), keep=("segment_length",))
     assert config.segment_length == 0.01
     assert config.voxel_size == pytest.approx(0.01 * scale.factor)
-    assert config.barb_length == pytest.approx(0.03 * scale.factor ** 0.7)
+    assert config.barb_length == pytest.approx(0.03 * scale.factor)
     assert config.cylinder_min_radius == SkeletonConfig().cylinder_min_radius
 
 
@@ -127,3 +128,75 @@ def test_cli_seedling_in_millimetres(tmp_path, tomato):
     # Told metres, the same cloud warns and fails clearly instead of giving one straight segment.
     told = runner.invoke(app, ["skeletonize", str(tmp_path / "seedling.ply"), "--out", str(tmp_path / "m"), "--units", "m"])
     assert "look like mm" in told.stderr
+
+
+def _leaf_blade(rng, n=12000, length=0.15, half=0.008):
+    """A maize-like leaf blade, 15 cm x 16 mm, on one face: widest in the middle, tapering to both
+    ends, cupped a little."""
+    s = rng.uniform(0, length, 4 * n)
+    v = rng.uniform(-half, half, 4 * n)
+    inside = np.abs(v) <= half * 2 * np.sqrt(s / length * (1 - s / length))
+    s, v = s[inside][:n], v[inside][:n]
+    points = np.column_stack([s, v, 0.15 * np.abs(v)]) + rng.normal(0, 1e-4, (len(s), 3))
+    return points, [np.array([[0.0, 0, 0], [length, 0, 0]])]
+
+
+def _stem(rng, n=12000, length=0.08, radius=0.0025):
+    """A full tube all around (a seedling's stem)."""
+    s, a = rng.uniform(0, length, n), rng.uniform(0, 2 * np.pi, n)
+    points = np.column_stack([radius * np.cos(a), radius * np.sin(a), s]) + rng.normal(0, 1e-4, (n, 3))
+    return points, [np.array([[0.0, 0, 0], [0, 0, length]])]
+
+
+@pytest.mark.parametrize("shape", [_leaf_blade, _stem])
+def test_a_leaf_blade_and_a_stem_give_one_midline(shape):
+    points, truth = shape(np.random.default_rng(0))
+    config, scale = auto_config(points)
+    assert scale.factor < 1 and config.line_bending > 0 and config.robust_per_spread > 0
+    skeleton = skeletonize(points, config)
+    scores = score_skeleton(skeleton, truth, [np.zeros(2)], spacing=0.0005, tolerances=(0.001,))
+    assert scores.precision[0.001] >= 0.95 and scores.recall[0.001] >= 0.95
+    assert 0.9 <= scores.length_ratio <= 1.05 and skeleton.n_clusters == 1
+    # Without the two plant terms the chain zigzags across the blade / from side to side of the stem.
+    plain = dataclasses.replace(config, line_bending=0.0, robust_per_spread=0.0)
+    zigzag = score_skeleton(skeletonize(points, plain), truth, [np.zeros(2)], spacing=0.0005, tolerances=(0.001,))
+    assert zigzag.precision[0.001] < 0.6 and zigzag.length_ratio > 1.15
+
+
+def test_bending_term_has_the_gradient_of_its_value():
+    from scipy.optimize import check_grad
+
+    from phenoskel.skeleton import lines
+
+    rng = np.random.default_rng(0)
+    ends = np.column_stack([np.linspace(0, 50, 6), rng.normal(0, 2, 6), np.zeros(6)])
+    segments = np.column_stack([np.arange(5), np.arange(1, 6)])
+    chain = lines.Lines(ends / 1000, segments, np.full(5, np.nan), np.zeros(5, np.int64))
+    points = np.column_stack([rng.uniform(0, 50, 300), rng.uniform(-5, 5, 300), np.zeros(300)]) / 1000
+    owner, _ = lines.associate_points(points, chain, max_distance=0.02, spacing=0.001)
+    problem = lines._Batch(segments, np.arange(5), np.zeros(6, bool), np.bincount(segments.ravel()) == 1,
+                           np.zeros(5, bool), chain.endpoints, points[owner >= 0], owner[owner >= 0])
+    assert problem.bending.shape == (4, 6)  # the four inner endpoints
+    problem.spring, problem.bend, problem.robust = 0.1, 3.0, np.full((owner >= 0).sum(), 0.5)
+    x = ((chain.endpoints[problem.free] - problem.origin) * 1000).ravel() + rng.normal(0, 0.5, 18)
+    for objective in (problem._point_to_line, lambda x, fixed: _without_radii(problem, x, fixed)):
+        value = lambda x: objective(x, np.zeros((0, 3)))[0]
+        gradient = lambda x: objective(x, np.zeros((0, 3)))[1]
+        assert check_grad(value, gradient, x) < 1e-3 * np.linalg.norm(gradient(x))
+
+
+def _without_radii(problem, x, fixed):
+    value, gradient = problem._cylinder(np.r_[x, np.ones(5)], fixed)
+    return value, gradient[: len(x)]
+
+
+def test_auto_config_sets_the_plant_terms_only_below_vine_scale(tomato):
+    from phenoskel.skeleton.scale import PLANT_LINE_BENDING, PLANT_ROBUST_PER_SPREAD
+
+    config, _ = auto_config(tomato.points)
+    assert (config.line_bending, config.robust_per_spread) == (PLANT_LINE_BENDING, PLANT_ROBUST_PER_SPREAD)
+    kept, _ = auto_config(tomato.points, SkeletonConfig(line_bending=0.2), keep=("line_bending",))
+    assert kept.line_bending == 0.2
+    assert SkeletonConfig().line_bending == 0 and SkeletonConfig().robust_per_spread == 0
+    with pytest.raises(ValueError, match="line_bending"):
+        SkeletonConfig(line_bending=-1.0)

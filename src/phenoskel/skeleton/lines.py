@@ -306,7 +306,8 @@ class _Batch:
         if np.any(self.robust > 0):
             # Cauchy loss c^2 log(1 + e^2 / c^2): points of a neighbouring cane stop pulling.
             c2 = self.robust**2
-            value = np.sum(c2 * np.log1p(residual**2 / c2)) + spring
+            loss = np.log1p(residual**2 / c2)
+            value = (c2 * loss.sum() if np.isscalar(c2) else np.sum(c2 * loss)) + spring
             residual = residual / (1.0 + residual**2 / c2)
         else:
             value = residual @ residual + spring

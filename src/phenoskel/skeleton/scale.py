@@ -16,8 +16,9 @@ The voxel size is the largest of ``thickness / THICKNESS_PER_VOXEL``, ``SPACING_
 point spacings (a voxel must hold a few points) and ``extent / EXTENT_PER_VOXEL``; the lengths
 of :class:`SkeletonConfig` are scaled by ``factor = voxel / 1 cm`` (:meth:`SkeletonConfig.scaled`),
 capped at 1: the vine defaults are the coarsest, and every vine-sized cloud (extent >= 2 m)
-gets them unchanged. Two exceptions (see ``BARB_EXPONENT``): ``barb_length`` scales by
-``factor ** 0.7`` and ``cylinder_min_radius`` does not scale.
+gets them unchanged. ``cylinder_min_radius`` does not scale. Plants smaller than vines
+(factor < 1) also get a bending term and a spread-scaled Cauchy loss in the line fit and fit
+on at most ``PLANT_FIT_POINTS`` points (see ``PLANT_LINE_BENDING``).
 
 Units: a plant cloud in metres spans 1 cm - 30 m with points 0.02-20 mm apart; in millimetres
 the same numbers are 1000 times larger. :func:`detect_units` picks the reading under which both
@@ -51,26 +52,31 @@ from phenoskel.skeleton.config import LENGTH_FIELDS, SkeletonConfig
 Units = Literal["m", "mm"]
 UNIT_TO_METRES = {"m": 1.0, "mm": 0.001}
 
-THICKNESS_PER_VOXEL = 6.0  # voxel = thickness / 6 (tuned on seedling seeds 0-3, benchmarks/bench_seedlings.py)
+# voxel = thickness / 8 (tuned on seedling seeds 0-11, benchmarks/bench_seedlings.py): / 6 left
+# the maize too coarse (recall 0.93-0.95 on 7 of 12), / 11 met the goals on 23 of 24 plants but
+# lost a bare 2.5 mm stem (tests/test_skeleton_scale.py): at / 9 and finer the contraction
+# radius falls below the stem's radius and the tube no longer collapses onto its axis.
+THICKNESS_PER_VOXEL = 8.0
 SPACING_PER_VOXEL = 3.0  # a voxel spans at least 3 point spacings (ours)
 EXTENT_PER_VOXEL = 200.0  # and at least 1/200 of the plant: 1 cm for a 2 m vine (ours)
-# Two lengths do not follow the voxel one to one (tuned on seedling seeds 0-3):
-# - barbs are the MST's offshoots across a surface, as long as a leaf is wide, and leaves are
-#   wider for their stems than canes: delta_b = 3 cm * factor ** 0.7 (6 mm at factor 0.1);
-# - ``cylinder_min_radius`` stays 8 mm: below it the radius is not observable, and a scaled
-#   threshold sends flat leaf blades (first-pass radius = half their width) to the cylinder
-#   fit, which tilts the line off the blade (recall within 2 mm 0.62 -> 0.99 on one maize).
-BARB_EXPONENT = 0.7
+# ``cylinder_min_radius`` does not follow the voxel: below 8 mm the radius is not observable,
+# and a scaled threshold sends flat leaf blades (first-pass radius = half their width) to the
+# cylinder fit, which tilts the line off the blade (recall within 2 mm 0.62 -> 0.99 on one maize).
 # Two terms of the line fit that vines do not use (their canes are 5-10 times thinner than a
-# segment is long) and smaller plants need (tuned on seedling seeds 0-11): on a plant whose
+# segment is long) and smaller plants need (tuned on seedling seeds 0-11). On a plant whose
 # segments are about as long as its leaves are wide, the point terms alone are lower for a
 # chain zigzagging from margin to margin of a blade or from side to side of a stem than for
 # its midline (precision 0.88-0.94, length 1.07-1.16x on the larger tomatoes). A bending term
 # keeps chains straight where the points do not bend them, and a Cauchy scale of at least
 # twice a segment's mean point distance keeps a full tube's or a blade's points inliers (with
 # a scale below a stem's radius the loss is lowest on the surface, not on the axis).
-PLANT_LINE_BENDING = 0.01
+# Bending 0.01 left the zigzag on 16 mm wide blades (maize, a constructed leaf), 0.2 lowered
+# maize recall by 0.005-0.015 (bends of drooping leaves); 0.05 gives a constructed blade its midline.
+PLANT_LINE_BENDING = 0.05
 PLANT_ROBUST_PER_SPREAD = 2.0
+# The fit's random subset of points on plants: 30k gave the same recall and precision as 120k
+# on the 32k-87k point maize (within 0.001) at a third of the CPU time (2.3 -> 0.85 s).
+PLANT_FIT_POINTS = 30_000
 LINEAR_RATIO = 0.25  # second / first principal variance below this: a line, not a patch
 SAMPLE_POINTS = 1500  # points whose neighbourhoods are examined (fixed seed)
 MAX_THICKNESS_POINTS = 20_000  # the thickness is measured on a random subset of at most this many
@@ -184,11 +190,10 @@ def auto_config(
     if unknown:
         raise ValueError(f"auto_config: unknown SkeletonConfig fields in keep: {', '.join(unknown)}")
     keep = frozenset(keep)
-    config = base.scaled(scale.factor, keep=keep | {"cylinder_min_radius", "barb_length"})
-    if "barb_length" not in keep:
-        config = dataclasses.replace(config, barb_length=float(f"{base.barb_length * scale.factor ** BARB_EXPONENT:.12g}"))
+    config = base.scaled(scale.factor, keep=keep | {"cylinder_min_radius"})
     if scale.factor < 1:
-        plant = {"line_bending": PLANT_LINE_BENDING, "robust_per_spread": PLANT_ROBUST_PER_SPREAD}
+        plant = {"line_bending": PLANT_LINE_BENDING, "robust_per_spread": PLANT_ROBUST_PER_SPREAD,
+                 "max_fit_points": min(base.max_fit_points, PLANT_FIT_POINTS)}
         config = dataclasses.replace(config, **{k: v for k, v in plant.items() if k not in keep})
     return config, scale
 
