@@ -53,7 +53,7 @@ Units = Literal["m", "mm"]
 UNIT_TO_METRES = {"m": 1.0, "mm": 0.001}
 
 # voxel = thickness / 8 (tuned on seedling seeds 0-11, benchmarks/bench_seedlings.py): / 6 left
-# the maize too coarse (recall 0.93-0.95 on 7 of 12), / 11 met the goals on 23 of 24 plants but
+# the maize too coarse (recall 0.78-0.95 on 7 of 12), / 11 met the goals on 23 of 24 plants but
 # lost a bare 2.5 mm stem (tests/test_skeleton_scale.py): at / 9 and finer the contraction
 # radius falls below the stem's radius and the tube no longer collapses onto its axis.
 THICKNESS_PER_VOXEL = 8.0
