@@ -53,9 +53,9 @@ Units = Literal["m", "mm"]
 UNIT_TO_METRES = {"m": 1.0, "mm": 0.001}
 
 # voxel = thickness / 8 (tuned on seedling seeds 0-11, benchmarks/bench_seedlings.py): / 6 left
-# the maize too coarse (recall 0.78-0.95 on 7 of 12), / 11 met the goals on 23 of 24 plants but
-# lost a bare 2.5 mm stem (tests/test_skeleton_scale.py): at / 9 and finer the contraction
-# radius falls below the stem's radius and the tube no longer collapses onto its axis.
+# the maize too coarse (recall 0.78-0.95 on 7 of 12), / 11 met the goals on 23 of 24 plants (in
+# metres) but a bare 2.5 mm stem (a constructed tube) lost its axis at / 9 and / 11 on the one
+# draw tried (at / 6 and / 8 one draw in four: a bare stem stays fragile).
 THICKNESS_PER_VOXEL = 8.0
 SPACING_PER_VOXEL = 3.0  # a voxel spans at least 3 point spacings (ours)
 EXTENT_PER_VOXEL = 200.0  # and at least 1/200 of the plant: 1 cm for a 2 m vine (ours)
@@ -70,7 +70,7 @@ EXTENT_PER_VOXEL = 200.0  # and at least 1/200 of the plant: 1 cm for a 2 m vine
 # keeps chains straight where the points do not bend them, and a Cauchy scale of at least
 # twice a segment's mean point distance keeps a full tube's or a blade's points inliers (with
 # a scale below a stem's radius the loss is lowest on the surface, not on the axis).
-# Bending 0.01 left the zigzag on 16 mm wide blades (maize, a constructed leaf), 0.2 lowered
+# Bending 0.01 left the zigzag on the wider maize blades and a constructed 16 mm blade, 0.2 lowered
 # maize recall by 0.005-0.015 (bends of drooping leaves); 0.05 gives a constructed blade its midline.
 PLANT_LINE_BENDING = 0.05
 PLANT_ROBUST_PER_SPREAD = 2.0
