@@ -34,6 +34,7 @@ from phenoskel.geometry import transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, write_cloud
 from phenoskel.progress import StageTimer
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
+from phenoskel.mask_matching import MaskMatchConfig, match_along_mask
 from phenoskel.stereo import SGBMConfig, compute_disparity_upsampled, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
 from phenoskel import atomic, outputs
@@ -59,6 +60,8 @@ class VinePipelineConfig:
     stereo: SGBMConfig | None = None  # None: SGBM search sized to the rig for min..max depth
     use_scan_disparity: bool = False  # use a scan's precomputed disparity.npy instead of SGBM
     stereo_upsample: int = 2  # SGBM on images upsampled this many times: keeps 1-2 px canes (ours)
+    mask_matching: bool = True  # cane pixels SGBM leaves unmatched are matched along their row (ours)
+    mask_match: MaskMatchConfig = field(default_factory=MaskMatchConfig)  # ... with these settings
     min_depth: float = 0.4  # nearest depth searched by SGBM when sized to the rig (ours)
     max_depth: float = 2.5  # points farther from their camera are the next row (ours)
     registration: SliderRegistrationConfig = field(default_factory=SliderRegistrationConfig)
@@ -238,13 +241,19 @@ def segment_frames(scan, config: VinePipelineConfig) -> list[np.ndarray]:
 
 
 def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> FrameData:
-    """SGBM disparity -> points (camera frame) with class ids; cane edges thinned (Sec. 4.4)."""
+    """SGBM disparity (cane pixels it leaves out matched along the mask) -> points (camera
+    frame) with class ids; cane edges thinned (Sec. 4.4)."""
     if config.use_scan_disparity and frame.disparity is not None:
         disparity = np.nan_to_num(np.asarray(frame.disparity, dtype=np.float32), nan=0.0)
         valid = disparity > 0
     else:
         stereo = config.stereo or SGBMConfig.for_depth_range(frame.rig, near=config.min_depth, far=config.max_depth)
         disparity, valid = compute_disparity_upsampled(frame.left, frame.right, stereo, factor=config.stereo_upsample)
+        if config.mask_matching:
+            disparity, valid = match_along_mask(frame.left, frame.right, disparity, valid, np.asarray(class_map) == CANE,
+                                                min_disparity=stereo.min_disparity,
+                                                max_disparity=stereo.min_disparity + stereo.num_disparities - 1,
+                                                config=config.mask_match)
     depth = np.where(valid, frame.rig.disparity_to_depth(disparity), np.nan)
     with np.errstate(invalid="ignore"):
         valid &= depth <= config.max_depth
