@@ -95,3 +95,21 @@ def test_bad_inputs_are_refused_by_name():
         MaskMatchConfig(window=4)
     with pytest.raises(ValueError, match="min_correlation"):
         MaskMatchConfig(min_correlation=1.5)
+
+
+def test_a_lone_match_off_any_cane_run_is_dropped():
+    left, right, mask = cane_pair(14.3)
+    blob_left = (slice(9, 12), slice(19, 21))
+    left[blob_left] = np.array([[180, 120], [90, 200], [150, 60]], np.uint8)
+    right[9:12, 19 - 14:21 - 14] = left[blob_left]  # the same speck, 14 px to the left
+    mask[blob_left] = True
+    none = np.zeros((H, W), bool)
+    kept = {}
+    for min_region in (0, 10):
+        _, found = match_along_mask(left, right, np.zeros((H, W), np.float32), none, mask, min_disparity=4, max_disparity=60,
+                                    config=MaskMatchConfig(min_region=min_region))
+        kept[min_region] = found
+    assert kept[0][blob_left].sum() >= 4 and not kept[10][blob_left].any()
+    assert kept[10][20:60].sum() > 0.9 * kept[0][20:60].sum()  # the cane itself is one long region
+    with pytest.raises(ValueError, match="min_region"):
+        MaskMatchConfig(min_region=-1)

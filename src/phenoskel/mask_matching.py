@@ -11,7 +11,10 @@ every other disparity more than 1 px away by a margin (a cane parallel to the ro
 canes on one row, is ambiguous and left out) and both windows have contrast. The sub-pixel
 disparity is the vertex of the parabola through the best correlation and its two neighbours.
 No smoothness term: the window is the only support, so a thin cane is not pulled to its
-background's depth (ours).
+background's depth. A new match is then kept only in a region of mask pixels (SGBM's and the
+new ones) whose disparities step by at most ``region_step`` px from pixel to pixel and that
+holds at least ``min_region`` pixels: a cane is a run of pixels at one depth, a lone wrong
+match is not (ours).
 
 Examples
 --------
@@ -55,12 +58,21 @@ class MaskMatchConfig:
     min_contrast : float
         Smallest standard deviation of the grey levels in each window (left and right); flat
         windows (unlit background) carry no match.
+    min_region, region_step : int, float
+        A new match is kept when it lies in a region of at least ``min_region`` mask pixels
+        with a disparity whose neighbours differ by at most ``region_step`` px (OpenCV's
+        speckle filter, on the mask only); 0 keeps every match. 10 px and 1 px (default): on a
+        tuning vine 60 % of the new matches stay, the share of the visible centreline covered
+        drops from 0.777 to 0.765 and the share of all cane points within 1 cm of a cane goes
+        back to what it was without the new matches (0.838 against 0.836; 0.826 keeping all).
     """
 
     window: int = 5
     min_correlation: float = 0.8
     uniqueness: float = 0.15
     min_contrast: float = 4.0
+    min_region: int = 10
+    region_step: float = 1.0
 
     def __post_init__(self) -> None:
         if self.window < 3 or self.window % 2 == 0:
@@ -69,6 +81,8 @@ class MaskMatchConfig:
             raise ValueError(f"MaskMatchConfig: min_correlation must be in [-1, 1], got {self.min_correlation}")
         if self.uniqueness < 0 or self.min_contrast < 0:
             raise ValueError("MaskMatchConfig: uniqueness and min_contrast must be >= 0")
+        if self.min_region < 0 or self.region_step <= 0:
+            raise ValueError(f"MaskMatchConfig: min_region must be >= 0 and region_step > 0, got {self.min_region}, {self.region_step}")
 
 
 def match_along_mask(
@@ -124,7 +138,19 @@ def match_along_mask(
     found, value = _match(left_grey, right_grey, rows, cols, int(min_disparity), int(max_disparity), config)
     out_disparity[rows[found], cols[found]] = value[found]
     out_valid[rows[found], cols[found]] = True
+    if config.min_region > 0:
+        lone = _small_regions(out_disparity, out_valid & mask, config) & ~valid
+        out_valid &= ~lone
+        out_disparity[lone] = 0.0
     return out_disparity, out_valid
+
+
+def _small_regions(disparity: np.ndarray, keep: np.ndarray, config: MaskMatchConfig) -> np.ndarray:
+    """Pixels of ``keep`` in regions smaller than ``min_region`` (disparity steps <= ``region_step``)."""
+    # filterSpeckles works on 16-bit fixed point; disparity 0 marks "no disparity" and is never a region.
+    fixed = np.where(keep, np.round(disparity * 16.0) + 16, 0).astype(np.int16)
+    cv2.filterSpeckles(fixed, 0, config.min_region, int(round(config.region_step * 16)))
+    return keep & (fixed == 0)
 
 
 def _match(left: np.ndarray, right: np.ndarray, rows: np.ndarray, cols: np.ndarray, d_min: int, d_max: int,
