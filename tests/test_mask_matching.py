@@ -113,3 +113,39 @@ def test_a_lone_match_off_any_cane_run_is_dropped():
     assert kept[10][20:60].sum() > 0.9 * kept[0][20:60].sum()  # the cane itself is one long region
     with pytest.raises(ValueError, match="min_region"):
         MaskMatchConfig(min_region=-1)
+
+
+def _view_of(camera, pose, points):
+    """A MaskView whose mask and depth show ``points`` (each as one pixel)."""
+    from phenoskel.geometry import project_points
+    from phenoskel.skeleton.bridge import MaskView
+
+    uv, z = project_points(camera, pose, points)
+    mask = np.zeros((camera.height, camera.width), bool)
+    depth = np.full(mask.shape, np.nan, np.float32)
+    rows, cols = np.round(uv[:, 1]).astype(int), np.round(uv[:, 0]).astype(int)
+    mask[rows, cols], depth[rows, cols] = True, z
+    return MaskView(camera, pose, mask, depth)
+
+
+def test_a_point_is_kept_when_another_view_measures_it_and_dropped_when_none_does():
+    from phenoskel.geometry import make_pose
+    from phenoskel.mask_matching import confirmed_in_views
+
+    camera = RIG.camera
+    poses = [make_pose(np.eye(3), [x, 0.0, 0.0]) for x in (0.0, 0.2)]
+    cane = np.array([[0.05, 0.02, 1.0]])
+    views = [_view_of(camera, pose, cane) for pose in poses]
+    # the right point, and a wrong match 30 cm farther along the first view's ray
+    wrong = cane * 1.3
+    points = np.vstack([cane, wrong])
+    kept = confirmed_in_views(points, np.array([0, 0]), views, window=1)
+    assert kept.tolist() == [True, False]
+    # a view never confirms its own points; a depth off by more than the tolerance is no confirmation
+    assert not confirmed_in_views(cane, np.array([0]), views[1:], window=1).any()
+    assert not confirmed_in_views(cane + [0, 0, 0.05], np.array([0]), views, window=1, depth_tolerance=0.03).any()
+    assert confirmed_in_views(cane, np.array([0]), views, min_views=2).tolist() == [False]
+    with pytest.raises(ValueError, match="view indices"):
+        confirmed_in_views(points, np.array([0]), views)
+    with pytest.raises(ValueError, match="min_views"):
+        confirmed_in_views(points, np.array([0, 0]), views, min_views=0)

@@ -207,3 +207,76 @@ def _pick(zncc: np.ndarray, shifts: np.ndarray, textured: np.ndarray, config: Ma
     inner = (best > 0) & (best < zncc.shape[1] - 1) & (curvature < -1e-6) & (before > -2) & (after > -2)
     offset = np.where(inner, 0.5 * (before - after) / np.where(inner, curvature, -1.0), 0.0)
     return found, (shifts[best] + np.clip(offset, -0.5, 0.5)).astype(np.float32)
+
+
+def confirmed_in_views(
+    points: np.ndarray,
+    own_view: np.ndarray,
+    views,
+    *,
+    min_views: int = 1,
+    depth_tolerance: float = 0.03,
+    window: int = 1,
+) -> np.ndarray:
+    """(N,) bool: points that at least ``min_views`` other views confirm.
+
+    A match along the mask rests on one window in one pair; a wrong one (a cane matched to
+    another cane on the same row) puts a point at a depth no other view measures. View ``v``
+    confirms a point of another view when the point projects, within ``window`` pixels, onto
+    one of its mask pixels whose stereo depth is within ``depth_tolerance`` of the point's
+    depth in ``v`` (ours).
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        World frame, as the views' poses.
+    own_view : (N,) int
+        Index into ``views`` of the view each point comes from; it is not asked.
+    views : sequence of phenoskel.skeleton.bridge.MaskView
+        Camera, registered pose, mask and stereo depth (NaN where unknown) of every view.
+    min_views : int
+    depth_tolerance : float
+        Metres.
+    window : int
+        Half side of the pixel window searched around the projection (pose error).
+
+    Examples
+    --------
+    A point 1 m in front of two cameras whose depth maps agree with it, and one they do not:
+
+    >>> from phenoskel.geometry import PinholeCamera
+    >>> from phenoskel.skeleton.bridge import MaskView
+    >>> camera = PinholeCamera.from_fov(width=9, height=9, hfov_deg=60)
+    >>> view = MaskView(camera, np.eye(4), np.ones((9, 9), bool), np.full((9, 9), 1.0))
+    >>> points = np.array([[0.0, 0, 1.0], [0.0, 0, 1.5]])
+    >>> confirmed_in_views(points, np.array([0, 0]), [view, view]).tolist()
+    [True, False]
+    """
+    from phenoskel.geometry import project_points
+
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    own_view = np.asarray(own_view).reshape(-1)
+    if len(own_view) != len(points):
+        raise ValueError(f"confirmed_in_views: {len(points)} points but {len(own_view)} view indices")
+    if min_views < 1 or depth_tolerance <= 0 or window < 0:
+        raise ValueError(f"confirmed_in_views: need min_views >= 1, depth_tolerance > 0 and window >= 0, "
+                         f"got {min_views}, {depth_tolerance}, {window}")
+    count = np.zeros(len(points), np.int32)
+    for v, view in enumerate(views):
+        ask = np.flatnonzero(own_view != v)
+        if len(ask) == 0 or view.depth is None:
+            continue
+        uv, z = project_points(view.camera, view.pose, points[ask])
+        h, w = view.mask.shape
+        with np.errstate(invalid="ignore"):
+            cols, rows = np.round(uv[:, 0]), np.round(uv[:, 1])
+            inside = (z > 0) & (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+        ask, rows, cols, z = ask[inside], rows[inside].astype(int), cols[inside].astype(int), z[inside]
+        agree = np.zeros(len(ask), bool)
+        for d_row in range(-window, window + 1):
+            for d_col in range(-window, window + 1):
+                rr, cc = np.clip(rows + d_row, 0, h - 1), np.clip(cols + d_col, 0, w - 1)
+                with np.errstate(invalid="ignore"):
+                    agree |= view.mask[rr, cc] & (np.abs(view.depth[rr, cc] - z) <= depth_tolerance)
+        count[ask] += agree
+    return count >= min_views

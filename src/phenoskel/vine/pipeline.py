@@ -34,7 +34,7 @@ from phenoskel.geometry import transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, write_cloud
 from phenoskel.progress import StageTimer
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
-from phenoskel.mask_matching import MaskMatchConfig, match_along_mask
+from phenoskel.mask_matching import MaskMatchConfig, confirmed_in_views, match_along_mask
 from phenoskel.stereo import SGBMConfig, compute_disparity_upsampled, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
 from phenoskel import atomic, outputs
@@ -62,6 +62,12 @@ class VinePipelineConfig:
     stereo_upsample: int = 2  # SGBM on images upsampled this many times: keeps 1-2 px canes (ours)
     mask_matching: bool = True  # cane pixels SGBM leaves unmatched are matched along their row (ours)
     mask_match: MaskMatchConfig = field(default_factory=MaskMatchConfig)  # ... with these settings
+    # Cane points another frame must confirm (its cane mask and stereo depth within 3 cm, within
+    # mask_bridge_tolerance_px of the projection) before fusion keeps them: "matched" = those of
+    # the mask matching, "all" = every cane point, "none" (ours).
+    confirm_points: Literal["matched", "all", "none"] = "matched"
+    confirm_min_views: int = 1
+    confirm_depth_tolerance: float = 0.03
     min_depth: float = 0.4  # nearest depth searched by SGBM when sized to the rig (ours)
     max_depth: float = 2.5  # points farther from their camera are the next row (ours)
     registration: SliderRegistrationConfig = field(default_factory=SliderRegistrationConfig)
@@ -90,6 +96,10 @@ class VinePipelineConfig:
             raise ValueError(f"VinePipelineConfig.dilation_px must be >= 0 or None, got {self.dilation_px}")
         if self.mask_bridge_tolerance_px < 0:
             raise ValueError(f"VinePipelineConfig.mask_bridge_tolerance_px must be >= 0, got {self.mask_bridge_tolerance_px}")
+        if self.confirm_points not in ("matched", "all", "none"):
+            raise ValueError(f"VinePipelineConfig.confirm_points must be 'matched', 'all' or 'none', got {self.confirm_points!r}")
+        if self.confirm_min_views < 1 or self.confirm_depth_tolerance <= 0:
+            raise ValueError("VinePipelineConfig: confirm_min_views must be >= 1 and confirm_depth_tolerance > 0")
         if self.stereo_upsample < 1:
             raise ValueError(f"VinePipelineConfig.stereo_upsample must be >= 1, got {self.stereo_upsample}")
         if not 0 < self.min_depth < self.max_depth:
@@ -157,7 +167,10 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         priors, registration = register_frames(scan, frames, config)
     with timer("fusion"):
         fused = fuse_frames(frames, registration.poses, config)
-        cane = _clean_cane(fused.select(fused.attributes["class"] == CANE), config)
+        cane = fused.select(fused.attributes["class"] == CANE)
+        if config.confirm_points != "none" and len(cane):
+            cane = cane.select(_confirmed(cane, scan, frames, registration.poses, config))
+        cane = _clean_cane(cane, config)
         cordon = fused.select(fused.attributes["class"] == CORDON)
     with timer("skeleton"):
         bridging = config.mask_bridging and config.skeleton.bridge_gaps  # skeletonize uses the views only to bridge
@@ -243,6 +256,7 @@ def segment_frames(scan, config: VinePipelineConfig) -> list[np.ndarray]:
 def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> FrameData:
     """SGBM disparity (cane pixels it leaves out matched along the mask) -> points (camera
     frame) with class ids; cane edges thinned (Sec. 4.4)."""
+    matched = None  # pixels whose disparity the mask matching found
     if config.use_scan_disparity and frame.disparity is not None:
         disparity = np.nan_to_num(np.asarray(frame.disparity, dtype=np.float32), nan=0.0)
         valid = disparity > 0
@@ -250,15 +264,19 @@ def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> Fr
         stereo = config.stereo or SGBMConfig.for_depth_range(frame.rig, near=config.min_depth, far=config.max_depth)
         disparity, valid = compute_disparity_upsampled(frame.left, frame.right, stereo, factor=config.stereo_upsample)
         if config.mask_matching:
+            sgbm_valid = valid
             disparity, valid = match_along_mask(frame.left, frame.right, disparity, valid, np.asarray(class_map) == CANE,
                                                 min_disparity=stereo.min_disparity,
                                                 max_disparity=stereo.min_disparity + stereo.num_disparities - 1,
                                                 config=config.mask_match)
+            matched = valid & ~sgbm_valid
     depth = np.where(valid, frame.rig.disparity_to_depth(disparity), np.nan)
     with np.errstate(invalid="ignore"):
         valid &= depth <= config.max_depth
     point_classes = _thin_cane(class_map, config.dilation_px)
-    cloud = disparity_to_points(disparity, valid, frame.rig, image=frame.left, labels={"class": point_classes})
+    matched = np.zeros(valid.shape, bool) if matched is None else matched
+    cloud = disparity_to_points(disparity, valid, frame.rig, image=frame.left,
+                                labels={"class": point_classes, "matched": matched.astype(np.uint8)})
     cloud = cloud.with_attribute("range", np.linalg.norm(cloud.points, axis=1))
     return FrameData(frame.name, np.asarray(class_map), cloud, depth.astype(np.float32), frame.left)
 
@@ -521,6 +539,18 @@ def _thin_cane(class_map: np.ndarray, dilation_px: int | None) -> np.ndarray:
     cane = labels == CANE
     labels[cane & ~dilate_for_precision(cane, k=dilation_px)] = CANE_EDGE
     return labels
+
+
+def _confirmed(cane: PointCloud, scan, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig) -> np.ndarray:
+    """Keep-mask of the cane points: those ``confirm_points`` names must be confirmed by another frame."""
+    ask = cane.attributes["matched"] > 0 if config.confirm_points == "matched" else np.ones(len(cane), bool)
+    keep = ~ask
+    if ask.any():
+        views = mask_views(scan, frames, poses, config, widen_px=0)
+        keep[ask] = confirmed_in_views(cane.points[ask], cane.attributes["view"][ask], views,
+                                       min_views=config.confirm_min_views, depth_tolerance=config.confirm_depth_tolerance,
+                                       window=config.mask_bridge_tolerance_px)
+    return keep
 
 
 def _clean_cane(cane: PointCloud, config: VinePipelineConfig) -> PointCloud:
