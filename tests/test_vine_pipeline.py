@@ -122,6 +122,10 @@ def test_config_validates():
         VinePipelineConfig(labels="truth")
     with pytest.raises(ValueError, match="min_depth"):
         VinePipelineConfig(min_depth=3.0, max_depth=2.0)
+    with pytest.raises(ValueError, match="confirm_points"):
+        VinePipelineConfig(confirm_points="some")
+    with pytest.raises(ValueError, match="confirm_min_views"):
+        VinePipelineConfig(confirm_min_views=0)
 
 
 def test_cli_run_prints_where_results_are(scan_folder, tmp_path):

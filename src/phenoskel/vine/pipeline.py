@@ -62,12 +62,12 @@ class VinePipelineConfig:
     stereo_upsample: int = 2  # SGBM on images upsampled this many times: keeps 1-2 px canes (ours)
     mask_matching: bool = True  # cane pixels SGBM leaves unmatched are matched along their row (ours)
     mask_match: MaskMatchConfig = field(default_factory=MaskMatchConfig)  # ... with these settings
-    # Cane points another frame must confirm (its cane mask and stereo depth within 3 cm, within
+    # Cane points another frame must confirm (its cane mask and stereo depth within 6 cm, within
     # mask_bridge_tolerance_px of the projection) before fusion keeps them: "matched" = those of
     # the mask matching, "all" = every cane point, "none" (ours).
     confirm_points: Literal["matched", "all", "none"] = "matched"
     confirm_min_views: int = 1
-    confirm_depth_tolerance: float = 0.03
+    confirm_depth_tolerance: float = 0.06
     min_depth: float = 0.4  # nearest depth searched by SGBM when sized to the rig (ours)
     max_depth: float = 2.5  # points farther from their camera are the next row (ours)
     registration: SliderRegistrationConfig = field(default_factory=SliderRegistrationConfig)
