@@ -2,10 +2,12 @@
 reprojection IoU and pruning-weight features.
 
     per frame:  class masks (segmentation model, or the scan's own labels)
-                SGBM disparity -> points in the camera frame, class ids carried onto them,
+                SGBM disparity, cane pixels it leaves out matched along the mask ->
+                points in the camera frame, class ids carried onto them,
                 cane pixels thinned by dilation for precision (Sec. 4.4)
     registration: pose priors, then ICP horizontally then vertically (Sec. 5.3.1)
-    fusion:     points in the world, far-view points discarded (Sec. 5.3.1),
+    fusion:     points in the world, far-view points discarded (Sec. 5.3.1), matched
+                cane points no other frame confirms discarded,
                 cane cloud and cordon cloud
     skeleton:   Sec. 5.3.2 on the cane cloud
     quality:    reprojection IoU in every image, cluster count (Sec. 5.4.1)
@@ -432,10 +434,11 @@ def stage_losses(scan, frames: list[FrameData], poses: np.ndarray, fused: PointC
     of the class map used, in a frame that sees it), ``stereo`` (a point of a cane pixel near
     it, frames at their true poses), ``registered`` (the same points at the registered poses),
     ``dilation`` (only the points dilation for precision keeps), ``far_view`` (after the
-    far-view filter), ``cane_cloud`` (after the isolated-point filter: the skeleton's input)
-    and ``skeleton`` (recall@1cm of the skeleton). The second dict holds the skeleton's
-    ``*_visible`` scores (:func:`phenoskel.vine.truth.visible_scores`). ``skeleton`` and the
-    registered clouds are already moved by ``scan_motion``.
+    far-view filter), ``cane_cloud`` (after the confirmation of the matched points and the
+    isolated-point filter: the skeleton's input) and ``skeleton`` (recall@1cm of the skeleton).
+    The second dict holds the skeleton's ``*_visible`` scores
+    (:func:`phenoskel.vine.truth.visible_scores`). ``skeleton`` and the registered clouds are
+    already moved by ``scan_motion``.
     """
     from phenoskel.skeleton.metrics import sample_polylines
     from phenoskel.vine.truth import centreline_visibility, labelled_in_view, stage_coverage, visible_scores
