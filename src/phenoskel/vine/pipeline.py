@@ -2,10 +2,12 @@
 reprojection IoU and pruning-weight features.
 
     per frame:  class masks (segmentation model, or the scan's own labels)
-                SGBM disparity -> points in the camera frame, class ids carried onto them,
+                SGBM disparity, cane pixels it leaves out matched along the mask ->
+                points in the camera frame, class ids carried onto them,
                 cane pixels thinned by dilation for precision (Sec. 4.4)
     registration: pose priors, then ICP horizontally then vertically (Sec. 5.3.1)
-    fusion:     points in the world, far-view points discarded (Sec. 5.3.1),
+    fusion:     points in the world, far-view points discarded (Sec. 5.3.1), matched
+                cane points no other frame confirms discarded,
                 cane cloud and cordon cloud
     skeleton:   Sec. 5.3.2 on the cane cloud
     quality:    reprojection IoU in every image, cluster count (Sec. 5.4.1)
@@ -34,6 +36,7 @@ from phenoskel.geometry import transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, radius_outlier_mask, write_cloud
 from phenoskel.progress import StageTimer
 from phenoskel.registration import FarViewConfig, SliderRegistrationConfig, far_view_mask, register_slider
+from phenoskel.mask_matching import MaskMatchConfig, confirmed_in_views, match_along_mask
 from phenoskel.stereo import SGBMConfig, compute_disparity_upsampled, disparity_to_points
 from phenoskel.vine.features import FeatureConfig, pruning_features
 from phenoskel import atomic, outputs
@@ -59,6 +62,14 @@ class VinePipelineConfig:
     stereo: SGBMConfig | None = None  # None: SGBM search sized to the rig for min..max depth
     use_scan_disparity: bool = False  # use a scan's precomputed disparity.npy instead of SGBM
     stereo_upsample: int = 2  # SGBM on images upsampled this many times: keeps 1-2 px canes (ours)
+    mask_matching: bool = True  # cane pixels SGBM leaves unmatched are matched along their row (ours)
+    mask_match: MaskMatchConfig = field(default_factory=MaskMatchConfig)  # ... with these settings
+    # Cane points another frame must confirm (its cane mask and stereo depth within 6 cm, within
+    # mask_bridge_tolerance_px of the projection) before fusion keeps them: "matched" = those of
+    # the mask matching, "all" = every cane point, "none" (ours).
+    confirm_points: Literal["matched", "all", "none"] = "matched"
+    confirm_min_views: int = 1
+    confirm_depth_tolerance: float = 0.06
     min_depth: float = 0.4  # nearest depth searched by SGBM when sized to the rig (ours)
     max_depth: float = 2.5  # points farther from their camera are the next row (ours)
     registration: SliderRegistrationConfig = field(default_factory=SliderRegistrationConfig)
@@ -87,6 +98,10 @@ class VinePipelineConfig:
             raise ValueError(f"VinePipelineConfig.dilation_px must be >= 0 or None, got {self.dilation_px}")
         if self.mask_bridge_tolerance_px < 0:
             raise ValueError(f"VinePipelineConfig.mask_bridge_tolerance_px must be >= 0, got {self.mask_bridge_tolerance_px}")
+        if self.confirm_points not in ("matched", "all", "none"):
+            raise ValueError(f"VinePipelineConfig.confirm_points must be 'matched', 'all' or 'none', got {self.confirm_points!r}")
+        if self.confirm_min_views < 1 or self.confirm_depth_tolerance <= 0:
+            raise ValueError("VinePipelineConfig: confirm_min_views must be >= 1 and confirm_depth_tolerance > 0")
         if self.stereo_upsample < 1:
             raise ValueError(f"VinePipelineConfig.stereo_upsample must be >= 1, got {self.stereo_upsample}")
         if not 0 < self.min_depth < self.max_depth:
@@ -154,7 +169,10 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         priors, registration = register_frames(scan, frames, config)
     with timer("fusion"):
         fused = fuse_frames(frames, registration.poses, config)
-        cane = _clean_cane(fused.select(fused.attributes["class"] == CANE), config)
+        cane = fused.select(fused.attributes["class"] == CANE)
+        if config.confirm_points != "none" and len(cane):
+            cane = cane.select(_confirmed(cane, scan, frames, registration.poses, config))
+        cane = _clean_cane(cane, config)
         cordon = fused.select(fused.attributes["class"] == CORDON)
     with timer("skeleton"):
         bridging = config.mask_bridging and config.skeleton.bridge_gaps  # skeletonize uses the views only to bridge
@@ -238,18 +256,29 @@ def segment_frames(scan, config: VinePipelineConfig) -> list[np.ndarray]:
 
 
 def stereo_frame(frame, class_map: np.ndarray, config: VinePipelineConfig) -> FrameData:
-    """SGBM disparity -> points (camera frame) with class ids; cane edges thinned (Sec. 4.4)."""
+    """SGBM disparity (cane pixels it leaves out matched along the mask) -> points (camera
+    frame) with class ids; cane edges thinned (Sec. 4.4)."""
+    matched = None  # pixels whose disparity the mask matching found
     if config.use_scan_disparity and frame.disparity is not None:
         disparity = np.nan_to_num(np.asarray(frame.disparity, dtype=np.float32), nan=0.0)
         valid = disparity > 0
     else:
         stereo = config.stereo or SGBMConfig.for_depth_range(frame.rig, near=config.min_depth, far=config.max_depth)
         disparity, valid = compute_disparity_upsampled(frame.left, frame.right, stereo, factor=config.stereo_upsample)
+        if config.mask_matching:
+            sgbm_valid = valid
+            disparity, valid = match_along_mask(frame.left, frame.right, disparity, valid, np.asarray(class_map) == CANE,
+                                                min_disparity=stereo.min_disparity,
+                                                max_disparity=stereo.min_disparity + stereo.num_disparities - 1,
+                                                config=config.mask_match)
+            matched = valid & ~sgbm_valid
     depth = np.where(valid, frame.rig.disparity_to_depth(disparity), np.nan)
     with np.errstate(invalid="ignore"):
         valid &= depth <= config.max_depth
     point_classes = _thin_cane(class_map, config.dilation_px)
-    cloud = disparity_to_points(disparity, valid, frame.rig, image=frame.left, labels={"class": point_classes})
+    matched = np.zeros(valid.shape, bool) if matched is None else matched
+    cloud = disparity_to_points(disparity, valid, frame.rig, image=frame.left,
+                                labels={"class": point_classes, "matched": matched.astype(np.uint8)})
     cloud = cloud.with_attribute("range", np.linalg.norm(cloud.points, axis=1))
     return FrameData(frame.name, np.asarray(class_map), cloud, depth.astype(np.float32), frame.left)
 
@@ -405,10 +434,11 @@ def stage_losses(scan, frames: list[FrameData], poses: np.ndarray, fused: PointC
     of the class map used, in a frame that sees it), ``stereo`` (a point of a cane pixel near
     it, frames at their true poses), ``registered`` (the same points at the registered poses),
     ``dilation`` (only the points dilation for precision keeps), ``far_view`` (after the
-    far-view filter), ``cane_cloud`` (after the isolated-point filter: the skeleton's input)
-    and ``skeleton`` (recall@1cm of the skeleton). The second dict holds the skeleton's
-    ``*_visible`` scores (:func:`phenoskel.vine.truth.visible_scores`). ``skeleton`` and the
-    registered clouds are already moved by ``scan_motion``.
+    far-view filter), ``cane_cloud`` (after the confirmation of the matched points and the
+    isolated-point filter: the skeleton's input) and ``skeleton`` (recall@1cm of the skeleton).
+    The second dict holds the skeleton's ``*_visible`` scores
+    (:func:`phenoskel.vine.truth.visible_scores`). ``skeleton`` and the registered clouds are
+    already moved by ``scan_motion``.
     """
     from phenoskel.skeleton.metrics import sample_polylines
     from phenoskel.vine.truth import centreline_visibility, labelled_in_view, stage_coverage, visible_scores
@@ -512,6 +542,18 @@ def _thin_cane(class_map: np.ndarray, dilation_px: int | None) -> np.ndarray:
     cane = labels == CANE
     labels[cane & ~dilate_for_precision(cane, k=dilation_px)] = CANE_EDGE
     return labels
+
+
+def _confirmed(cane: PointCloud, scan, frames: list[FrameData], poses: np.ndarray, config: VinePipelineConfig) -> np.ndarray:
+    """Keep-mask of the cane points: those ``confirm_points`` names must be confirmed by another frame."""
+    ask = cane.attributes["matched"] > 0 if config.confirm_points == "matched" else np.ones(len(cane), bool)
+    keep = ~ask
+    if ask.any():
+        views = mask_views(scan, frames, poses, config, widen_px=0)
+        keep[ask] = confirmed_in_views(cane.points[ask], cane.attributes["view"][ask], views,
+                                       min_views=config.confirm_min_views, depth_tolerance=config.confirm_depth_tolerance,
+                                       window=config.mask_bridge_tolerance_px)
+    return keep
 
 
 def _clean_cane(cane: PointCloud, config: VinePipelineConfig) -> PointCloud:
