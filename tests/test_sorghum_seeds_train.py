@@ -86,6 +86,33 @@ def test_tiny_training_lowers_the_loss_and_round_trips_the_checkpoint(data, tmp_
     assert ((distance >= 0) & (distance <= 1)).all()
 
 
+def test_fine_tuning_starts_from_the_init_checkpoint(data, tmp_path):
+    from phenoskel.sorghum.seed_model import load_seed_checkpoint
+
+    samples = find_seed_images(data)
+    first = train_seeds(samples, tmp_path / "first", config=SeedTrainConfig(**TINY, device="cpu"), progress=False)
+    # learning rate 0: the fine-tuned weights stay exactly the initial ones (the batch-norm
+    # statistics move with the new crops, so only the parameters are compared)
+    frozen = SeedTrainConfig(**{**TINY, "epochs": 1, "learning_rate": 0.0}, init_checkpoint=str(first.checkpoint), device="cpu")
+    tuned = train_seeds(samples, tmp_path / "frozen", config=frozen, progress=False)
+    a, b = (dict(load_seed_checkpoint(c)[0].named_parameters()) for c in (first.checkpoint, tuned.checkpoint))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert json.loads((tmp_path / "frozen" / "model.json").read_text())["train_config"]["init_checkpoint"] == str(first.checkpoint)
+    with pytest.raises(ValueError, match="init_checkpoint .* is a seed_unet"):
+        train_seeds(samples, tmp_path / "wide", config=SeedTrainConfig(**{**TINY, "width": 6}, init_checkpoint=str(first.checkpoint)), progress=False)
+    with pytest.raises(FileNotFoundError, match="init_checkpoint"):
+        train_seeds(samples, tmp_path / "none", config=SeedTrainConfig(**TINY, init_checkpoint=str(tmp_path / "nope.pt")), progress=False)
+    # the CLI option; a cane model is refused in one line
+    result = runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(tmp_path / "cli"), *TINY_ARGS, "--init-checkpoint", str(first.checkpoint)])
+    assert result.exit_code == 0, result.output
+    from phenoskel.segmentation.models import build_model
+    from phenoskel.segmentation.train import TrainConfig, save_checkpoint
+
+    cane = save_checkpoint(build_model("unet", 6, width=2, depth=1), tmp_path / "cane.pt", config=TrainConfig(width=2, unet_depth=1))
+    result = runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(tmp_path / "cli2"), *TINY_ARGS, "--init-checkpoint", str(cane)])
+    _one_line_error(result, "cane.pt", "not a sorghum seed model")
+
+
 def test_loss_is_finite_and_needs_every_head():
     logits = torch.zeros(2, 4, 16, 16, requires_grad=True)
     classes = torch.zeros(2, 16, 16, dtype=torch.long)

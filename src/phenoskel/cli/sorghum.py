@@ -115,6 +115,7 @@ def train_command(
     lr: Optional[float] = typer.Option(None, help="Initial AdamW learning rate."),
     contact_weight: Optional[float] = typer.Option(None, help="Extra loss weight of the pixels where two seeds meet (default 0 = off)."),
     val_every: Optional[int] = typer.Option(None, help="Validate (and keep the best weights) every N epochs (default 1)."),
+    init_checkpoint: Optional[Path] = typer.Option(None, help="Fine-tune: start from this seed model.pt (same width and depth) instead of random weights."),
     seed: Optional[int] = typer.Option(None, help="Seed of initialisation and crops (runs are reproducible)."),
     split_seed: Optional[int] = typer.Option(None, help="Seed of the choice of training and validation images."),
     photometric: Optional[bool] = typer.Option(None, "--photometric/--no-photometric", help="Colour jitter (off by default, Sec. 4.3.2)."),
@@ -131,7 +132,7 @@ def train_command(
         from phenoskel.sorghum.seed_data import describe, find_seed_images
         from phenoskel.sorghum.seed_train import SeedTrainConfig, train_seeds
 
-        inputs = [data, config]
+        inputs = [data, config, init_checkpoint]
         check_out(out, command="sorghum seeds train", inputs=inputs, force=force)
         _set_threads(threads)
         base = SeedTrainConfig()
@@ -145,7 +146,7 @@ def train_command(
             "images": images, "val_images": val_images, "width": width, "depth": depth, "epochs": epochs,
             "crops_per_epoch": crops_per_epoch, "batch_size": batch_size, "crop_size": crop_size, "learning_rate": lr,
             "contact_weight": contact_weight, "val_every": val_every,
-            "seed": seed, "split_seed": split_seed, "photometric": photometric, "device": device,
+            "init_checkpoint": None if init_checkpoint is None else str(init_checkpoint), "seed": seed, "split_seed": split_seed, "photometric": photometric, "device": device,
         }  # fmt: skip
         cfg = dataclasses.replace(base, **{k: v for k, v in overrides.items() if v is not None})
         samples = find_seed_images(data)

@@ -72,6 +72,9 @@ class SeedTrainConfig:
     val_every: int = 1
     val_mode: str = "whole"  # inference mode of validation ("whole" is faster on a CPU)
     tune_decode: bool = True  # choose the decoding thresholds on the validation images (ours)
+    # fine-tune: start from the weights of this seed model.pt (same model, width and depth)
+    # instead of random ones; Sec. 3.3.1 fine-tunes a pretrained network
+    init_checkpoint: str | None = None
     device: str = "auto"
 
     def __post_init__(self) -> None:
@@ -162,6 +165,8 @@ def train_seeds(
     device = resolve_device(config.device)
     torch.manual_seed(config.seed)
     model = build_model(config.model, 4, **config.model_kwargs()).to(device)
+    if config.init_checkpoint is not None:
+        _load_initial_weights(model, config)
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     crops = SeedCrops(train_pairs, config)
     steps_per_epoch = math.ceil(config.crops_per_epoch / config.batch_size)
@@ -259,6 +264,22 @@ def contact_pixels(classes: torch.Tensor) -> torch.Tensor:
     background = (classes == 0).float().unsqueeze(1)
     near_background = F.max_pool2d(background, 3, stride=1, padding=1).squeeze(1) > 0
     return (classes == 2) & ~near_background
+
+
+def _load_initial_weights(model: torch.nn.Module, config: SeedTrainConfig) -> None:
+    """Copy the weights of ``config.init_checkpoint`` (a seed checkpoint of the same network) into ``model``."""
+    from phenoskel.sorghum.seed_model import load_seed_checkpoint
+
+    path = Path(config.init_checkpoint)
+    if not path.is_file():
+        raise FileNotFoundError(f"init_checkpoint {path} does not exist")
+    initial, meta = load_seed_checkpoint(path)
+    if meta["model"] != config.model or meta["model_kwargs"] != config.model_kwargs():
+        raise ValueError(
+            f"init_checkpoint {path} is a {meta['model']} {meta['model_kwargs']}, "
+            f"not the {config.model} {config.model_kwargs()} being trained"
+        )
+    model.load_state_dict(initial.state_dict())
 
 
 def _to_tensor(images: np.ndarray, device) -> torch.Tensor:
