@@ -1,13 +1,14 @@
 """Seed network (whole image and 120x90 tiles) vs classical baseline on generated panicles.
 
     PYTHONPATH=src python benchmarks/bench_seed_panicles.py DATASET [DATASET ...] --out runs/bench_seed_panicles \\
-        [--checkpoint src/phenoskel/data/seed_unet.pt] [--per-panicle 8] [--threads 1] [--modes whole tiles]
+        [--checkpoint src/phenoskel/data/seed_unet.pt] [--per-panicle 8] [--threads 1] [--modes whole tiles] [--scale 1]
 
 DATASET is a dataset of panicle scans written by ``phenoskel synth panicles`` (or one scan, or a
 labelled seed folder). From every panicle ``--per-panicle`` views are scored (spread over both
 rings); images the checkpoint was trained or validated on are left out. For each method: F1,
 precision, recall at IoU 0.5, mean IoU, count error, touching-seed F1, ECE, and the time per
 image, wall and CPU (``time.process_time``; the wall time is an upper bound on a shared machine).
+``--scale 2`` enlarges each view 2x before the network (``make_segmenter(scale=...)``; for 720x540 views).
 Prints a table and writes ``<out>/bench.json``.
 """
 
@@ -28,6 +29,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--modes", nargs="+", default=["whole", "tiles"], choices=["whole", "tiles"])
     parser.add_argument("--no-baseline", action="store_true")
+    parser.add_argument("--scale", type=float, default=1.0, help="enlarge each view by this factor before the network")
     args = parser.parse_args()
 
     import numpy as np
@@ -51,7 +53,7 @@ def main() -> None:
             samples.extend(views[::step][: args.per_panicle])
     print(f"scoring {describe(samples)} (species {sorted({s.species for s in samples})})", flush=True)
     pairs = [read_seed_pair(s) for s in samples]
-    methods = {f"network, {mode}": make_segmenter("network", checkpoint=checkpoint, mode=mode) for mode in args.modes}
+    methods = {f"network, {mode}": make_segmenter("network", checkpoint=checkpoint, mode=mode, scale=args.scale) for mode in args.modes}
     if not args.no_baseline:
         methods["baseline"] = make_segmenter("baseline")
     rows = {}
@@ -79,7 +81,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     summary = {
         "datasets": [str(d) for d in args.datasets], "checkpoint": str(checkpoint), "images": describe(samples),
-        "image_names": [s.name for s in samples], "torch_threads": torch.get_num_threads(), "rows": rows,
+        "image_names": [s.name for s in samples], "torch_threads": torch.get_num_threads(), "scale": args.scale, "rows": rows,
     }  # fmt: skip
     (args.out / "bench.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"wrote {args.out / 'bench.json'}")

@@ -402,3 +402,26 @@ def test_slivers_are_unlabelled_and_predictions_on_them_ignored():
     assert (every.tp, every.fp, every.fn) == (2, 1, 0)
     with pytest.raises(ValueError, match="min_true_area"):
         seed_scores([truth], [found], min_true_area=0)
+
+
+def test_scaled_segmenter_maps_seed_ids_back_and_rejects_a_bad_scale():
+    from phenoskel.sorghum.seed_decode import SeedInstances
+    from phenoskel.sorghum.seed_eval import _predict_scaled, make_segmenter
+
+    seen = []
+
+    def fake(big):  # two seeds on the enlarged image and a one-pixel one no sample keeps
+        seen.append(big.shape)
+        labels = np.zeros(big.shape[:2], np.int32)
+        labels[0:4, 0:4], labels[4:8, 8:16], labels[8, 0] = 1, 2, 3
+        return SeedInstances(labels, np.array([0.9, 0.6, 0.3]))
+
+    found = _predict_scaled(np.zeros((5, 8, 3), np.uint8), 2.0, fake)
+    assert seen == [(10, 16, 3)] and found.labels.shape == (5, 8)
+    assert found.labels[0:2, 0:2].tolist() == [[1, 1], [1, 1]] and (found.labels[2:4, 4:8] == 2).all()
+    assert found.count == 2 and found.confidence.tolist() == [0.9, 0.6]  # seed 3 lies between samples
+    empty = _predict_scaled(np.zeros((5, 8, 3), np.uint8), 0.5, lambda big: SeedInstances(np.zeros(big.shape[:2], np.int32), np.zeros(0)))
+    assert empty.count == 0 and empty.labels.shape == (5, 8)
+    for bad in (0, -1, float("nan")):
+        with pytest.raises(ValueError, match="scale must be a positive number"):
+            make_segmenter("network", model=object(), scale=bad)

@@ -60,3 +60,19 @@ def test_missing_shipped_model_is_a_clear_error(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="either a model or a checkpoint"):
         make_segmenter("network", model=object(), checkpoint=tmp_path / "x.pt")
     assert make_segmenter("baseline")(np.zeros((40, 60, 3), np.uint8)).count == 0
+
+
+def test_a_half_size_view_needs_the_scale_step(view):
+    """The view at half size (seeds of 5-12 px, as at 720x540): enlarged 2x first, the shipped
+    model scores F1 0.917 on it, as it is 0.800 (measured); floors leave room for other builds."""
+    import cv2
+
+    image, truth = view
+    small = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    small_truth = truth[1::2, 1::2]
+    as_is = seed_scores([small_truth], [make_segmenter()(small)])
+    found = make_segmenter(scale=2.0)(small)
+    assert found.labels.shape == small_truth.shape
+    enlarged = seed_scores([small_truth], [found])
+    assert enlarged.instance_f1 >= NETWORK_F1_FLOOR, enlarged.summary()
+    assert enlarged.instance_f1 >= as_is.instance_f1 + 0.05, (enlarged.summary(), as_is.summary())

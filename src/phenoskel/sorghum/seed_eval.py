@@ -37,6 +37,7 @@ def make_segmenter(
     baseline: BaselineConfig = BaselineConfig(),
     lit: LitRegionConfig | None = LitRegionConfig(),
     device: str = "cpu",
+    scale: float = 1.0,
 ) -> Segmenter:
     """``image -> SeedInstances`` of the seed network or of the classical baseline.
 
@@ -61,6 +62,11 @@ def make_segmenter(
         :class:`TileConfig`, :class:`BaselineConfig`, :class:`LitRegionConfig` (None: every pixel).
     device : str
         Where a loaded checkpoint runs.
+    scale : float
+        The network sees the image enlarged by this factor (bilinear) and the seed ids are
+        taken back at the image's size (ours; 1 = as it is). The shipped model is trained on
+        seeds of 10-25 px (1440x1080 views); 720x540 views need 2 (docs/sorghum_seeds.md).
+        The baseline ignores it.
 
     Raises
     ------
@@ -85,8 +91,34 @@ def make_segmenter(
             decode = checkpoint_decode_config(meta)
     elif checkpoint is not None:
         raise ValueError("pass either a model or a checkpoint, not both")
+    if not (np.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be a positive number, got {scale}")
     decode = DecodeConfig() if decode is None else decode
-    return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode, lit=lit)
+    if scale == 1:
+        return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode, lit=lit)
+    return lambda image: _predict_scaled(image, scale, lambda big: predict_seeds(model, big, mode=mode, tiles=tiles, decode=decode, lit=lit))
+
+
+def _predict_scaled(image: np.ndarray, scale: float, predict: Segmenter) -> SeedInstances:
+    """``predict`` on ``image`` resized by ``scale``; the seed ids sampled back at every pixel
+    centre of ``image``, seeds that no pixel keeps dropped."""
+    import cv2
+
+    from phenoskel.sorghum.seed_decode import empty_instances
+
+    h, w = image.shape[:2]
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    found = predict(cv2.resize(image, size, interpolation=cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA))
+    rows = np.minimum(((np.arange(h) + 0.5) * size[1] / h).astype(int), size[1] - 1)
+    cols = np.minimum(((np.arange(w) + 0.5) * size[0] / w).astype(int), size[0] - 1)
+    labels = found.labels[np.ix_(rows, cols)]
+    kept = np.unique(labels)
+    kept = kept[kept > 0]
+    if kept.size == 0:
+        return empty_instances((h, w))
+    renumber = np.zeros(found.count + 1, np.int32)
+    renumber[kept] = np.arange(1, kept.size + 1)
+    return SeedInstances(renumber[labels], np.asarray(found.confidence)[kept - 1])
 
 
 @dataclass(frozen=True)
