@@ -302,3 +302,22 @@ def test_pixel_weights_of_one_leave_the_segmentation_loss_unchanged():
         a = segmentation_loss(logits, labels, class_weights=cw)
         b = segmentation_loss(logits, labels, class_weights=cw, pixel_weights=torch.ones(2, 8, 8))
         assert torch.allclose(a, b, atol=1e-6)
+
+
+def test_cli_scale_enlarges_before_the_network_and_a_bad_scale_is_one_line(data, tmp_path):
+    import cv2
+
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(run), *TINY_ARGS]).exit_code == 0
+    ckpt = str(run / "model.pt")
+    out = tmp_path / "pred"
+    result = runner.invoke(app, ["sorghum", "seeds", "predict", str(data), "--checkpoint", ckpt, "--scale", "2", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    labels = cv2.imread(str(out / "sp0_p0_0.png"), cv2.IMREAD_UNCHANGED)
+    assert labels.shape == (48, 64) and json.loads((out / "seeds.json").read_text())["images"] == 5
+    result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", ckpt, "--scale", "2", "--no-baseline", "--out", str(tmp_path / "ev")])
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "ev" / "scores.json").read_text())["scale"] == 2.0
+    result = runner.invoke(app, ["sorghum", "seeds", "predict", str(data), "--checkpoint", ckpt, "--scale", "0", "--out", str(tmp_path / "bad")])
+    _one_line_error(result, "scale must be a positive number")
+    assert not (tmp_path / "bad").exists()

@@ -27,6 +27,7 @@ _CONFIG_HELP = ("Pipeline settings, YAML or JSON, nested like SorghumConfig (sta
                 "'phenoskel config show sorghum'); options given on the command line override it.")
 _CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
 _FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
+_SCALE_HELP = "Enlarge each image by this factor before the network (the seed ids come back at the image's size): the shipped model is trained on 1440x1080 views, 720x540 views need 2 (docs/sorghum_seeds.md)."
 _MODE_HELP = "'whole': one pass over the lit part of the image (default: as accurate, faster on a CPU); 'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1)."
 _ABLATION_HELP = (
     "Fig. 3.14 ablation: 'none' (ours), 'no-shift' (no mask-shift refinement of the priors), 'no-final-opt' "
@@ -164,6 +165,7 @@ def eval_command(
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
     method: Method = typer.Option("network", help="'network' (the seed model) or 'baseline' (threshold + distance + watershed)."),
     mode: Mode = typer.Option("whole", help=_MODE_HELP),
+    scale: float = typer.Option(1.0, "--scale", help=_SCALE_HELP),
     baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="With --method network, also score the classical baseline on the same images (under 'baseline' in scores.json)."),
     include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained or validated on (left out by default)."),
     out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
@@ -191,8 +193,8 @@ def eval_command(
                 samples = [s for s in samples if s.name not in seen]
                 if not samples:
                     raise ValueError(f"every image of {data} was used to train {_checkpoint(checkpoint)}; pass --include-training to score them anyway")
-            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(meta))
-            extra.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode)
+            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(meta), scale=scale)
+            extra.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale)
         else:
             segmenter = make_segmenter(method)
         result = evaluate_seeds(samples, segmenter, progress=True, desc=f"scoring {method}")
@@ -216,6 +218,7 @@ def predict_command(
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
     method: Method = typer.Option("network", help="'network' or 'baseline'."),
     mode: Mode = typer.Option("whole", help=_MODE_HELP),
+    scale: float = typer.Option(1.0, "--scale", help=_SCALE_HELP),
     device: Device = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
@@ -233,8 +236,8 @@ def predict_command(
         meta = {"method": method}
         if method == "network":
             model, model_meta = _load_model(checkpoint, device=device)
-            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(model_meta))
-            meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode)
+            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(model_meta), scale=scale)
+            meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale)
         else:
             segmenter = make_segmenter(method)
         with result_folder(out, command="sorghum seeds predict", inputs=inputs, force=force) as folder:
