@@ -459,3 +459,20 @@ def test_cli_seed_model_missing_is_a_clear_error(tiny_panicle, tmp_path):
     result = _cli(["sorghum", "run", str(folder), "--out", str(tmp_path / "r"), "--seeds", "model",
                    "--checkpoint", str(tmp_path / "nothing.pt")])
     _one_line_error(result, "nothing.pt", "does not exist")
+
+
+@pytest.mark.parametrize("width, given, expected", [(720, None, 2.0), (1440, None, 1.0), (720, 1.0, 1.0), (1440, 1.5, 1.5)])
+def test_seed_network_sees_seeds_at_its_training_scale(monkeypatch, width, given, expected):
+    """Views narrower than the seed model's training views are enlarged before the network
+    (the thesis camera at 720x540: 2x), unless seed_scale says otherwise."""
+    import types
+
+    from phenoskel.sorghum import pipeline, seed_eval
+
+    seen = {}
+    monkeypatch.setattr(seed_eval, "make_segmenter", lambda method, **kw: seen.update(kw) or (lambda image: None))
+    scan = types.SimpleNamespace(name="p", frames=[types.SimpleNamespace(left=np.zeros((width * 3 // 4, width, 3), np.uint8))])
+    pipeline._segmenter(scan, pipeline.SorghumConfig(seeds="model", seed_scale=given), None)
+    assert seen["scale"] == expected
+    with pytest.raises(ValueError, match="seed_scale"):
+        pipeline.SorghumConfig(seed_scale=0.0)

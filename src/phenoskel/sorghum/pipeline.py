@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import os
 import time
 from dataclasses import dataclass, field
@@ -50,6 +51,8 @@ from phenoskel.sorghum.view_selection import ViewSelection, ViewSelectionConfig,
 from phenoskel.stereo import SGBMConfig
 from phenoskel.progress import StageTimer
 from phenoskel.vine.pipeline import _checkpoint_digest, _json_default, settings_hash
+
+log = logging.getLogger(__name__)
 
 COMMAND = "sorghum run"  # the command recorded in a result folder's manifest
 RESULT_FILE = "result.json"  # written last: its presence marks a finished scan
@@ -90,6 +93,7 @@ class SorghumConfig:
 
     seeds: str = "auto"  # seed instances: "model", "baseline", "truth"; auto = model when shipped, else baseline
     checkpoint: str | None = None  # seed model weights; None = the shipped one
+    seed_scale: float | None = None  # enlarge views by this before the seed network; None = its training width / the views' (ours)
     ablation: str = "none"  # one of ABLATIONS (Fig. 3.14)
     views: ViewSelectionConfig = field(default_factory=ViewSelectionConfig)
     stereo: StereoConfig = field(default_factory=StereoConfig)
@@ -106,6 +110,8 @@ class SorghumConfig:
             raise ValueError(f"SorghumConfig.seeds must be one of {SEED_SOURCES}, got {self.seeds!r}")
         if self.ablation not in ABLATIONS:
             raise ValueError(f"SorghumConfig.ablation must be one of {ABLATIONS}, got {self.ablation!r}")
+        if self.seed_scale is not None and not (np.isfinite(self.seed_scale) and 0.25 <= self.seed_scale <= 8):
+            raise ValueError(f"SorghumConfig.seed_scale must be between 0.25 and 8 (or None), got {self.seed_scale}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -495,12 +501,17 @@ def _segmenter(scan, config: SorghumConfig, segmenter):
 
     if source == "baseline":
         return make_segmenter("baseline"), source
-    from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint
+    from phenoskel.sorghum.seed_model import TRAIN_IMAGE_WIDTH, checkpoint_decode_config, load_seed_checkpoint, seed_scale_for
 
     path = _checkpoint_path(config)
     _check_seed_source(config)
     model, meta = load_seed_checkpoint(path)
-    return make_segmenter("network", model=model, decode=checkpoint_decode_config(meta)), source
+    width = scan.frames[0].left.shape[1]
+    scale = seed_scale_for(meta, width) if config.seed_scale is None else config.seed_scale
+    if scale != 1:
+        log.info(f"scan {scan.name!r}: views of {width} px wide are enlarged {scale:g}x for the seed network "
+                 f"(trained on {meta.get('image_width', TRAIN_IMAGE_WIDTH)} px views)")
+    return make_segmenter("network", model=model, decode=checkpoint_decode_config(meta), scale=scale), source
 
 
 def _check_seed_source(config: SorghumConfig) -> None:

@@ -172,7 +172,8 @@ def train_seeds(
     steps_per_epoch = math.ceil(config.crops_per_epoch / config.batch_size)
     total_steps = steps_per_epoch * config.epochs
     history, best = [], {"f1": -1.0, "epoch": -1}
-    names = {"train_images": [s.name for s in train_set], "val_images": [s.name for s in val_set]}
+    names = {"train_images": [s.name for s in train_set], "val_images": [s.name for s in val_set],
+             "image_width": int(np.median([image.shape[1] for image, _ in train_pairs]))}  # the seeds' pixel scale
     with progress_bar(total_steps, what="training seeds", enabled=progress) as bar:
         for epoch in range(config.epochs):
             torch.manual_seed(config.seed * 100_003 + epoch)
