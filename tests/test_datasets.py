@@ -75,6 +75,16 @@ def test_scan_round_trip_is_exact(scan, tmp_path):
     assert read_scan(folder, labels=False).frames[0].class_map is None
 
 
+def test_read_scan_reads_only_the_maps_asked_for(scan, tmp_path):
+    folder = write_scan(scan, tmp_path / "vine_x")
+    frame = read_scan(folder, maps=("instance_map",)).frames[0]
+    assert np.array_equal(frame.instance_map, scan.frames[0].instance_map)
+    assert frame.class_map is None and frame.depth is None and frame.disparity is None
+    assert read_scan(folder, maps=()).frames[0].instance_map is None
+    with pytest.raises(ValueError, match="maps must be among"):
+        read_scan(folder, maps=("colour",))
+
+
 def test_ground_truth_round_trip(scan, tmp_path):
     write_scan(scan, tmp_path / "v", contact_sheet=False)
     truth = read_ground_truth(tmp_path / "v" / "ground_truth.npz")

@@ -106,6 +106,7 @@ PANICLE_DATASET_COLUMNS = (
     "label",
 )
 PANICLE_TRUTH = "panicle_truth.npz"
+FRAME_MAPS = ("class_map", "instance_map", "depth", "disparity")  # the optional per-frame maps read_scan can read
 # Overlay colours of the contact sheet (RGB), by class id.
 CLASS_COLOURS = np.array(
     [[0, 0, 0], [255, 60, 40], [60, 120, 255], [230, 230, 40], [60, 220, 60], [220, 60, 220]], dtype=np.uint8
@@ -219,7 +220,7 @@ def is_complete_scan(folder: str | Path) -> bool:
     return (Path(folder) / "scan.json").is_file()
 
 
-def read_scan(folder: str | Path, *, labels: bool = True, frames=None) -> Scan:
+def read_scan(folder: str | Path, *, labels: bool = True, frames=None, maps=None) -> Scan:
     """Read a scan written by :func:`write_scan` (a vine or a panicle scan, told by the
     ``kind`` of its scan.json).
 
@@ -231,6 +232,10 @@ def read_scan(folder: str | Path, *, labels: bool = True, frames=None) -> Scan:
     frames : iterable of str, optional
         Read only these frames (in the scan's order); a name the scan does not list is an
         error. The ground truth is read whole.
+    maps : iterable of str, optional
+        With ``labels``, read only these of the frames' maps (``"class_map"``,
+        ``"instance_map"``, ``"depth"``, ``"disparity"``); default all. A pipeline that never
+        looks at a map need not decode it.
 
     Raises
     ------
@@ -250,7 +255,9 @@ def read_scan(folder: str | Path, *, labels: bool = True, frames=None) -> Scan:
         if unknown:
             raise ValueError(f"{folder / 'scan.json'}: lists no frame {unknown[0]!r}")
         listed = [(name, path) for name, path in listed if name in wanted]
-    frames = [_read_frame(path, name, labels=labels) for name, path in listed]
+    if maps is not None and not set(maps) <= set(FRAME_MAPS):
+        raise ValueError(f"read_scan: maps must be among {FRAME_MAPS}, got {sorted(set(maps) - set(FRAME_MAPS))}")
+    frames = [_read_frame(path, name, labels=labels, maps=maps) for name, path in listed]
     truth = None
     truth_name = PANICLE_TRUTH if index.kind == "panicle" else "ground_truth.npz"
     truth_path = confine(folder, truth_name)
@@ -438,7 +445,7 @@ def _write_frame(frame: Frame, folder: Path) -> None:
         np.save(folder / "disparity.npy", frame.disparity.astype(np.float32))
 
 
-def _read_frame(folder: Path, name: str, *, labels: bool) -> Frame:
+def _read_frame(folder: Path, name: str, *, labels: bool, maps=None) -> Frame:
     if not folder.is_dir():
         raise FileNotFoundError(f"{folder}: frame folder not found")
     file = lambda file_name: confine(folder, file_name)  # noqa: E731  (symlinks must stay in the scan)
@@ -450,7 +457,7 @@ def _read_frame(folder: Path, name: str, *, labels: bool) -> Frame:
                    "depth": ("depth.png", lambda p: depth_from_mm(read_label(p, dtype=np.uint16))),
                    "disparity": ("disparity.npy", read_disparity)}
         for field, (file_name, reader) in readers.items():
-            if (folder / file_name).is_file():
+            if (maps is None or field in maps) and (folder / file_name).is_file():
                 files[field] = file(file_name)
                 optional[field] = reader(files[field])
     true_pose = read_pose(file("pose_true.json")) if (folder / "pose_true.json").is_file() else None

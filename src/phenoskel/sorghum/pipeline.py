@@ -189,11 +189,12 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         priors = np.stack([f.T_world_left for f in frames])
     with timer("segmentation"):
         segment, source = _segmenter(scan, config, segmenter)
-        instances = [_segment_view(f, segment, config) for f in frames]
+        # the lit part of each left image: segmentation and stereo look only at it
+        regions = [panicle_region(f.left, margin=config.stereo.region_margin) for f in frames]
+        instances = [_segment_view(f, segment, region) for f, region in zip(frames, regions)]
     views = []
-    for frame, (labels, confidence) in zip(frames, instances):
+    for frame, region, (labels, confidence) in zip(frames, regions, instances):
         with timer("stereo"):
-            region = panicle_region(frame.left, margin=config.stereo.region_margin)
             disparity, valid = disparity_in_region(frame.left, frame.right, region, _sgbm(frame.rig, config.stereo))
         with timer("seed_points"):
             seeds = seed_points(labels, confidence, disparity, valid, frame.rig, config=config.seed_points)
@@ -473,7 +474,8 @@ def load_panicle_scan(path: str | os.PathLike, views: ViewSelectionConfig | None
         raise ValueError(f"{path / 'scan.json'}: lists no frames")
     priors = np.stack([read_pose(confine(folder, "pose_prior.json")) for _, folder in listed])
     selection = select_views([name for name, _ in listed], priors, config=views)
-    scan = read_scan(path, frames=[listed[i][0] for i in selection.indices])
+    # the seed instance maps are the only maps the reconstruction reads (truth seeds, truth checks)
+    scan = read_scan(path, frames=[listed[i][0] for i in selection.indices], maps=("instance_map",))
     scan.metadata = {**scan.metadata, "views_in_scan": len(listed)}
     return scan
 
@@ -517,8 +519,9 @@ def _checkpoint_path(config: SorghumConfig) -> Path:
     return Path(config.checkpoint) if config.checkpoint else DEFAULT_CHECKPOINT
 
 
-def _segment_view(frame, segment, config: SorghumConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Seed instances of the left image: the truth masks, or the segmenter on the panicle region."""
+def _segment_view(frame, segment, region: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Seed instances of the left image: the truth masks, or the segmenter on the panicle region
+    (:func:`panicle_region`)."""
     if segment is None:
         labels = np.asarray(frame.instance_map)
         ids, compact = np.unique(labels, return_inverse=True)
@@ -526,7 +529,7 @@ def _segment_view(frame, segment, config: SorghumConfig) -> tuple[np.ndarray, np
         if ids[0] != 0:
             compact += 1
         return compact.astype(np.int32), np.ones(int(compact.max()))
-    r0, r1, c0, c1 = panicle_region(frame.left, margin=config.stereo.region_margin)
+    r0, r1, c0, c1 = region
     labels = np.zeros(frame.left.shape[:2], np.int32)
     if r1 <= r0 or c1 <= c0:
         return labels, np.zeros(0)
