@@ -192,6 +192,17 @@ def test_project_mask_of_nothing():
     assert not mask.any() and np.isnan(depth)
 
 
+@pytest.mark.parametrize("splat_px", [1, 2])
+def test_project_mask_splats_each_point_into_a_square_also_at_the_image_edge(splat_px):
+    camera = PinholeCamera.from_fov(width=40, height=30, hfov_deg=50)
+    pixels = np.array([[0, 0], [39, 29], [20, 15], [21, 15], [5, 28]], float)  # corners, neighbours, an edge
+    mask, depth = project_mask(camera.backproject(pixels, np.full(len(pixels), 0.5)), np.eye(4), camera, splat_px=splat_px)
+    expected = np.zeros((30, 40), bool)
+    for col, row in pixels.astype(int):
+        expected[max(row - splat_px, 0):row + splat_px + 1, max(col - splat_px, 0):col + splat_px + 1] = True
+    assert np.array_equal(mask, expected) and depth == pytest.approx(0.5)
+
+
 # --- pose graph -------------------------------------------------------------------------------
 
 

@@ -253,11 +253,12 @@ def _pairwise(prepared: _Prepared, priors, edge: Edge, init, config: SeedRegistr
     estimation = (reg.TransformationEstimationPointToPlane() if icp.method == "point_to_plane"
                   else reg.TransformationEstimationPointToPoint())
     transformation = np.asarray(start, float)
-    for scale, source, target in zip(icp.scales, prepared.scales(s), prepared.scales(t)):
-        with _open3d_threads(1):  # a reproducible sum (see phenoskel.registration.icp)
+    levels = list(zip(icp.scales, prepared.scales(s), prepared.scales(t)))  # normals made outside the one-thread block
+    with _open3d_threads(1):  # a reproducible sum (see phenoskel.registration.icp); set once per edge, not per scale
+        for scale, source, target in levels:
             result = reg.registration_icp(source, target, icp.max_correspondence_distance * scale, transformation,
                                           estimation, criteria)
-        transformation = np.asarray(result.transformation, float).copy()
+            transformation = np.asarray(result.transformation, float).copy()
     accepted = result.fitness >= config.min_fitness
     information = None
     if accepted:
