@@ -128,7 +128,7 @@ def best_shift(mask_a: np.ndarray, mask_b: np.ndarray, *, max_shift_px: int) -> 
     MaskShift
         ``shift`` is (dx, dy) with sub-pixel refinement; IoU 0 and no shift when a mask is empty.
     """
-    from scipy.signal import fftconvolve
+    import cv2
 
     a, b = np.asarray(mask_a, bool), np.asarray(mask_b, bool)
     if a.shape != b.shape or a.ndim != 2:
@@ -141,12 +141,11 @@ def best_shift(mask_a: np.ndarray, mask_b: np.ndarray, *, max_shift_px: int) -> 
     cols = np.flatnonzero(a.any(axis=0) | b.any(axis=0))
     s = int(max_shift_px)
     box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    a_crop = np.pad(a[box], s).astype(np.float32)
-    b_crop = np.pad(b[box], s).astype(np.float32)
-    # overlap[s] = sum_x a(x) b(x - s): the correlation, as a convolution with b flipped
-    full = fftconvolve(a_crop, b_crop[::-1, ::-1], mode="full")
-    centre = np.array(b_crop.shape) - 1
-    window = np.rint(full[centre[0] - s:centre[0] + s + 1, centre[1] - s:centre[1] + s + 1])
+    # overlap[dy, dx] = sum_x a(x) b(x - (dy, dx)) for every shift in the window at once: OpenCV's
+    # correlation of b over a padded by s (by DFT, only the (2 s + 1)^2 shifts asked for); the
+    # counts are whole numbers, the DFT's rounding is far below 0.5
+    a_padded = np.pad(a[box], s).astype(np.float32)
+    window = np.rint(cv2.matchTemplate(a_padded, b[box].astype(np.float32), cv2.TM_CCORR))
     window = np.maximum(window, 0.0)
     area = float(a.sum() + b.sum())
     iou = window / np.maximum(area - window, 1.0)
