@@ -14,6 +14,9 @@ a tree may include it).
     PYTHONPATH=src .venv/bin/python benchmarks/bench_sorghum_stages.py SCAN --baseline REV
         [--repeats 1] [--seeds auto|model|baseline|truth] [--threads N] [--json OUT.json]
 
+``--threads 1`` gives both trees one torch and one numba thread: on shared cores the default
+(one per core) spins and makes CPU seconds noisy (:mod:`phenoskel.threads`).
+
 The machine this was written on is shared by other jobs: compare CPU seconds, and wall only
 between runs of one invocation.
 """
@@ -47,8 +50,9 @@ def timed(self, stage):
     cpu[stage] = cpu.get(stage, 0.0) + time.process_time() - start
 progress.StageTimer.__call__ = timed
 threads = int(sys.argv[4])
-if threads > 0:
-    import torch
+if threads > 0:  # as phenoskel.threads.set_threads (the old tree may not have it)
+    import numba, torch
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
     torch.set_num_threads(threads)
 from phenoskel.sorghum.pipeline import SorghumConfig, load_panicle_scan, run_panicle
 config = SorghumConfig(seeds=sys.argv[3], figures=False)
@@ -100,7 +104,7 @@ def main() -> None:
     parser.add_argument("--baseline-dir", type=Path, default=None, help="where its src is unpacked (default: a temp folder named after it)")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--seeds", default="auto", choices=("auto", "model", "baseline", "truth"))
-    parser.add_argument("--threads", type=int, default=0, help="torch threads in both trees (0: torch's choice)")
+    parser.add_argument("--threads", type=int, default=0, help="torch and numba threads in both trees (0: their default, one per core)")
     parser.add_argument("--json", type=Path, default=None, help="also write every repeat's figures here")
     args = parser.parse_args()
     folder = args.baseline_dir or Path(tempfile.gettempdir()) / f"phenoskel-bench-{args.baseline}"

@@ -113,18 +113,3 @@ def test_cli_sorghum_batch_imports_the_pipeline_lazily(dataset, tmp_path, monkey
     again = CliRunner().invoke(app, ["sorghum", "batch", str(dataset), "--out", str(out)])
     assert "0 computed, 2 already finished, 1 failed" in again.output
 
-
-def test_batch_workers_share_the_cores_among_torch_threads(monkeypatch):
-    import torch
-
-    from phenoskel import batch
-
-    before = torch.get_num_threads()
-    monkeypatch.setattr(batch.os, "cpu_count", lambda: 4)
-    try:
-        assert [batch.share_cores(w) for w in (1, 2, 3, 8)] == [4, 2, 1, 1]
-        assert torch.get_num_threads() == 1
-        monkeypatch.setattr(batch.os, "cpu_count", lambda: None)  # unknown: one thread
-        assert batch.share_cores(2) == 1
-    finally:
-        torch.set_num_threads(before)

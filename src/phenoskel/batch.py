@@ -53,6 +53,7 @@ from pathlib import Path
 
 from phenoskel.atomic import atomic_path
 from phenoskel.outputs import read_manifest, resumable_folder, settings_hash
+from phenoskel.threads import share_cores
 
 TIMINGS_NAME = "timings.csv"
 EXECUTORS = ("processes", "dask")
@@ -277,7 +278,8 @@ def _run_all(crop, todo, out, config, options, digest, *, workers, executor, sch
 
 
 def _run_processes(tasks, *, workers):
-    # Workers start fresh ("spawn"): the numba renderer's OpenMP runtime is not fork-safe.
+    # Workers start fresh ("spawn"): the numba renderer's OpenMP runtime is not fork-safe. Each
+    # takes its share of the cores (phenoskel.threads): threads beyond the cores only spin.
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                              initializer=share_cores, initargs=(workers,)) as pool:
         futures = {pool.submit(_run_one, *task): task[1].name for task in tasks}
@@ -286,26 +288,6 @@ def _run_processes(tasks, *, workers):
                 yield futures[future], future.result()
             except Exception as exc:  # the worker process itself died
                 yield futures[future], f"{type(exc).__name__}: {exc}"
-
-
-def share_cores(workers: int) -> int:
-    """Give this worker process its share of the cores for torch's threads; returns the count.
-
-    torch starts one intra-op thread per core in every process, so ``workers`` processes run
-    ``workers`` times more threads than there are cores; the surplus threads spin at torch's
-    barriers instead of working (on a loaded 2-core machine the seed network of a panicle
-    took 2.4 times the CPU with 2 threads as with 1, and no less wall time).
-
-    >>> import torch; before = torch.get_num_threads()
-    >>> share_cores(os.cpu_count() or 1)
-    1
-    >>> torch.set_num_threads(before)
-    """
-    import torch
-
-    threads = max(1, (os.cpu_count() or 1) // max(1, int(workers)))
-    torch.set_num_threads(threads)
-    return threads
 
 
 def _absolute_checkpoint(config):

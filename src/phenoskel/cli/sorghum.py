@@ -50,7 +50,7 @@ def run_command(
     spacing: Optional[float] = typer.Option(None, "--spacing", help="Kept views about this far apart along each ring, metres (Sec. 3.3: 5 cm, the default)."),
     figures: Optional[bool] = typer.Option(None, "--figures/--no-figures", help="Write the pose-error and seed-scatter figures (default: on)."),
     config_file: Optional[Path] = typer.Option(None, "--config", help=_CONFIG_HELP),
-    threads: Optional[int] = typer.Option(None, help="CPU threads for the seed network (torch; default: torch's choice); 1 costs the least CPU when other jobs share the cores."),
+    threads: Optional[int] = typer.Option(None, help="CPU threads of the seed network (torch) and the metric's cone renders (numba); default: one per core. 1 costs the least CPU when other jobs share the cores."),
     force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
     """Reconstruct one panicle (Sec. 3.3): kept views, seed landmarks, mask-shift priors, ICP and pose
@@ -62,7 +62,10 @@ def run_command(
         check_out(out, command=COMMAND, inputs=[scan, checkpoint, config_file], force=force)
         config = _config(config_file, seeds=seeds, ablation=ablation, checkpoint=checkpoint, spacing=spacing,
                          figures=figures)
-        _set_threads(threads)
+        if threads is not None:
+            from phenoskel.threads import set_threads
+
+            set_threads(threads)
         result = run_panicle_scan(scan, out, config, force=force)
         from phenoskel.cli._common import warn
 
