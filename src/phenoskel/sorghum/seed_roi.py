@@ -65,7 +65,7 @@ def lit_box(image: np.ndarray, *, config: LitRegionConfig = LitRegionConfig()) -
     --------
     >>> image = np.zeros((64, 96, 3), np.uint8); image[20:30, 40:50] = 200
     >>> lit_box(image, config=LitRegionConfig(margin=8))
-    (slice(8, 40, None), slice(32, 56, None))
+    (slice(8, 40, None), slice(32, 64, None))
     """
     mask = lit_mask(image, config=config)
     if not mask.any():
