@@ -112,4 +112,3 @@ def test_cli_sorghum_batch_imports_the_pipeline_lazily(dataset, tmp_path, monkey
     assert json.loads((out / "panicle_0000" / "result.json").read_text())["seed_count"] > 1000
     again = CliRunner().invoke(app, ["sorghum", "batch", str(dataset), "--out", str(out)])
     assert "0 computed, 2 already finished, 1 failed" in again.output
-
