@@ -30,3 +30,13 @@ def test_set_threads_caps_numba_at_its_pool_and_refuses_zero(restore_threads):
     assert torch.get_num_threads() == 64 and numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
     with pytest.raises(ValueError, match="threads must be >= 1"):
         threads.set_threads(0)
+
+
+def test_sorghum_run_refuses_a_thread_count_below_one(tmp_path):
+    from typer.testing import CliRunner
+
+    from phenoskel.cli import app
+
+    result = CliRunner().invoke(app, ["sorghum", "run", str(tmp_path), "--out", str(tmp_path / "o"), "--threads", "0"])
+    assert result.exit_code == 2 and "threads must be >= 1" in result.output, result.output
+    assert not (tmp_path / "o").exists()

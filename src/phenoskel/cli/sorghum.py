@@ -59,13 +59,13 @@ def run_command(
         from phenoskel.outputs import check_out
         from phenoskel.sorghum.pipeline import COMMAND, run_panicle_scan
 
-        check_out(out, command=COMMAND, inputs=[scan, checkpoint, config_file], force=force)
-        config = _config(config_file, seeds=seeds, ablation=ablation, checkpoint=checkpoint, spacing=spacing,
-                         figures=figures)
         if threads is not None:
             from phenoskel.threads import set_threads
 
-            set_threads(threads)
+            set_threads(threads)  # first: a bad count is refused before anything runs
+        check_out(out, command=COMMAND, inputs=[scan, checkpoint, config_file], force=force)
+        config = _config(config_file, seeds=seeds, ablation=ablation, checkpoint=checkpoint, spacing=spacing,
+                         figures=figures)
         result = run_panicle_scan(scan, out, config, force=force)
         from phenoskel.cli._common import warn
 
