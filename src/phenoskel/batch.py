@@ -53,6 +53,7 @@ from pathlib import Path
 
 from phenoskel.atomic import atomic_path
 from phenoskel.outputs import read_manifest, remove_swap_leftovers, resumable_folder, settings_hash
+from phenoskel.threads import share_cores
 
 TIMINGS_NAME = "timings.csv"
 EXECUTORS = ("processes", "dask")
@@ -279,8 +280,10 @@ def _run_all(crop, todo, out, config, options, digest, *, workers, executor, sch
 
 
 def _run_processes(tasks, *, workers):
-    # Workers start fresh ("spawn"): the numba renderer's OpenMP runtime is not fork-safe.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    # Workers start fresh ("spawn"): the numba renderer's OpenMP runtime is not fork-safe. Each
+    # takes its share of the cores (phenoskel.threads): threads beyond the cores only spin.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=share_cores, initargs=(workers,)) as pool:
         futures = {pool.submit(_run_one, *task): task[1].name for task in tasks}
         for future in as_completed(futures):
             try:

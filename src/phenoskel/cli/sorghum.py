@@ -51,6 +51,7 @@ def run_command(
     spacing: Optional[float] = typer.Option(None, "--spacing", help="Kept views about this far apart along each ring, metres (Sec. 3.3: 5 cm, the default)."),
     figures: Optional[bool] = typer.Option(None, "--figures/--no-figures", help="Write the pose-error and seed-scatter figures (default: on)."),
     config_file: Optional[Path] = typer.Option(None, "--config", help=_CONFIG_HELP),
+    threads: Optional[int] = typer.Option(None, help="CPU threads of the seed network (torch) and the metric's cone renders (numba); default: one per core. 1 costs the least CPU when other jobs share the cores."),
     force: bool = typer.Option(False, "--force", help="Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."),
 ) -> None:
     """Reconstruct one panicle (Sec. 3.3): kept views, seed landmarks, mask-shift priors, ICP and pose
@@ -59,6 +60,10 @@ def run_command(
         from phenoskel.outputs import check_out
         from phenoskel.sorghum.pipeline import COMMAND, run_panicle_scan
 
+        if threads is not None:
+            from phenoskel.threads import set_threads
+
+            set_threads(threads)  # first: a bad count is refused before anything runs
         check_out(out, command=COMMAND, inputs=[scan, checkpoint, config_file], force=force)
         config = _config(config_file, seeds=seeds, ablation=ablation, checkpoint=checkpoint, spacing=spacing,
                          figures=figures)
