@@ -12,6 +12,7 @@ from phenoskel.sorghum.ab_metrics import (
     OPERATORS,
     ABConfig,
     alpha_beta_scores,
+    mean_confidence_interval,
     panicle_average,
     patch_operator,
     patch_score,
@@ -261,6 +262,23 @@ def test_panicle_average_is_the_mean_over_defined_panicles():
     a, b = _scores(POSES), _scores(POSES[::-1].copy())
     mse, ssim, n = panicle_average([a, b])
     assert n == 2 and mse == pytest.approx((a.ab_mse + b.ab_mse) / 2) and ssim == pytest.approx((a.ab_ssim + b.ab_ssim) / 2)
+
+
+def test_mean_confidence_interval_on_hand_made_numbers():
+    # mean 2, sd 1, n 3: half-width t(0.975, 2) / sqrt(3) = 4.302653 / 1.732051 = 2.484138
+    mean, low, high, n = mean_confidence_interval([1.0, 2.0, 3.0])
+    assert (mean, n) == (2.0, 3) and low == pytest.approx(2 - 2.484138, abs=1e-6) and high == pytest.approx(2 + 2.484138, abs=1e-6)
+    # 90 %: t(0.95, 2) = 2.919986
+    _, low, high, _ = mean_confidence_interval([1.0, 2.0, 3.0], level=0.9)
+    assert high - 2 == pytest.approx(2.919986 / np.sqrt(3), abs=1e-6)
+    assert mean_confidence_interval([5.0, 5.0, 5.0])[1:3] == (5.0, 5.0)  # no spread: no width
+    assert mean_confidence_interval([1.0, np.nan, 3.0])[3] == 2  # NaN left out
+    one = mean_confidence_interval([4.0])
+    assert one[0] == 4.0 and np.isnan(one[1]) and np.isnan(one[2]) and one[3] == 1
+    empty = mean_confidence_interval([])
+    assert np.isnan(empty[0]) and empty[3] == 0
+    with pytest.raises(ValueError, match="level"):
+        mean_confidence_interval([1.0, 2.0], level=95)
 
 
 def test_wrong_inputs_are_refused():

@@ -243,6 +243,51 @@ def test_pose_graph_recovers_known_perturbations_of_a_double_ring():
     assert pose_errors(chained.poses, truth[order])["translation_mm_median"] < before["translation_mm_median"]
 
 
+def _small_ring(seed=3):
+    rng = np.random.default_rng(seed)
+    names, truth = _ring_poses(12, heights=(0.06, 0.14))
+    points, normals = _seed_panicle(rng, 700)
+    views = _ring_views(rng, truth, points, normals)
+    priors = _hand_eye_priors(rng, truth)
+    selection = select_views(names, priors, keep_all=True)
+    order = selection.indices
+    edges = pose_graph_edges(selection.rings, selection.closed, selection.angles, ring_neighbours=1, between_neighbours=1)
+    return [views[i] for i in order], priors[order], truth[order], edges
+
+
+def test_pairwise_results_are_reused_and_only_the_graph_runs():
+    views, priors, _, edges = _small_ring()
+    config = SeedRegistrationConfig(ring_neighbours=1, between_neighbours=1)
+    first = register_views(views, priors, edges, config=config)
+    empty = [np.zeros((0, 3))] * len(views)  # the points are not looked at again
+    again = register_views(empty, priors, edges, config=config, pairwise=first.edges)
+    np.testing.assert_allclose(again.poses, first.poses, atol=1e-12)
+    assert again.edges is not first.edges and again.edges[0] is not first.edges[0]
+    assert set(first.seconds) == {"pairwise_icp", "pose_graph"}
+    assert again.seconds["pairwise_icp"][0] < first.seconds["pairwise_icp"][0]
+    with pytest.raises(ValueError, match="not for the given edges"):
+        register_views(views, priors, edges[:-1], config=config, pairwise=first.edges)
+
+
+def test_kinematic_prior_edges_pull_the_graph_to_the_priors():
+    views, priors, truth, edges = _small_ring()
+    config = SeedRegistrationConfig(ring_neighbours=1, between_neighbours=1)
+    plain = register_views(views, priors, edges, config=config)
+    # a very heavy prior: the registered poses keep the priors' relative poses
+    heavy = register_views(views, priors, edges, config=SeedRegistrationConfig(
+        ring_neighbours=1, between_neighbours=1, prior_weight=1e3), pairwise=plain.edges)
+    relative = [invert_pose(heavy.poses[0]) @ T for T in heavy.poses]
+    np.testing.assert_allclose(relative, [invert_pose(priors[0]) @ T for T in priors], atol=1e-5)
+    # prior weight 0 is the plain graph, and no ring edge is ever marked pruned
+    zero = register_views(views, priors, edges, config=config, pairwise=plain.edges)
+    np.testing.assert_allclose(zero.poses, plain.poses, atol=1e-12)
+    assert not any(e.pruned for e in heavy.edges if e.edge.kind == "ring")
+    with pytest.raises(ValueError, match="prior_weight"):
+        SeedRegistrationConfig(prior_weight=-1.0)
+    with pytest.raises(ValueError, match="prior sigmas"):
+        SeedRegistrationConfig(prior_translation_sigma=0.0)
+
+
 def test_views_without_seeds_keep_their_corrected_prior():
     rng = np.random.default_rng(4)
     names, truth = _ring_poses(12, heights=(0.1,))
@@ -350,6 +395,30 @@ def test_each_ablation_changes_what_it_says(ablation_results):
     for name, result in ablation_results.items():
         assert result.ablation == name and result.result["ablation"] == name
         np.testing.assert_allclose(result.poses[0], result.poses_prior[0], atol=1e-12)  # the first view is the gauge
+
+
+def test_one_prepared_scan_serves_every_ablation(tiny_panicle, ablation_results):
+    import dataclasses
+
+    from phenoskel.sorghum.pipeline import prepare_panicle, reconstruct_panicle
+
+    scan, _ = tiny_panicle
+    prepared = prepare_panicle(scan, _light_config())
+    ours = reconstruct_panicle(prepared)
+    np.testing.assert_allclose(ours.poses, ablation_results["none"].poses, atol=1e-9)  # as run_panicle
+    assert {"segmentation", "stereo", "pairwise_icp", "pose_graph"} <= set(ours.cpu_timings)
+    assert ours.result["timings_cpu"]["total"] > 0 and "timings_reused" not in ours.result
+    chained = reconstruct_panicle(prepared, ablation="no-final-opt", reuse=ours)  # ours's shifts and ICP
+    assert chained.result["timings_reused"] == ["pairwise_icp", "shift_prior"]
+    np.testing.assert_allclose(chained.poses, ablation_results["no-final-opt"].poses, atol=1e-9)
+    full = reconstruct_panicle(prepared, ablation="full-cloud-icp", reuse=ours)  # other points: own ICP, shared shifts
+    assert full.result["timings_reused"] == ["shift_prior"]
+    np.testing.assert_allclose(full.poses, ablation_results["full-cloud-icp"].poses, atol=1e-9)
+    no_shift = reconstruct_panicle(prepared, ablation="no-shift", reuse=ours)  # other starts: nothing shared
+    assert "timings_reused" not in no_shift.result
+    other = dataclasses.replace(prepared.config, views=dataclasses.replace(prepared.config.views, spacing=0.2))
+    with pytest.raises(ValueError, match="differs from the prepared scan's in views"):
+        reconstruct_panicle(prepared, other)
 
 
 def test_result_holds_what_the_metrics_and_counting_need(ablation_results, tiny_panicle):

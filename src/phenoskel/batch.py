@@ -403,7 +403,7 @@ def _write_timings(scans: list[Path], out: Path, table) -> None:
         pd.DataFrame(rows, columns=None if rows else ["scan"]).to_csv(tmp, index=False)
 
 
-_NOT_IN_TABLE = ("iou_per_image", "per_view", "per_seed", "timings")  # per-image detail stays in the result files; seconds go to timings.csv
+_NOT_IN_TABLE = ("iou_per_image", "per_view", "per_seed", "timings", "timings_cpu")  # per-image detail stays in the result files; seconds go to timings.csv
 
 
 def _flatten(phenotypes: dict, *, table: bool = True) -> dict:

@@ -117,25 +117,28 @@ def track(items: Iterable[T], *, what: str, total: int | None = None, enabled: b
 
 class StageTimer:
     """Seconds spent in each stage of a pipeline, summed over repeats; every stage's time is
-    also logged at DEBUG (``phenoskel --verbose`` shows it).
+    also logged at DEBUG (``phenoskel --verbose`` shows it). ``seconds`` holds wall seconds,
+    ``cpu_seconds`` the process's CPU seconds (all its threads) in the same stages.
 
     >>> timer = StageTimer("example")
     >>> with timer("load"):
     ...     pass
-    >>> list(timer.seconds)
-    ['load']
+    >>> list(timer.seconds), list(timer.cpu_seconds)
+    (['load'], ['load'])
     """
 
     def __init__(self, label: str) -> None:
         self.label = label
         self.seconds: dict[str, float] = {}
+        self.cpu_seconds: dict[str, float] = {}
 
     @contextlib.contextmanager
     def __call__(self, stage: str) -> Iterator[None]:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
             took = time.perf_counter() - start
             self.seconds[stage] = self.seconds.get(stage, 0.0) + took
+            self.cpu_seconds[stage] = self.cpu_seconds.get(stage, 0.0) + time.process_time() - cpu
             log.debug("%s: %s took %.3f s", self.label, stage, took)

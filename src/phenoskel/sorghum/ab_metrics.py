@@ -324,6 +324,35 @@ def panicle_average(scores: list[ABScores]) -> tuple[float, float, int]:
     return float(np.mean([s.ab_mse for s in defined])), float(np.mean([s.ab_ssim for s in defined])), len(defined)
 
 
+def mean_confidence_interval(values, *, level: float = 0.95) -> tuple[float, float, float, int]:
+    """Mean of per-panicle values and the Student-t confidence interval of that mean (Fig. 3.14:
+    "95 % confidence intervals of the mean" over panicles).
+
+    NaN values are left out. Returns ``(mean, low, high, n)``; with one value the interval is
+    that value's (NaN, NaN), with none everything is NaN and ``n`` is 0.
+
+    Examples
+    --------
+    >>> m, lo, hi, n = mean_confidence_interval([1.0, 2.0, 3.0])
+    >>> round(m, 3), round(lo, 3), round(hi, 3), n
+    (2.0, -0.484, 4.484, 3)
+    """
+    from scipy.stats import t
+
+    if not 0 < level < 1:
+        raise ValueError(f"mean_confidence_interval: level must lie in (0, 1), got {level}")
+    values = np.asarray(values, dtype=float).ravel()
+    values = values[np.isfinite(values)]
+    n = len(values)
+    if n == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    mean = float(values.mean())
+    if n == 1:
+        return mean, float("nan"), float("nan"), 1
+    half = float(t.ppf(0.5 + level / 2, n - 1) * values.std(ddof=1) / np.sqrt(n))
+    return mean, mean - half, mean + half, n
+
+
 def sample_seeds(
     instances: np.ndarray,
     *,

@@ -154,10 +154,41 @@ class PanicleResult:
     count: SeedCount | None = None
     scores: ABScores | None = None
     sites_truth: object | None = None  # SiteTruth, generated scans only
+    cpu_timings: dict[str, float] = field(default_factory=dict)  # CPU seconds per stage, as ``timings``
+
+
+@dataclass
+class PreparedPanicle:
+    """A scan's kept views after segmentation, stereo and seed points (:func:`prepare_panicle`):
+    what every ablation of one scan shares. ``seconds`` / ``cpu_seconds``: wall and CPU
+    seconds of the stages done (selection, segmentation, stereo, seed_points)."""
+
+    scan: object
+    config: SorghumConfig
+    source: str
+    names_all: list[str]
+    selection: ViewSelection
+    frames: list
+    priors: np.ndarray
+    views: list[PanicleView]
+    seconds: dict[str, float]
+    cpu_seconds: dict[str, float]
+
+    @property
+    def names(self) -> list[str]:
+        return [f.name for f in self.frames]
+
+
+# options of SorghumConfig that shape the shared per-view work of :func:`prepare_panicle`
+_PREPARED_FIELDS = ("seeds", "checkpoint", "views", "stereo", "seed_points")
+# timings left out of "total": the truth checks (no real scan has them) and the two steps the
+# "registration" stage is split into (already in it)
+_NOT_IN_TOTAL = ("truth_checks", "pairwise_icp", "pose_graph")
 
 
 def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ablation: str | None = None) -> PanicleResult:
-    """Reconstruct one panicle scan (Sec. 3.3).
+    """Reconstruct one panicle scan (Sec. 3.3): :func:`prepare_panicle`, then
+    :func:`reconstruct_panicle`.
 
     Parameters
     ----------
@@ -176,6 +207,22 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
     config = config or SorghumConfig()
     if ablation is not None:
         config = dataclasses.replace(config, ablation=ablation)
+    return reconstruct_panicle(prepare_panicle(scan, config, segmenter=segmenter), config)
+
+
+def prepare_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None) -> PreparedPanicle:
+    """View selection, seed instances, stereo and seed points of every kept view (Sec. 3.3, 3.3.1).
+
+    No ablation changes this part, so one :class:`PreparedPanicle` serves all of them
+    (:func:`reconstruct_panicle`).
+
+    Examples
+    --------
+    >>> prepared = prepare_panicle(scan, SorghumConfig(seeds="truth"))   # doctest: +SKIP
+    >>> ours = reconstruct_panicle(prepared)                               # doctest: +SKIP
+    >>> arm = reconstruct_panicle(prepared, ablation="kinematics")         # doctest: +SKIP
+    """
+    config = config or SorghumConfig()
     if scan.kind != "panicle":
         raise ValueError(f"scan {scan.name!r} is a {scan.kind} scan; the sorghum reconstruction reads panicle scans")
     if not scan.frames:
@@ -185,7 +232,6 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         names_all = [f.name for f in scan.frames]
         selection = select_views(names_all, np.stack([f.T_world_left for f in scan.frames]), config=config.views)
         frames = [scan.frames[i] for i in selection.indices]
-        names = [f.name for f in frames]
         priors = np.stack([f.T_world_left for f in frames])
     with timer("segmentation"):
         segment, source = _segmenter(scan, config, segmenter)
@@ -199,10 +245,48 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
             seeds = seed_points(labels, confidence, disparity, valid, frame.rig, config=config.seed_points)
             cloud = _view_cloud(frame, disparity, valid, config)
         views.append(PanicleView(frame.name, labels.astype(np.uint16), confidence, seeds, cloud))
-    with_landmarks = [v.name for v in views if v.seeds.landmark.sum() > 0]
-    if not with_landmarks:
+    if not any(v.seeds.landmark.sum() > 0 for v in views):
         raise ValueError(f"scan {scan.name!r}: no seeds found in any of the {len(views)} kept views (seeds: {source})")
-    warnings = _selection_warnings(selection, names_all)
+    return PreparedPanicle(scan, config, source, names_all, selection, frames, priors, views,
+                           dict(timer.seconds), dict(timer.cpu_seconds))
+
+
+def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None = None, *, ablation: str | None = None,
+                        reuse: PanicleResult | None = None) -> PanicleResult:
+    """Shift prior, registration, fusion, counting, metric and truth checks of a prepared scan.
+
+    Parameters
+    ----------
+    prepared : PreparedPanicle
+        From :func:`prepare_panicle`.
+    config : SorghumConfig, optional
+        Default ``prepared.config``; its seed, view, stereo and seed-point options must be the
+        ones ``prepared`` was made with.
+    ablation : str, optional
+        One of :data:`ABLATIONS`; default ``config.ablation``.
+    reuse : PanicleResult, optional
+        An earlier result of the same ``prepared``: its mask shifts are taken over when this
+        run needs them with the same shift options, and its pairwise ICP edges when this run
+        registers the same points from the same starts with the same ICP options (only the
+        pose-graph step then runs). The stages taken over keep their earlier seconds and are
+        listed in ``result["timings_reused"]``.
+
+    Returns
+    -------
+    PanicleResult
+    """
+    config = config or prepared.config
+    if ablation is not None:
+        config = dataclasses.replace(config, ablation=ablation)
+    changed = [k for k in _PREPARED_FIELDS if getattr(config, k) != getattr(prepared.config, k)]
+    if changed:
+        raise ValueError(f"reconstruct_panicle: config differs from the prepared scan's in {', '.join(changed)}; "
+                         "prepare the scan again")
+    scan, frames, views, priors, selection = prepared.scan, prepared.frames, prepared.views, prepared.priors, prepared.selection
+    names = prepared.names
+    timer = StageTimer("panicle pipeline")
+    reused: dict[str, tuple[float, float]] = {}
+    warnings = _selection_warnings(selection, prepared.names_all)
     lonely = [v.name for v in views if len(v.seeds.landmark_points) < config.registration.min_points]
     if lonely and config.ablation != "kinematics":
         warnings.append(f"{len(lonely)} views have too few landmark seeds to register and keep their corrected prior: "
@@ -217,17 +301,26 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         landmark_points = [v.seeds.landmark_points for v in views]
         init = None
         if config.ablation != "no-shift":
-            with timer("shift_prior"):
-                camera = frames[0].rig.camera
-                shifts = {(e.source, e.target): shift_prior(landmark_points[e.target], landmark_points[e.source],
-                                                            priors[e.target], priors[e.source], camera, config=config.shift)
-                          for e in edges}
-                # shift_prior moves its second view (the edge's source) onto the first (its target)
-                init = {key: invert_pose(priors[key[1]]) @ s.correction @ priors[key[0]] for key, s in shifts.items()}
-        icp_points = [v.cloud.points for v in views] if config.ablation == "full-cloud-icp" else landmark_points
+            if reuse is not None and reuse.shifts and reuse.config.shift == config.shift:
+                shifts = reuse.shifts
+                reused["shift_prior"] = _stage_seconds(reuse, "shift_prior")
+            else:
+                with timer("shift_prior"):
+                    camera = frames[0].rig.camera
+                    shifts = {(e.source, e.target): shift_prior(landmark_points[e.target], landmark_points[e.source],
+                                                                priors[e.target], priors[e.source], camera,
+                                                                config=config.shift)
+                              for e in edges}
+            # shift_prior moves its second view (the edge's source) onto the first (its target)
+            init = {key: invert_pose(priors[key[1]]) @ s.correction @ priors[key[0]] for key, s in shifts.items()}
+        full_cloud = config.ablation == "full-cloud-icp"
+        icp_points = [v.cloud.points for v in views] if full_cloud else landmark_points
+        pairwise = _reusable_pairwise(reuse, config, edges)
         with timer("registration"):
             registration = register_views(icp_points, priors, edges, init=init, config=config.registration,
-                                          optimise=config.ablation != "no-final-opt")
+                                          optimise=config.ablation != "no-final-opt", pairwise=pairwise)
+        if pairwise is not None:
+            reused["pairwise_icp"] = _stage_seconds(reuse, "pairwise_icp")
         poses = registration.poses
         if registration.registered.sum() < len(views):
             missing = [names[k] for k in np.flatnonzero(~registration.registered)]
@@ -245,9 +338,20 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
         scores = alpha_beta_scores(points=cloud.points, colours=cloud.colors, images=[f.left for f in frames],
                                    camera_matrix=frames[0].rig.camera.K, poses=poses,
                                    seed_instances=[v.labels for v in views], config=config.metric)
-    timings = dict(timer.seconds)
+    wall = {**prepared.seconds, **timer.seconds}
+    cpu = {**prepared.cpu_seconds, **timer.cpu_seconds}
+    if registration is not None:
+        # the registration stage split into its two steps (pairwise ICP, pose graph or chain)
+        for step, (w, c) in registration.seconds.items():
+            wall[step], cpu[step] = w, c
+    for stage, (w, c) in reused.items():
+        wall[stage], cpu[stage] = w, c
+    if "pairwise_icp" in reused:
+        wall["registration"] = wall["pairwise_icp"] + wall.get("pose_graph", 0.0)
+        cpu["registration"] = cpu["pairwise_icp"] + cpu.get("pose_graph", 0.0)
     truth = _true_poses(scan, frames)
-    result = _result_dict(scan, config, source, selection, names_all, views, registration, shifts, warnings)
+    result = _result_dict(scan, config, prepared.source, selection, prepared.names_all, views, registration, shifts,
+                          warnings)
     result.update(_count_summary(count, scores))
     result.update(_counts_2d(views, names))
     sites_truth = None
@@ -258,13 +362,38 @@ def run_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None, ab
                 sites_truth = _sites_truth(count, all_centres, views, names, scan.ground_truth,
                                            gauge=None if truth is None else rigid_alignment(poses, truth))
                 result["truth"].update(_sites_summary(sites_truth, scan.ground_truth, count))
-        timings["truth_checks"] = timer.seconds["truth_checks"]
-    timings["total"] = float(sum(v for k, v in timings.items() if k != "truth_checks"))
-    result["timings"] = {k: round(v, 3) for k, v in timings.items()}
-    return PanicleResult(scan.name, config, config.ablation, source, names, selection, priors, poses, truth, views,
-                         centres, [v.seeds.ids for v in views], [v.seeds.confidence for v in views], cloud, seed_cloud,
-                         registration, shifts, result, timings, pipeline_settings(config, seeds=source),
-                         count=count, scores=scores, sites_truth=sites_truth)
+        wall["truth_checks"], cpu["truth_checks"] = timer.seconds["truth_checks"], timer.cpu_seconds["truth_checks"]
+    wall["total"] = float(sum(v for k, v in wall.items() if k not in _NOT_IN_TOTAL))
+    cpu["total"] = float(sum(v for k, v in cpu.items() if k not in _NOT_IN_TOTAL))
+    result["timings"] = {k: round(v, 3) for k, v in wall.items()}
+    result["timings_cpu"] = {k: round(v, 3) for k, v in cpu.items()}
+    if reused:
+        result["timings_reused"] = sorted(reused)
+    return PanicleResult(scan.name, config, config.ablation, prepared.source, names, selection, priors, poses, truth,
+                         views, centres, [v.seeds.ids for v in views], [v.seeds.confidence for v in views], cloud,
+                         seed_cloud, registration, shifts, result, wall, pipeline_settings(config, seeds=prepared.source),
+                         count=count, scores=scores, sites_truth=sites_truth, cpu_timings=cpu)
+
+
+def _stage_seconds(result: PanicleResult, stage: str) -> tuple[float, float]:
+    return float(result.timings.get(stage, 0.0)), float(result.cpu_timings.get(stage, 0.0))
+
+
+def _reusable_pairwise(reuse: PanicleResult | None, config: SorghumConfig, edges) -> list | None:
+    """``reuse``'s pairwise ICP edges when they are what this run's ICP would compute: the same
+    points (seed landmarks, or full clouds), the same starts (with or without the mask shift),
+    the same ICP and edge options."""
+    if reuse is None or reuse.registration is None:
+        return None
+    def points(c): return "full" if c.ablation == "full-cloud-icp" else "seeds"
+    def starts(c): return (c.ablation != "no-shift", c.shift)
+    def icp(c): return (c.registration.icp, c.registration.ring_neighbours, c.registration.between_neighbours,
+                        c.registration.min_fitness, c.registration.min_points)
+    same = (points(reuse.config) == points(config) and starts(reuse.config) == starts(config)
+            and icp(reuse.config) == icp(config) and reuse.config.fusion.view_voxel_size == config.fusion.view_voxel_size)
+    if not same or [r.edge for r in reuse.registration.edges] != list(edges):
+        return None
+    return reuse.registration.edges
 
 
 def _count_summary(count: SeedCount, scores: ABScores) -> dict:
@@ -439,13 +568,16 @@ def run_panicle_scan(scan_path: str | os.PathLike, out: str | os.PathLike, confi
     outputs.check_out(out, command=COMMAND, inputs=inputs, force=force)
     if segmenter is None:
         _check_seed_source(config)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     scan = load_panicle_scan(scan_path, config.views)
-    load_seconds = time.perf_counter() - t0
+    load_seconds, load_cpu = time.perf_counter() - t0, time.process_time() - cpu0
     result = run_panicle(scan, config, segmenter=segmenter)
     result.timings = {"load": load_seconds, **result.timings}
     result.timings["total"] += load_seconds
+    result.cpu_timings = {"load": load_cpu, **result.cpu_timings}
+    result.cpu_timings["total"] += load_cpu
     result.result["timings"] = {k: round(v, 3) for k, v in result.timings.items()}
+    result.result["timings_cpu"] = {k: round(v, 3) for k, v in result.cpu_timings.items()}
     write_results(result, out, inputs=inputs, force=force)
     return result
 

@@ -28,6 +28,8 @@ says which views were registered).
 
 from __future__ import annotations
 
+import dataclasses
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,6 +58,14 @@ class SeedRegistrationConfig:
     max_correspondence_distance: float = 0.001  # of the pose graph's line process (Open3D option)
     edge_prune_threshold: float = 0.25  # uncertain edges with a lower line-process weight are pruned
     preference_loop_closure: float = 1.0  # weight of the uncertain edges against the ring edges
+    # Kinematic prior edges: for every pair of the graph, the arm's relative pose
+    # inv(T_target) @ T_source as a certain edge with information prior_weight * diag(1 / (2 s_r^2)
+    # x 3, 1 / (2 s_t^2) x 3) from the rig's stated per-view noise (the 2: both views' noise).
+    # Open3D's ICP information is per unit residual variance, so prior_weight is in m^2: the
+    # variance one ICP correspondence stands for. 0 = no prior edges (the thesis's graph).
+    prior_weight: float = 0.0
+    prior_translation_sigma: float = 0.0004  # per-view translation noise of the priors, m (the rig's)
+    prior_rotation_sigma: float = 0.0005  # per-view rotation noise of the priors, rad (the rig's)
 
     def __post_init__(self) -> None:
         if self.ring_neighbours < 1 or self.between_neighbours < 0:
@@ -64,6 +74,8 @@ class SeedRegistrationConfig:
             raise ValueError("SeedRegistrationConfig: min_fitness must lie in [0, 1] and min_points be >= 3")
         if not self.max_correspondence_distance > 0 or not 0 <= self.edge_prune_threshold <= 1:
             raise ValueError("SeedRegistrationConfig: max_correspondence_distance > 0 and edge_prune_threshold in [0, 1] needed")
+        if self.prior_weight < 0 or not (self.prior_translation_sigma > 0 and self.prior_rotation_sigma > 0):
+            raise ValueError("SeedRegistrationConfig: prior_weight must be >= 0 and the prior sigmas > 0")
 
 
 @dataclass(frozen=True)
@@ -102,6 +114,7 @@ class SeedRegistration:
     edges: list[EdgeResult]
     registered: np.ndarray  # (K,) bool: the view's pose comes from the graph, not its prior
     optimised: bool
+    seconds: dict[str, tuple[float, float]] = field(default_factory=dict)  # step -> (wall, CPU) seconds
 
     def summary(self) -> dict:
         kept = [e for e in self.edges if e.accepted]
@@ -164,6 +177,7 @@ def register_views(
     config: SeedRegistrationConfig | None = None,
     optimise: bool = True,
     reference: int = 0,
+    pairwise: list[EdgeResult] | None = None,
 ) -> SeedRegistration:
     """Pairwise ICP on every edge, then the pose graph (or the chain without optimisation).
 
@@ -182,6 +196,9 @@ def register_views(
         Optimise the pose graph (True) or chain the pairwise transforms (False).
     reference : int
         The view that keeps its prior (the gauge).
+    pairwise : list of EdgeResult, optional
+        The pairwise ICP of ``edges`` from an earlier call with the same points, starts and ICP
+        options: only the pose graph (or the chain) runs. Copied, never changed.
 
     Returns
     -------
@@ -191,8 +208,16 @@ def register_views(
     priors = np.asarray(priors, dtype=float)
     if priors.ndim != 3 or priors.shape[1:] != (4, 4) or len(priors) != len(points):
         raise ValueError(f"register_views: need one (4, 4) prior per view, got {priors.shape} for {len(points)} views")
-    prepared = _Prepared(points, config)
-    results = [_pairwise(prepared, priors, edge, init, config) for edge in edges]
+    clock = time.perf_counter(), time.process_time()
+    if pairwise is not None:
+        if [r.edge for r in pairwise] != list(edges):
+            raise ValueError("register_views: pairwise results are not for the given edges")
+        results = [dataclasses.replace(r, pruned=False) for r in pairwise]
+    else:
+        prepared = _Prepared(points, config)
+        results = [_pairwise(prepared, priors, edge, init, config) for edge in edges]
+    seconds = {"pairwise_icp": (time.perf_counter() - clock[0], time.process_time() - clock[1])}
+    clock = time.perf_counter(), time.process_time()
     graph_nodes = _component(len(points), [r for r in results if r.accepted], reference)
     if optimise:
         poses = _optimise(priors, results, graph_nodes, reference, config)
@@ -200,7 +225,8 @@ def register_views(
         poses = chain_poses(priors, results, graph_nodes, reference)
     registered = np.zeros(len(points), bool)
     registered[graph_nodes] = True
-    return SeedRegistration(_fill_unregistered(poses, priors, registered), results, registered, optimise)
+    seconds["pose_graph"] = (time.perf_counter() - clock[0], time.process_time() - clock[1])
+    return SeedRegistration(_fill_unregistered(poses, priors, registered), results, registered, optimise, seconds)
 
 
 class _Prepared:
@@ -297,6 +323,14 @@ def _optimise(priors, results: list[EdgeResult], nodes: np.ndarray, reference: i
             graph.edges.append(reg.PoseGraphEdge(local[r.edge.source], local[r.edge.target], r.transformation,
                                                  r.information, uncertain=r.edge.kind != "ring"))
             in_graph.append(r)
+    if config.prior_weight > 0:
+        information = config.prior_weight * np.diag([0.5 / config.prior_rotation_sigma ** 2] * 3
+                                                     + [0.5 / config.prior_translation_sigma ** 2] * 3)
+        pairs = {(r.edge.source, r.edge.target) for r in results}
+        for s, t in sorted(pairs):
+            if s in local and t in local:
+                graph.edges.append(reg.PoseGraphEdge(local[s], local[t], invert_pose(priors[t]) @ priors[s],
+                                                     information, uncertain=False))
     poses = priors.copy()
     if not in_graph:
         return poses
@@ -309,9 +343,10 @@ def _optimise(priors, results: list[EdgeResult], nodes: np.ndarray, reference: i
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         reg.global_optimization(graph, reg.GlobalOptimizationLevenbergMarquardt(),
                                 reg.GlobalOptimizationConvergenceCriteria(), option)
-    kept = {(int(e.source_node_id), int(e.target_node_id)) for e in graph.edges}
+    # only uncertain edges can be pruned; the certain prior edges of the same pairs do not count
+    kept = {(int(e.source_node_id), int(e.target_node_id)) for e in graph.edges if e.uncertain}
     for r in in_graph:
-        r.pruned = (local[r.edge.source], local[r.edge.target]) not in kept
+        r.pruned = r.edge.kind != "ring" and (local[r.edge.source], local[r.edge.target]) not in kept
     for v, node in zip(nodes, graph.nodes):
         poses[v] = np.asarray(node.pose)
     return poses
