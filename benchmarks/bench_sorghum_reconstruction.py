@@ -46,7 +46,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scans", nargs="*")
     parser.add_argument("--seeds", default="model")
-    parser.add_argument("--ablations", default="none,no-shift,no-final-opt,full-cloud-icp,kinematics")
+    parser.add_argument("--ablations", default="none,no-shift,no-final-opt,full-cloud-icp,kinematics",
+                        help="in this order; may hold prior=W entries (none with prior edges of weight W)")
     parser.add_argument("--spacing", type=float, default=0.05)
     parser.add_argument("--prior-weights", default="", help="comma-separated prior_weight values to try on 'none'")
     parser.add_argument("--json", default=None, help="write the rows to this JSON file (after every row)")
@@ -85,7 +86,8 @@ def run(args) -> list[dict]:
         scan = load_panicle_scan(path, config.views)
         load = (time.perf_counter() - wall0, time.process_time() - cpu0)
         scans.append((path, load, prepare_panicle(scan, config), {}))
-    for ablation in ablations + [f"prior={w:g}" for w in weights]:
+    # prior=W entries may also stand in --ablations, to run them before the costly ablations
+    for ablation in ablations + [f"prior={w:g}" for w in weights if f"prior={w:g}" not in ablations]:
         for path, load, prepared, done in scans:
             run_config, reuse = config, None
             if ablation.startswith("prior="):
@@ -148,6 +150,13 @@ def summarise(rows: list[dict]) -> dict:
     for ablation in ablations:
         mine = [r for r in rows if r["ablation"] == ablation]
         table[ablation] = {key: mean_confidence_interval([r[key] for r in mine]) for key, _ in METRICS}
+    # paired by panicle: ablation minus ours, which the spread between panicles does not blur
+    ours = {r["panicle"]: r for r in rows if r["ablation"] == "none"}
+    paired = {}
+    for ablation in ablations:
+        mine = [r for r in rows if r["ablation"] == ablation and r["panicle"] in ours]
+        paired[ablation] = {key: mean_confidence_interval([r[key] - ours[r["panicle"]][key] for r in mine])
+                            for key, _ in METRICS}
     main = [r for r in rows if not r["ablation"].startswith("prior=") and r["pose_error_mm_median"] is not None]
     correlation = {}
     for key in ("ab_mse", "ab_ssim", "seed_scatter_mm_median"):
@@ -167,7 +176,7 @@ def summarise(rows: list[dict]) -> dict:
         mine = [r for r in rows if r["ablation"] == ablation]
         keys = dict.fromkeys(k for r in mine for k in r["cpu_stages"])
         stages[ablation] = {k: float(np.mean([r["cpu_stages"].get(k, 0.0) for r in mine])) for k in keys}
-    return {"table": table, "correlation": correlation, "cpu_stages": stages, "runs": len(main),
+    return {"table": table, "paired": paired, "correlation": correlation, "cpu_stages": stages, "runs": len(main),
             "panicles": len({r["panicle"] for r in rows})}
 
 
@@ -181,6 +190,14 @@ def print_summary(summary: dict) -> None:
             mean, low, high, n = entry[key]
             digits = 4 if key.startswith("ab_") else 0 if key == "cpu_s" else 2
             cells.append(f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]")
+        print(f"| `{ablation}` | {entry['ab_mse'][3]} | " + " | ".join(cells) + " |")
+    print("\nablation minus ours, paired by panicle: mean [95 % CI]")
+    for ablation, entry in summary["paired"].items():
+        cells = []
+        for key, _ in METRICS:
+            mean, low, high, n = entry[key]
+            digits = 4 if key.startswith("ab_") else 0 if key == "cpu_s" else 2
+            cells.append(f"{mean:+.{digits}f} [{low:+.{digits}f}, {high:+.{digits}f}]")
         print(f"| `{ablation}` | {entry['ab_mse'][3]} | " + " | ".join(cells) + " |")
     print(f"\nSpearman over {summary['runs']} runs (pooled) and within each panicle (over its ablations)")
     for key, entry in summary["correlation"].items():
