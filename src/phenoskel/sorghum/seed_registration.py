@@ -62,8 +62,9 @@ class SeedRegistrationConfig:
     # inv(T_target) @ T_source as a certain edge with information prior_weight * diag(1 / (2 s_r^2)
     # x 3, 1 / (2 s_t^2) x 3) from the rig's stated per-view noise (the 2: both views' noise).
     # Open3D's ICP information is per unit residual variance, so prior_weight is in m^2: the
-    # variance one ICP correspondence stands for. 0 = no prior edges (the thesis's graph).
-    prior_weight: float = 0.0
+    # variance one ICP correspondence stands for. 0 = no prior edges (the thesis's graph); 1e-6
+    # lowered pose and rotation errors on all 8 generated panicles tried (docs/sorghum_reconstruction.md).
+    prior_weight: float = 1e-6  # ours
     prior_translation_sigma: float = 0.0004  # per-view translation noise of the priors, m (the rig's)
     prior_rotation_sigma: float = 0.0005  # per-view rotation noise of the priors, rad (the rig's)
 
