@@ -129,14 +129,15 @@ def run(
             seeded = dataclasses.replace(config, seed=seed)
             run_dir = out / "runs" / f"{config.model}-{settings_hash(seeded.to_dict())[:10]}"
             log = run_dir / "run.json"
-            before = json.loads(log.read_text())["minutes"] if log.is_file() else 0.0
-            start = time.time()
+            before = json.loads(log.read_text()) if log.is_file() else {}
+            start, cpu = time.time(), time.process_time()
             train(samples, run_dir, config=seeded)  # resumes or skips a finished run
-            minutes = before + (time.time() - start) / 60
-            write_json(log, {"name": name, "seed": seed, "minutes": minutes, "device": str(resolve_device(device)),
-                             "host": platform.node()})
+            minutes = before.get("minutes", 0.0) + (time.time() - start) / 60  # wall, summed over the calls that trained it
+            cpu_minutes = before.get("cpu_minutes", 0.0) + (time.process_time() - cpu) / 60
+            write_json(log, {"name": name, "seed": seed, "minutes": minutes, "cpu_minutes": cpu_minutes,
+                             "device": str(resolve_device(device)), "host": platform.node()})
             rows.append({**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, "minutes": minutes,
-                         "run": run_dir.name})
+                         "cpu_minutes": cpu_minutes, "run": run_dir.name})
         return rows
 
     unet = dataclasses.replace(base, model="unet", width=MODEL_WIDTHS["unet"])
