@@ -186,7 +186,7 @@ class PreparedPanicle:
 
 
 # options of SorghumConfig that shape the shared per-view work of :func:`prepare_panicle`
-_PREPARED_FIELDS = ("seeds", "checkpoint", "views", "stereo", "seed_points")
+_PREPARED_FIELDS = ("seeds", "checkpoint", "seed_scale", "views", "stereo", "seed_points")
 # timings left out of "total": the truth checks (no real scan has them) and the two steps the
 # "registration" stage is split into (already in it)
 _NOT_IN_TOTAL = ("truth_checks", "pairwise_icp", "pose_graph")
@@ -286,6 +286,8 @@ def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None 
     if ablation is not None:
         config = dataclasses.replace(config, ablation=ablation)
     changed = [k for k in _PREPARED_FIELDS if getattr(config, k) != getattr(prepared.config, k)]
+    if config.fusion.view_voxel_size != prepared.config.fusion.view_voxel_size:  # the views' clouds are prepared
+        changed.append("fusion.view_voxel_size")
     if changed:
         raise ValueError(f"reconstruct_panicle: config differs from the prepared scan's in {', '.join(changed)}; "
                          "prepare the scan again")
@@ -308,7 +310,8 @@ def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None 
         landmark_points = [v.seeds.landmark_points for v in views]
         init = None
         if config.ablation != "no-shift":
-            if reuse is not None and reuse.shifts and reuse.config.shift == config.shift:
+            if (reuse is not None and reuse.config.shift == config.shift and reuse.view_names == prepared.names
+                    and set(reuse.shifts) == {(e.source, e.target) for e in edges}):
                 shifts = reuse.shifts
                 reused["shift_prior"] = _stage_seconds(reuse, "shift_prior")
             else:
@@ -322,7 +325,7 @@ def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None 
             init = {key: invert_pose(priors[key[1]]) @ s.correction @ priors[key[0]] for key, s in shifts.items()}
         full_cloud = config.ablation == "full-cloud-icp"
         icp_points = [v.cloud.points for v in views] if full_cloud else landmark_points
-        pairwise = _reusable_pairwise(reuse, config, edges)
+        pairwise = _reusable_pairwise(reuse, config, edges, prepared.names)
         with timer("registration"):
             registration = register_views(icp_points, priors, edges, init=init, config=config.registration,
                                           optimise=config.ablation != "no-final-opt", pairwise=pairwise)
@@ -386,7 +389,7 @@ def _stage_seconds(result: PanicleResult, stage: str) -> tuple[float, float]:
     return float(result.timings.get(stage, 0.0)), float(result.cpu_timings.get(stage, 0.0))
 
 
-def _reusable_pairwise(reuse: PanicleResult | None, config: SorghumConfig, edges) -> list | None:
+def _reusable_pairwise(reuse: PanicleResult | None, config: SorghumConfig, edges, names: list[str]) -> list | None:
     """``reuse``'s pairwise ICP edges when they are what this run's ICP would compute: the same
     points (seed landmarks, or full clouds), the same starts (with or without the mask shift),
     the same ICP and edge options."""
@@ -398,7 +401,7 @@ def _reusable_pairwise(reuse: PanicleResult | None, config: SorghumConfig, edges
                         c.registration.min_fitness, c.registration.min_points)
     same = (points(reuse.config) == points(config) and starts(reuse.config) == starts(config)
             and icp(reuse.config) == icp(config) and reuse.config.fusion.view_voxel_size == config.fusion.view_voxel_size)
-    if not same or [r.edge for r in reuse.registration.edges] != list(edges):
+    if not same or reuse.view_names != names or [r.edge for r in reuse.registration.edges] != list(edges):
         return None
     return reuse.registration.edges
 
@@ -635,16 +638,19 @@ def _segmenter(scan, config: SorghumConfig, segmenter):
 
     if source == "baseline":
         return make_segmenter("baseline"), source
-    from phenoskel.sorghum.seed_model import TRAIN_IMAGE_WIDTH, checkpoint_decode_config, load_seed_checkpoint, seed_scale_for
+    from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint, seed_scale_for
 
     path = _checkpoint_path(config)
     _check_seed_source(config)
     model, meta = load_seed_checkpoint(path)
     width = scan.frames[0].left.shape[1]
     scale = seed_scale_for(meta, width) if config.seed_scale is None else config.seed_scale
+    if config.seed_scale is None and "image_width" not in meta:
+        log.warning(f"seed model {path} records no training image width: the {width} px views go to it as they are "
+                    "(set seed_scale if its seeds were another size in pixels)")
     if scale != 1:
         log.info(f"scan {scan.name!r}: views of {width} px wide are enlarged {scale:g}x for the seed network "
-                 f"(trained on {meta.get('image_width', TRAIN_IMAGE_WIDTH)} px views)")
+                 f"(trained on {meta.get('image_width')} px views)")
     return make_segmenter("network", model=model, decode=checkpoint_decode_config(meta), scale=scale), source
 
 

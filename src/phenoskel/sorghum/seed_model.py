@@ -23,23 +23,22 @@ from phenoskel.sorghum.seed_decode import CLASS_NAMES, DecodeConfig
 TASK = "sorghum_seeds"
 # The seed model shipped with phenoskel (trained on generated panicles, docs/sorghum_seeds.md).
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent.parent / "data" / "seed_unet.pt"
-# Width of the views the shipped model learnt seeds from (the thesis camera's 1440x1080, Sec.
-# 3.3.1); a checkpoint trained here records its own ``image_width``.
-TRAIN_IMAGE_WIDTH = 1440
-
-
 def seed_scale_for(meta: dict, image_width: int) -> float:
     """How much to enlarge a view of ``image_width`` px before the seed network of ``meta``, so
-    its seeds appear at the pixel size the network learnt: the training views' width over
-    the view's, i.e. the same camera and ring at another resolution (2 for 720x540 views of
-    the thesis's rig). 1 when the two are within 20 % of each other.
+    its seeds appear at the pixel size the network learnt: the width of its training views
+    (``meta["image_width"]``, recorded at training) over the view's, i.e. the same camera and
+    ring at another resolution (2 for 720x540 views of the thesis's rig, whose 1440x1080 views
+    the shipped model learnt from). 1 when the two are within 20 % of each other, or when the
+    checkpoint records no training width.
 
-    >>> seed_scale_for({}, 720), seed_scale_for({"image_width": 1440}, 1440), seed_scale_for({}, 1300)
+    >>> seed_scale_for({"image_width": 1440}, 720), seed_scale_for({"image_width": 1440}, 1300), seed_scale_for({}, 720)
     (2.0, 1.0, 1.0)
     """
     if image_width < 1:
         raise ValueError(f"image width must be >= 1 px, got {image_width}")
-    ratio = float(meta.get("image_width", TRAIN_IMAGE_WIDTH)) / image_width
+    if "image_width" not in meta:
+        return 1.0
+    ratio = float(meta["image_width"]) / image_width
     return 1.0 if abs(ratio - 1) <= 0.2 else ratio
 # Precision of the stored weights: float16 halves the file; inference runs in float32 (ours).
 WEIGHT_DTYPE = torch.float16
