@@ -215,3 +215,23 @@ def test_auto_config_sets_the_plant_terms_only_below_vine_scale(tomato):
     assert SkeletonConfig().line_bending == 0 and SkeletonConfig().robust_per_spread == 0
     with pytest.raises(ValueError, match="line_bending"):
         SkeletonConfig(line_bending=-1.0)
+
+
+def test_thesis_mode_on_a_small_plant_scales_its_lengths_but_keeps_our_fit_terms_off(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from phenoskel.cli import app
+    from phenoskel.pointcloud import PointCloud, write_cloud
+
+    rng = np.random.default_rng(1)
+    t, a = rng.uniform(0, 0.05, 3000), rng.uniform(0, 2 * np.pi, 3000)
+    write_cloud(tmp_path / "stem.ply", PointCloud(np.column_stack([0.001 * np.cos(a), 0.001 * np.sin(a), t])))
+    for thesis, bending in ((False, 0.05), (True, 0.0)):
+        out = tmp_path / f"out{thesis}"
+        args = ["skeletonize", str(tmp_path / "stem.ply"), "--out", str(out)] + (["--thesis"] if thesis else [])
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code == 0, result.output
+        written = json.loads((out / "skeleton_config.json").read_text())
+        assert written["line_bending"] == bending and written["voxel_size"] < 0.01

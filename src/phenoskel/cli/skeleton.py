@@ -67,7 +67,9 @@ def skeletonize(
             raise ValueError(f"{config}: bad skeleton config: {exc}") from None
         scale = None
         if auto_scale and len(points) >= 10:
-            settings, scale = auto_config(points, settings, keep=frozenset(values))
+            # thesis mode stays as published: the lengths scale, our small-plant fit terms stay off
+            plant_terms = {"line_bending", "robust_per_spread", "max_fit_points"} if thesis else set()
+            settings, scale = auto_config(points, settings, keep=frozenset(values) | plant_terms)
         for message in cloud_warnings(points, settings):
             warn(f"{cloud}: {message}")
         skeleton = run(points, settings).scaled(1 / to_metres)
