@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import os
 import time
 from dataclasses import dataclass, field
@@ -49,6 +50,8 @@ CANE_EDGE = 255  # cane pixels removed by dilation for precision: not cane point
 MODEL_MASK_WIDTH_BIAS_PX = 1.0  # the shipped UNet's cane masks minus the true ones, px (see the config)
 RESULT_FILE = "phenotypes.json"  # written last: its presence marks a finished scan
 COMMAND = "vine run"  # the command recorded in a result folder's manifest
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -171,7 +174,11 @@ def run_vine(scan, config: VinePipelineConfig | None = None, *, pruning_model=No
         fused = fuse_frames(frames, registration.poses, config)
         cane = fused.select(fused.attributes["class"] == CANE)
         if config.confirm_points != "none" and len(cane):
-            cane = cane.select(_confirmed(cane, scan, frames, registration.poses, config))
+            if len(frames) > config.confirm_min_views:
+                cane = cane.select(_confirmed(cane, scan, frames, registration.poses, config))
+            else:  # no other frame could confirm a point: confirming would drop them all
+                log.warning(f"scan {scan.name!r}: {len(frames)} frame(s), too few to confirm cane points in "
+                            f"{config.confirm_min_views} other view(s); points kept unconfirmed")
         cane = _clean_cane(cane, config)
         cordon = fused.select(fused.attributes["class"] == CORDON)
     with timer("skeleton"):
