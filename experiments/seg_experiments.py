@@ -120,6 +120,7 @@ def run(
               f"cane F1 {scores.f1[CANE]:.3f}, best epoch {history['best']['epoch']} of {history.get('epochs_run', len(history['history']))}")
         cache[name] = {"truths": truths, "predictions": predictions}
         return {"name": name, "config": meta["train_config"], "best_epoch": history["best"]["epoch"],
+                "val_macro_f1": history["best"]["macro_f1"],
                 "epochs_run": history.get("epochs_run", len(history["history"])), "settled": history.get("settled"),
                 "test": scores.to_dict()}
 
@@ -127,7 +128,9 @@ def run(
         rows = []
         for seed in seeds:
             seeded = dataclasses.replace(config, seed=seed)
-            run_dir = out / "runs" / f"{config.model}-{settings_hash(seeded.to_dict())[:10]}"
+            # the device is left out: a run started on a CPU continues on a GPU (and back)
+            settings = {k: v for k, v in seeded.to_dict().items() if k != "device"}
+            run_dir = out / "runs" / f"{config.model}-{settings_hash(settings)[:10]}"
             log = run_dir / "run.json"
             before = json.loads(log.read_text()) if log.is_file() else {}
             start, cpu = time.time(), time.process_time()
@@ -166,10 +169,11 @@ def run(
         results_by_name["final"] = [test_scores("final", final_run)]
     if not results_by_name:
         return
+    # the best configuration by its validation score (the test split only reports)
     best_name = "final" if final_run is not None else max(
-        results_by_name, key=lambda n: np.mean([r["test"]["macro_f1"] for r in results_by_name[n]]))
+        results_by_name, key=lambda n: np.mean([r["val_macro_f1"] for r in results_by_name[n]]))
     best = results_by_name[best_name][0]
-    table = {"run": best_name, "class_names": list(CLASS_NAMES),
+    table = {"run": best["name"] if best_name == "final" else f"{best_name} seed {seeds[0]}", "class_names": list(CLASS_NAMES),
              **{k: best["test"][k] for k in ("f1", "precision", "recall", "macro_f1", "macro_f1_present", "images")}}
     write_json(out / "table4_1_per_class_f1.json", table)
     print(f"Table 4.1 ({best_name}):")

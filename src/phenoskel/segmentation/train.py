@@ -467,7 +467,8 @@ def _save_resume_state(path: Path, model, optimizer, config: TrainConfig, epoch:
 def _load_resume_state(path: Path, model, optimizer, config: TrainConfig, device, ema=None) -> tuple[int, list, dict]:
     state = load_weights_file(path, map_location=device)
     try:
-        same = json.loads(state["config"]) == json.loads(json.dumps(config.to_dict()))
+        saved, wanted = json.loads(state["config"]), json.loads(json.dumps(config.to_dict()))
+        same = {k: v for k, v in saved.items() if k != "device"} == {k: v for k, v in wanted.items() if k != "device"}  # another device may resume
     except (KeyError, TypeError, ValueError):
         raise ValueError(f"{path}: not a phenoskel resume state (no readable training config)") from None
     if not same:
