@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 import types
 
@@ -122,6 +123,10 @@ def test_sorghum_batch_removes_the_old_result_a_killed_swap_left_hidden(dataset,
         atomic.write_json(folder / "result.json", {"scan": "panicle_0000"})
     (tmp_path / "old").rename(leftover)
     foreign = out / ".panicle_0002.old"
+    run_crop_batch(FAKE, dataset, out, progress=False, only=["panicle_0000"])
+    assert leftover.exists()  # marked after the finished result: another run still writing it, kept
+    finished = (out / "panicle_0000" / ".phenoskel.json").stat().st_mtime_ns
+    os.utime(leftover / ".phenoskel.json", ns=(finished - 10**9, finished - 10**9))  # the result it replaced: older
     run_crop_batch(FAKE, dataset, out, progress=False, only=["panicle_0000"])
     assert not leftover.exists() and (out / "panicle_0000" / "result.json").is_file()
     run_crop_batch(FAKE, dataset, out, progress=False, only=["panicle_0002"])

@@ -261,13 +261,19 @@ def output_path(folder: str | os.PathLike, name: str, *, suffix: str = "", prefi
 
 
 def remove_swap_leftovers(out: str | os.PathLike) -> None:
-    """Remove the ``.<name>.partial`` / ``.<name>.old`` folders beside ``out`` that a run
-    killed during :func:`result_folder`'s swap left (they hold the old result). A folder there
-    that phenoskel did not write is left alone."""
+    """Remove the ``.<name>.partial`` / ``.<name>.old`` folders beside the finished result
+    ``out`` that a run killed during :func:`result_folder`'s swap left: phenoskel's own, and
+    marked before ``out`` was (so they hold the result ``out`` replaced, not the work of a run
+    still writing). Anything else there is left alone."""
     out = Path(out)
+    finished = out / MANIFEST
+    if not finished.is_file():
+        return
     for suffix in (".partial", ".old"):
         folder = out.with_name(f".{out.name}{suffix}")
-        if folder.is_dir() and not folder.is_symlink() and (read_manifest(folder) is not None or _unmarked_leftover(folder)):
+        marked = folder / MANIFEST
+        if (folder.is_dir() and not folder.is_symlink() and marked.is_file() and read_manifest(folder) is not None
+                and marked.stat().st_mtime_ns < finished.stat().st_mtime_ns):
             shutil.rmtree(folder)
 
 
