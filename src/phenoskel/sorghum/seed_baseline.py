@@ -27,7 +27,7 @@ import numpy as np
 from scipy import ndimage
 
 from phenoskel.sorghum.seed_decode import SeedInstances, empty_instances
-from phenoskel.sorghum.seed_roi import LitRegionConfig, lit_box
+from phenoskel.sorghum.seed_roi import LitRegionConfig, brightest_channel, lit_box
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ def segment_seeds_classical(
         labels[box] = found.labels
         return SeedInstances(labels, found.confidence)
     # the brightest channel; np.maximum of the planes is ~20x faster than max(axis=2)
-    value = np.maximum(np.maximum(image[..., 0], image[..., 1]), image[..., 2]).astype(np.float32)
+    value = brightest_channel(image).astype(np.float32)
     if config.sigma > 0:
         value = ndimage.gaussian_filter(value, config.sigma)
     if value.max() < config.min_threshold:

@@ -227,9 +227,11 @@ def panicle_region(image: np.ndarray, *, min_brightness: int = 25, margin: int =
     is dark (a field background)."""
     import cv2
 
+    from phenoskel.sorghum.seed_roi import brightest_channel
+
     grey = np.asarray(image)
-    if grey.ndim == 3:  # the brightest channel; np.maximum of the planes is ~20x faster than max(axis=2)
-        grey = np.maximum(np.maximum(grey[..., 0], grey[..., 1]), grey[..., 2])
+    if grey.ndim == 3:
+        grey = brightest_channel(grey)
     grey = np.ascontiguousarray(grey)
     h, w = grey.shape
     lit = cv2.blur(grey, (9, 9)) >= min_brightness  # sensor noise on the cloth lights single pixels

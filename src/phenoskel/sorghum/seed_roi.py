@@ -31,6 +31,16 @@ class LitRegionConfig:
             raise ValueError(f"LitRegionConfig needs threshold >= 0, block >= 1, margin >= 0, got {self}")
 
 
+def brightest_channel(image: np.ndarray) -> np.ndarray:
+    """(H, W) the brightest of an (H, W, 3) image's channels at each pixel, in its dtype
+    (``np.maximum`` of the planes: about 20x faster than ``max(axis=2)``).
+
+    >>> brightest_channel(np.array([[[1, 5, 2]]], np.uint8)).tolist()
+    [[5]]
+    """
+    return np.maximum(np.maximum(image[..., 0], image[..., 1]), image[..., 2])
+
+
 def lit_mask(image: np.ndarray, *, config: LitRegionConfig = LitRegionConfig()) -> np.ndarray:
     """(H, W) bool: pixels within ``config.margin`` of a lit block.
 
@@ -46,8 +56,7 @@ def lit_mask(image: np.ndarray, *, config: LitRegionConfig = LitRegionConfig()) 
         raise ValueError(f"image must be an (H, W, 3) RGB array, got shape {image.shape}")
     h, w = image.shape[:2]
     b = config.block
-    # the brightest channel; np.maximum of the planes is ~20x faster than max(axis=2)
-    value = np.maximum(np.maximum(image[..., 0], image[..., 1]), image[..., 2]).astype(np.float32)
+    value = brightest_channel(image).astype(np.float32)
     hb, wb = -(-h // b), -(-w // b)
     padded = np.zeros((hb * b, wb * b), np.float32)
     padded[:h, :w] = value
