@@ -63,7 +63,12 @@ def test_model_labels_run_with_a_checkpoint(scan_folder, tmp_path):
     config = TrainConfig(width=4)
     checkpoint = save_checkpoint(build_model("unet", **config.model_kwargs()), tmp_path / "tiny.pt", config=config)
     out = tmp_path / "model_result"
-    result = run_scan(scan_folder, out, VinePipelineConfig(labels="model", checkpoint=str(checkpoint), overlays=False))
+    # an untrained network's labels are noise: short cane pieces must not end the run here
+    from phenoskel.skeleton import SkeletonConfig
+
+    config = VinePipelineConfig(labels="model", checkpoint=str(checkpoint), overlays=False,
+                                skeleton=SkeletonConfig(min_cluster_length=0.0))
+    result = run_scan(scan_folder, out, config)
     assert result.timings["segmentation"] > 0
     assert all(fd.class_map.shape == (170, 204) for fd in result.frames)
     assert (out / "phenotypes.json").is_file() and not list((out / "figures").iterdir())
