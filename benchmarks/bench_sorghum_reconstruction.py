@@ -180,25 +180,24 @@ def summarise(rows: list[dict]) -> dict:
             "panicles": len({r["panicle"] for r in rows})}
 
 
+def _print_rows(rows: dict, *, signed: bool) -> None:
+    sign = "+" if signed else ""
+    for ablation, entry in rows.items():
+        cells = []
+        for key, _ in METRICS:
+            mean, low, high, n = entry[key]
+            digits = 4 if key.startswith("ab_") else 0 if key == "cpu_s" else 2
+            cells.append(f"{mean:{sign}.{digits}f} [{low:{sign}.{digits}f}, {high:{sign}.{digits}f}]")
+        print(f"| `{ablation}` | {entry['ab_mse'][3]} | " + " | ".join(cells) + " |")
+
+
 def print_summary(summary: dict) -> None:
     print(f"\nmean [95 % CI] over {summary['panicles']} panicles")
     print("| ablation | n | " + " | ".join(label for _, label in METRICS) + " |")
     print("|---|---:|" + "---:|" * len(METRICS))
-    for ablation, entry in summary["table"].items():
-        cells = []
-        for key, _ in METRICS:
-            mean, low, high, n = entry[key]
-            digits = 4 if key.startswith("ab_") else 0 if key == "cpu_s" else 2
-            cells.append(f"{mean:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]")
-        print(f"| `{ablation}` | {entry['ab_mse'][3]} | " + " | ".join(cells) + " |")
+    _print_rows(summary["table"], signed=False)
     print("\nablation minus ours, paired by panicle: mean [95 % CI]")
-    for ablation, entry in summary["paired"].items():
-        cells = []
-        for key, _ in METRICS:
-            mean, low, high, n = entry[key]
-            digits = 4 if key.startswith("ab_") else 0 if key == "cpu_s" else 2
-            cells.append(f"{mean:+.{digits}f} [{low:+.{digits}f}, {high:+.{digits}f}]")
-        print(f"| `{ablation}` | {entry['ab_mse'][3]} | " + " | ".join(cells) + " |")
+    _print_rows(summary["paired"], signed=True)
     print(f"\nSpearman over {summary['runs']} runs (pooled) and within each panicle (over its ablations)")
     for key, entry in summary["correlation"].items():
         parts = []
