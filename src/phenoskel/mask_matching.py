@@ -269,9 +269,9 @@ def confirmed_in_views(
         uv, z = project_points(view.camera, view.pose, points[ask])
         h, w = view.mask.shape
         with np.errstate(invalid="ignore"):
-            cols, rows = np.round(uv[:, 0]), np.round(uv[:, 1])
-            inside = (z > 0) & (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
-        ask, rows, cols, z = ask[inside], rows[inside].astype(int), cols[inside].astype(int), z[inside]
+            inside = (z > 0) & view.camera.in_image(uv)
+        ask, z = ask[inside], z[inside]
+        cols, rows = np.round(uv[inside, 0]).astype(int), np.round(uv[inside, 1]).astype(int)
         agree = np.zeros(len(ask), bool)
         for d_row in range(-window, window + 1):
             for d_col in range(-window, window + 1):
