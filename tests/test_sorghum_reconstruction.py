@@ -468,6 +468,7 @@ def test_cli_run_end_to_end(tiny_panicle, tmp_path):
     assert "pose error vs truth" in result.output
     data = json.loads((out / "result.json").read_text())
     assert data["seeds"] == "truth" and data["ablation"] == "none"
+    assert "seed_scale" not in data  # only the network runs at an enlargement
     for key in ("pose_error_mm_median", "rotation_mrad_median", "per_view"):
         assert key in data["truth"]
     assert {"load", "stereo", "registration", "counting", "metric", "total"} <= set(data["timings"])
@@ -552,7 +553,8 @@ def test_seed_network_sees_seeds_at_its_training_scale(monkeypatch, width, given
     seen = {}
     monkeypatch.setattr(seed_eval, "make_segmenter", lambda method, **kw: seen.update(kw) or (lambda image: None))
     scan = types.SimpleNamespace(name="p", frames=[types.SimpleNamespace(left=np.zeros((width * 3 // 4, width, 3), np.uint8))])
-    pipeline._segmenter(scan, pipeline.SorghumConfig(seeds="model", seed_scale=given), None)
+    _, source, scale = pipeline._segmenter(scan, pipeline.SorghumConfig(seeds="model", seed_scale=given), None)
     assert seen["scale"] == expected
+    assert (source, scale) == ("model", expected)  # the factor result.json reports as seed_scale
     with pytest.raises(ValueError, match="seed_scale"):
         pipeline.SorghumConfig(seed_scale=0.0)

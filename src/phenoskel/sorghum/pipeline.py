@@ -179,6 +179,7 @@ class PreparedPanicle:
     views: list[PanicleView]
     seconds: dict[str, float]
     cpu_seconds: dict[str, float]
+    seed_scale: float | None = None  # the factor the views were enlarged by for the seed network (model seeds only)
 
     @property
     def names(self) -> list[str]:
@@ -240,7 +241,7 @@ def prepare_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None
         frames = [scan.frames[i] for i in selection.indices]
         priors = np.stack([f.T_world_left for f in frames])
     with timer("segmentation"):
-        segment, source = _segmenter(scan, config, segmenter)
+        segment, source, seed_scale = _segmenter(scan, config, segmenter)
         # the lit part of each left image: segmentation and stereo look only at it
         regions = [panicle_region(f.left, margin=config.stereo.region_margin) for f in frames]
         instances = [_segment_view(f, segment, region) for f, region in zip(frames, regions)]
@@ -255,7 +256,7 @@ def prepare_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None
     if not any(v.seeds.landmark.sum() > 0 for v in views):
         raise ValueError(f"scan {scan.name!r}: no seeds found in any of the {len(views)} kept views (seeds: {source})")
     return PreparedPanicle(scan, config, source, names_all, selection, frames, priors, views,
-                           dict(timer.seconds), dict(timer.cpu_seconds))
+                           dict(timer.seconds), dict(timer.cpu_seconds), seed_scale)
 
 
 def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None = None, *, ablation: str | None = None,
@@ -362,6 +363,8 @@ def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None 
     truth = _true_poses(scan, frames)
     result = _result_dict(scan, config, prepared.source, selection, prepared.names_all, views, registration, shifts,
                           warnings)
+    if prepared.seed_scale is not None:
+        result["seed_scale"] = prepared.seed_scale
     result.update(_count_summary(count, scores))
     result.update(_counts_2d(views, names))
     sites_truth = None
@@ -625,19 +628,21 @@ def load_panicle_scan(path: str | os.PathLike, views: ViewSelectionConfig | None
 
 
 def _segmenter(scan, config: SorghumConfig, segmenter):
+    """The seed segmenter of ``config``, its name and the view enlargement it runs at (None
+    unless it is the network)."""
     if segmenter is not None:
-        return segmenter, "custom"
+        return segmenter, "custom", None
     source = resolve_seeds(config)
     if source == "truth":
         missing = [f.name for f in scan.frames if f.instance_map is None]
         if missing:
             raise ValueError(f"scan {scan.name!r}: --seeds truth needs the scan's seed-instance masks "
                              f"(instance.png), frame {missing[0]!r} has none")
-        return None, source
+        return None, source, None
     from phenoskel.sorghum.seed_eval import make_segmenter
 
     if source == "baseline":
-        return make_segmenter("baseline"), source
+        return make_segmenter("baseline"), source, None
     from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint, seed_scale_for
 
     path = _checkpoint_path(config)
@@ -651,7 +656,7 @@ def _segmenter(scan, config: SorghumConfig, segmenter):
     if scale != 1:
         log.info(f"scan {scan.name!r}: views of {width} px wide are enlarged {scale:g}x for the seed network "
                  f"(trained on {meta.get('image_width')} px views)")
-    return make_segmenter("network", model=model, decode=checkpoint_decode_config(meta), scale=scale), source
+    return make_segmenter("network", model=model, decode=checkpoint_decode_config(meta), scale=scale), source, float(scale)
 
 
 def _check_seed_source(config: SorghumConfig) -> None:
