@@ -29,8 +29,10 @@ on the test split (10 % of the images, by vine).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -92,13 +94,16 @@ def make_data(out: Path, *, vines: int, positions: int, seed: int, scale: int = 
 def run(
     data: Path, out: Path, *, epochs: int, crops_per_epoch: int, augment_crops_per_epoch: int, final_run: Path | None, parts: set[str],
     val_every: int = 1, seeds: tuple[int, ...] = (0,), train_images: int | None = None, patience: int | None = None,
-    sizes: tuple[int | None, ...] = (16, 32, 64, None), device: str = "auto",
+    sizes: tuple[int | None, ...] = (16, 32, 64, None), device: str = "auto", records: Path | None = None,
 ) -> None:
     """Train and score every run of the parts asked for; each run is trained once per seed.
 
     A run's folder is named by its training config, so the same config in two studies (the
     UNet of Fig. 4.5 is the default augmentation of Fig. 4.7 and the 64-image point of the
     data-size curve) is trained once, and an interrupted call resumes every run it started.
+    With ``records``, each finished run also leaves a small JSON there (its test scores, epochs,
+    minutes); a run with a record is not trained again, so a folder of records kept in git
+    carries the comparison across machines whose ``out`` folders are gone.
     """
     out.mkdir(parents=True, exist_ok=True)
     samples = find_labelled_images(data)
@@ -124,6 +129,8 @@ def run(
                 "epochs_run": history.get("epochs_run", len(history["history"])), "settled": history.get("settled"),
                 "test": scores.to_dict()}
 
+    data_id = {"images": len(samples), "names": settings_hash({"names": sorted(s.name for s in samples)})[:10]}
+
     def train_and_test(name: str, config: TrainConfig) -> list[dict]:
         rows = []
         for seed in seeds:
@@ -131,16 +138,25 @@ def run(
             # the device is left out: a run started on a CPU continues on a GPU (and back)
             settings = {k: v for k, v in seeded.to_dict().items() if k != "device"}
             run_dir = out / "runs" / f"{config.model}-{settings_hash(settings)[:10]}"
-            log = run_dir / "run.json"
-            before = json.loads(log.read_text()) if log.is_file() else {}
-            start, cpu = time.time(), time.process_time()
-            train(samples, run_dir, config=seeded)  # resumes or skips a finished run
-            minutes = before.get("minutes", 0.0) + (time.time() - start) / 60  # wall, summed over the calls that trained it
-            cpu_minutes = before.get("cpu_minutes", 0.0) + (time.process_time() - cpu) / 60
-            write_json(log, {"name": name, "seed": seed, "minutes": minutes, "cpu_minutes": cpu_minutes,
-                             "device": str(resolve_device(device)), "host": platform.node()})
-            rows.append({**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, "minutes": minutes,
-                         "cpu_minutes": cpu_minutes, "run": run_dir.name})
+            row = _read_record(records, run_dir.name, data_id)
+            if row is not None:
+                print(f"{name + ' seed ' + str(seed):>28}: recorded, test macro-F1 {row['test']['macro_f1']:.3f}")
+                rows.append({**row, "name": name, "seed": seed})
+                continue
+            with _run_lock(run_dir):  # a second call on the same --out waits instead of training it too
+                log = run_dir / "run.json"
+                before = json.loads(log.read_text()) if log.is_file() else {}
+                start, cpu = time.time(), time.process_time()
+                train(samples, run_dir, config=seeded)  # resumes or skips a finished run
+                minutes = before.get("minutes", 0.0) + (time.time() - start) / 60  # wall, summed over the calls that trained it
+                cpu_minutes = before.get("cpu_minutes", 0.0) + (time.process_time() - cpu) / 60
+                where = {"device": str(resolve_device(device)), "host": platform.node()}
+                write_json(log, {"name": name, "seed": seed, "minutes": minutes, "cpu_minutes": cpu_minutes, **where})
+                row = {**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, "minutes": minutes,
+                       "cpu_minutes": cpu_minutes, "run": run_dir.name, **where}
+            if records is not None:
+                write_json(records / f"{run_dir.name}.json", {**row, "data": data_id})
+            rows.append(row)
         return rows
 
     unet = dataclasses.replace(base, model="unet", width=MODEL_WIDTHS["unet"])
@@ -181,12 +197,61 @@ def run(
     print("  ".join(f"{f:>10.3f}" for f in best["test"]["f1"]))
     if "dilation" in parts:
         key = "final" if final_run is not None else f"{best_name} seed {seeds[0]}"
+        if key not in cache:
+            raise SystemExit(f"{key} is only a record (no checkpoint here): pass --final-run for Fig. 4.8")
         rows = dilation_sweep(cache[key]["truths"], cache[key]["predictions"])
         write_json(out / "fig4_8_dilation.json", {"run": key, "rows": rows_to_dicts(rows)})
         plot_dilation_sweep(rows, out / "fig4_8_dilation.png")
         for row in rows:
             label = f"{row.k} px" if row.k is not None else "original"
             print(f"  dilation {label:>8}: cane precision {row.precision_mean:.3f} +- {row.precision_std:.3f}, kept {row.kept_fraction:.3f}")
+
+
+def _read_record(records: Path | None, run: str, data_id: dict) -> dict | None:
+    """The recorded row of a finished run, or None; a record of another data set is an error."""
+    path = None if records is None else records / f"{run}.json"
+    if path is None or not path.is_file():
+        return None
+    row = json.loads(path.read_text())
+    if row.get("data") != data_id:
+        raise SystemExit(f"{path}: recorded on another data set ({row.get('data')}, this one is {data_id}); "
+                         "pass another --records folder")
+    return row
+
+
+@contextlib.contextmanager
+def _run_lock(run_dir: Path, *, poll_seconds: float = 30.0):
+    """Hold ``run_dir/lock`` while training; wait while a live process on this host holds it."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lock = run_dir / "lock"
+    while True:
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            owner = lock.read_text().split() if lock.is_file() else []
+            if len(owner) == 2 and owner[1] == platform.node() and not _alive(int(owner[0])):
+                lock.unlink(missing_ok=True)  # left by a killed call
+                continue
+            print(f"{run_dir.name}: trained by another call ({' '.join(owner) or 'starting'}), waiting")
+            time.sleep(poll_seconds)
+            continue
+        os.write(fd, f"{os.getpid()} {platform.node()}".encode())
+        os.close(fd)
+        break
+    try:
+        yield
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _regime(config: TrainConfig) -> str:
@@ -298,6 +363,7 @@ def main() -> None:
     go.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     go.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription on shared cores)")
     go.add_argument("--parts", default="models,augment,sizes,dilation", help="comma list of models, augment, sizes, dilation")
+    go.add_argument("--records", type=Path, default=None, help="folder of finished-run records (kept in git: experiments/records/seg_converged); recorded runs are not trained again")
     args = parser.parse_args()
     if args.command == "make-data":
         make_data(args.out, vines=args.vines, positions=args.positions, seed=args.seed, scale=args.scale, vine_seeds=args.vine_seeds)
@@ -312,7 +378,7 @@ def main() -> None:
             augment_crops_per_epoch=args.augment_crops_per_epoch or args.crops_per_epoch, final_run=args.final_run,
             parts=set(args.parts.split(",")), val_every=args.val_every, seeds=tuple(args.seeds),
             train_images=images(args.train_images), patience=args.patience or None,
-            sizes=tuple(images(v) for v in args.sizes), device=args.device)
+            sizes=tuple(images(v) for v in args.sizes), device=args.device, records=args.records)
 
 if __name__ == "__main__":
     main()

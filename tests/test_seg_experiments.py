@@ -46,3 +46,45 @@ def test_summary_of_one_seed_has_no_interval():
              "settled": False, "epochs_run": 3}]
     summary = seg_experiments.summarise(rows)
     assert summary["macro_f1"]["mean"] == 0.5 and summary["macro_f1"]["ci95"] != summary["macro_f1"]["ci95"]
+
+
+def test_records_carry_finished_runs_to_a_fresh_out_folder(toy, tmp_path):
+    options = dict(epochs=1, crops_per_epoch=8, augment_crops_per_epoch=8, final_run=None, parts={"sizes"},
+                   val_every=1, seeds=(0,), train_images=None, patience=1, sizes=(2,), device="cpu")
+    records = tmp_path / "records"
+    seg_experiments.run(toy, tmp_path / "first", records=records, **options)
+    recorded = sorted(p.name for p in records.iterdir())
+    assert len(recorded) == 2  # the all-image UNet and the 2-image one
+    seg_experiments.run(toy, tmp_path / "second", records=records, **options)
+    assert not (tmp_path / "second" / "runs").exists()  # nothing trained again
+    first = json.loads((tmp_path / "first" / "data_size.json").read_text())["summary"]
+    second = json.loads((tmp_path / "second" / "data_size.json").read_text())["summary"]
+    assert first == second
+    row = json.loads((records / recorded[0]).read_text())
+    (records / recorded[0]).write_text(json.dumps({**row, "data": {"images": 1, "names": "other"}}))
+    with pytest.raises(SystemExit, match="another data set"):
+        seg_experiments.run(toy, tmp_path / "third", records=records, **options)
+
+
+def test_run_lock_takes_over_a_dead_call_and_waits_for_a_live_one(tmp_path, monkeypatch):
+    import os
+    import platform
+    import subprocess
+
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    (tmp_path / "lock").write_text(f"{dead.pid} {platform.node()}")
+    with seg_experiments._run_lock(tmp_path):
+        assert (tmp_path / "lock").read_text() == f"{os.getpid()} {platform.node()}"
+    assert not (tmp_path / "lock").exists()
+    (tmp_path / "lock").write_text(f"{os.getpid()} another-host")  # alive, elsewhere: wait, not take over
+    calls = []
+
+    def sleep(seconds):
+        calls.append(seconds)
+        (tmp_path / "lock").unlink()
+
+    monkeypatch.setattr(seg_experiments.time, "sleep", sleep)
+    with seg_experiments._run_lock(tmp_path, poll_seconds=0.01):
+        pass
+    assert calls == [0.01]
