@@ -66,7 +66,9 @@ def cloud_to_truth(
     ``centreline_coverage``: share of centreline samples with a point within radius + tolerance.
     """
     points = np.asarray(points, dtype=float).reshape(-1, 3)
-    samples, sample_radius = _sample(centrelines, radii, spacing)
+    from phenoskel.skeleton.metrics import sample_polylines
+
+    samples, sample_radius = sample_polylines(centrelines, radii, spacing)
     if len(points) == 0 or len(samples) == 0:
         nan = float("nan")
         return {"points": len(points), "surface_median_mm": nan, "surface_p90_mm": nan,
@@ -245,21 +247,6 @@ def skeleton_to_truth(skeleton, centrelines: list[np.ndarray], radii: list[np.nd
     from phenoskel.skeleton.metrics import score_skeleton
 
     return score_skeleton(skeleton, centrelines, radii).as_row()
-
-
-def _sample(centrelines, radii, spacing):
-    points, rad = [], []
-    for line, r in zip(centrelines, radii):
-        line = np.asarray(line, dtype=float)
-        r = np.asarray(r, dtype=float)
-        for a, b, ra, rb in zip(line[:-1], line[1:], r[:-1], r[1:]):
-            n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)))
-            t = (np.arange(n) / n)[:, None]
-            points.append(a + t * (b - a))
-            rad.append(ra + t[:, 0] * (rb - ra))
-    if not points:
-        return np.empty((0, 3)), np.empty(0)
-    return np.concatenate(points), np.concatenate(rad)
 
 
 def _pixels(camera, pose, samples, max_depth):
