@@ -214,6 +214,19 @@ def test_patience_stops_a_settled_run_and_a_resumed_run_stays_stopped(samples, t
         TrainConfig(patience=0)
 
 
+def test_settled_counts_validations_after_a_late_best_and_skips_unscored_epochs():
+    from phenoskel.segmentation.train import _settled
+
+    def history(scores):  # val every 2nd epoch: None between validations
+        return [{"epoch": e, "val_macro_f1": scores.get(e)} for e in range(1, 11)]
+
+    scores = {2: 0.5, 4: 0.7, 6: 0.6, 8: 0.65, 10: 0.69}
+    best = {"macro_f1": 0.7, "epoch": 4}
+    assert _settled(history(scores), best, 3) and not _settled(history(scores), best, 4)
+    assert not _settled(history(scores)[:7], best, 3)  # epochs 6 and 7: one validation after the best
+    assert not _settled(history(scores), best, None) and not _settled([], {"macro_f1": -1.0, "epoch": -1}, 1)
+
+
 def test_train_images_takes_a_subset_spread_over_the_train_vines(samples, tmp_path):
     from phenoskel.segmentation.data import split_by_vine, spread_over_vines
 
