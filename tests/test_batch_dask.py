@@ -152,3 +152,18 @@ def test_cli_scheduler_without_dask_and_an_unknown_executor_are_refused(panicles
     assert result.exit_code == 2 and "processes" in result.output and "dask" in result.output
     with pytest.raises(ValueError, match="executor must be one of processes, dask, got 'threads'"):
         run_crop_batch(DYING, panicles, tmp_path / "r", executor="threads", progress=False)
+
+
+def _task_threads(processes):
+    import torch
+
+    return batch._share_worker_cores(processes), torch.get_num_threads()
+
+
+def test_a_dask_task_runs_on_its_share_of_the_cores():
+    from dask.distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster, set_as_default=False) as client:
+        threads, torch_threads = client.submit(_task_threads, 2, pure=False).result()
+    assert threads == torch_threads == max(1, (os.cpu_count() or 1) // 4)

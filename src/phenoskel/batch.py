@@ -35,6 +35,8 @@ what ``dataset.csv`` adds to each row (:data:`VINE`, :data:`SORGHUM`).
   ``allowed-failures`` times, then the scan is reported failed); every task first checks
   whether its scan is finished, so a rerun never recomputes a finished scan, and the rerun
   scan's half-written ``.<scan>.partial`` is replaced. Both executors give the same table.
+  Every worker runs on its share of its host's cores (:mod:`phenoskel.threads`); on a running
+  scheduler's cluster the share assumes one worker process per host (``dask worker``'s default).
 """
 
 from __future__ import annotations
@@ -309,8 +311,9 @@ def _run_dask(tasks, *, workers, scheduler):
 
         # Absolute paths: a worker's working folder is not this process's. A fresh key per
         # task: two batches on one shared scheduler never share a result.
-        futures = {client.submit(_run_one, crop, scan.resolve(), folder, _absolute_checkpoint(config), options, digest,
-                                 key=f"phenoskel_{crop.crop}-{scan.name}-{uuid.uuid4().hex}"): scan.name
+        local_processes = workers if scheduler is None else 1  # a remote host's worker count is not known here
+        futures = {client.submit(_run_on_dask_worker, local_processes, crop, scan.resolve(), folder,
+                                 _absolute_checkpoint(config), options, digest, key=f"phenoskel_{crop.crop}-{scan.name}-{uuid.uuid4().hex}"): scan.name
                    for crop, scan, folder, config, options, digest in tasks}
         for future in dask_completed(futures, loop=client.loop):
             name = futures.pop(future)
@@ -320,6 +323,21 @@ def _run_dask(tasks, *, workers, scheduler):
                 error = f"{type(exc).__name__}: {_first_line(exc)}"
             future.release()  # the answer is read: nothing for a dying worker to lose
             yield name, error
+
+
+def _run_on_dask_worker(processes: int, *task) -> str | None:
+    """:func:`_run_one` on this worker's share of its host's cores (``processes`` worker
+    processes there, each with its task threads). Set per task: numba's thread count belongs to
+    the calling thread, and a dask worker runs tasks on its own threads."""
+    _share_worker_cores(processes)
+    return _run_one(*task)
+
+
+def _share_worker_cores(processes: int) -> int:
+    """Set and return this dask task's threads: host cores // (worker processes x their threads)."""
+    from dask.distributed import get_worker
+
+    return share_cores(processes * get_worker().state.nthreads)
 
 
 @contextlib.contextmanager
