@@ -306,10 +306,23 @@ def _write_study(stem: Path, studies: list[list[dict]], *, title: str, line: boo
                      + f" | {s['macro_f1_present']['mean']:.3f} +- {s['macro_f1_present']['ci95']:.3f}"
                      + f" | {'/'.join(map(str, s['epochs_run']))} | {sum(map(bool, s['settled']))} of {len(s['settled'])}"
                      + f" | {'/'.join(f'{m:.0f}' for m in s['minutes'])} |")
-    text = f"{title}; test split, {summary[0]['test_images']} images; mean +- 95 % CI over seeds\n\n" + "\n".join(lines) + "\n"
+    text = (f"{title}; test split, {summary[0]['test_images']} images; mean +- 95 % CI over seeds\n\n" + "\n".join(lines)
+            + "\n\nEvery run:\n\n" + _runs_table([r for rows in studies for r in rows]) + "\n")
     stem.with_suffix(".md").write_text(text)
     print(text)
     _interval_chart(summary, stem.with_suffix(".png"), title=title, line=line)
+
+
+def _runs_table(runs: list[dict]) -> str:
+    """Per-class test F1 of every run, with where it ran and its wall and CPU minutes."""
+    header = "| run | seed | " + " | ".join(CLASS_NAMES) + " | macro | macro (present) | best epoch | epochs | minutes (wall / CPU) | device |"
+    lines = [header, "|" + " --- |" * (header.count("|") - 1)]
+    for r in runs:
+        cpu = f"{r['cpu_minutes']:.1f}" if r.get("cpu_minutes") is not None else "?"
+        lines.append(f"| {r['name']} | {r['seed']} | " + " | ".join(f"{f:.3f}" for f in r["test"]["f1"])
+                     + f" | {r['test']['macro_f1']:.3f} | {r['test']['macro_f1_present']:.3f} | {r['best_epoch']}"
+                     + f" | {r['epochs_run']} | {r['minutes']:.1f} / {cpu} | {r.get('device', '?')} |")
+    return "\n".join(lines)
 
 
 def _interval_chart(summary: list[dict], path: Path, *, title: str, line: bool = False) -> None:

@@ -32,6 +32,7 @@ def test_run_trains_each_config_once_per_seed_and_resumes(toy, tmp_path):
     assert len(sizes["summary"]) == 2 and sizes["runs"][-1]["run"] in {r["run"] for r in models["runs"]}
     table = (tmp_path / "fig4_5_models.md").read_text()
     assert "| unet | 2 |" in table and "macro (present)" in table
+    assert "| segformer | 1 |" in table and table.count(" | cpu |") == 8  # every run's own row
     assert (tmp_path / "data_size.png").stat().st_size > 0
     minutes = json.loads((tmp_path / "runs" / runs[0] / "run.json").read_text())["minutes"]
     weights = {r: (tmp_path / "runs" / r / "resume.pt").stat().st_mtime_ns for r in runs}
