@@ -155,3 +155,21 @@ def test_two_runs_give_the_same_bytes(tmp_path):
     for file in ("phenotypes.json", "registration.json", "clouds/cane.ply", "skeleton/skeleton.ply", "skeleton/segments.csv"):
         assert (tmp_path / "first" / file).read_bytes() == (tmp_path / "second" / file).read_bytes(), file
     assert first.phenotypes["clusters"] == second.phenotypes["clusters"]
+
+
+def test_confirmation_keeps_the_fused_canes_and_drops_points_off_their_depth(scan_folder):
+    # The real views and registered poses of a scan: the fused cane points are confirmed by
+    # other views far more often than the same points 20 cm nearer their own camera. (At the
+    # tiny scan's 170 x 204 pixels stereo depth is coarse: about half the true points confirm.)
+    config = VinePipelineConfig(labels="given", confirm_points="all")
+    scan = load_scan(scan_folder)
+    class_maps = pipeline.segment_frames(scan, config)
+    frames = [pipeline.stereo_frame(f, labels, config) for f, labels in zip(scan.frames, class_maps)]
+    _, registration = pipeline.register_frames(scan, frames, config)
+    fused = pipeline.fuse_frames(frames, registration.poses, config)
+    cane = fused.select(fused.attributes["class"] == pipeline.CANE)
+    kept = pipeline._confirmed(cane, scan, frames, registration.poses, config).mean()
+    moved = cane.select(np.arange(len(cane)))
+    moved.points[:] = cane.points - 0.2 * registration.poses[cane.attributes["view"]][:, :3, 2]  # camera z: its view axis
+    assert len(cane) > 100 and kept > 0.4
+    assert pipeline._confirmed(moved, scan, frames, registration.poses, config).mean() < kept / 3
