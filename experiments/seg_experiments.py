@@ -95,6 +95,7 @@ def run(
     data: Path, out: Path, *, epochs: int, crops_per_epoch: int, augment_crops_per_epoch: int, final_run: Path | None, parts: set[str],
     val_every: int = 1, seeds: tuple[int, ...] = (0,), train_images: int | None = None, patience: int | None = None,
     sizes: tuple[int | None, ...] = (16, 32, 64, None), device: str = "auto", records: Path | None = None,
+    report_only: bool = False,
 ) -> None:
     """Train and score every run of the parts asked for; each run is trained once per seed.
 
@@ -103,8 +104,12 @@ def run(
     data-size curve) is trained once, and an interrupted call resumes every run it started.
     With ``records``, each finished run also leaves a small JSON there (its test scores, epochs,
     minutes); a run with a record is not trained again, so a folder of records kept in git
-    carries the comparison across machines whose ``out`` folders are gone.
+    carries the comparison across machines whose ``out`` folders are gone. ``report_only``
+    trains nothing: the studies are written from the records alone, with the runs not yet
+    recorded left out (and named).
     """
+    if report_only and records is None:
+        raise SystemExit("--report-only writes the studies from the records: pass --records DIR")
     out.mkdir(parents=True, exist_ok=True)
     samples = find_labelled_images(data)
     base = TrainConfig(epochs=epochs, crops_per_epoch=crops_per_epoch, val_every=val_every, train_images=train_images,
@@ -142,6 +147,9 @@ def run(
             if row is not None:
                 print(f"{name + ' seed ' + str(seed):>28}: recorded, test macro-F1 {row['test']['macro_f1']:.3f}")
                 rows.append({**row, "name": name, "seed": seed})
+                continue
+            if report_only:
+                print(f"{name + ' seed ' + str(seed):>28}: not recorded, left out")
                 continue
             with _run_lock(run_dir):  # a second call on the same --out waits instead of training it too
                 log = run_dir / "run.json"
@@ -183,6 +191,7 @@ def run(
         _write_study(out / "data_size", studies, title=f"UNet test F1 by training images ({_regime(unet)})", line=True)
     if final_run is not None:
         results_by_name["final"] = [test_scores("final", final_run)]
+    results_by_name = {n: rows for n, rows in results_by_name.items() if rows}
     if not results_by_name:
         return
     # the best configuration by its validation score (the test split only reports)
@@ -294,7 +303,12 @@ def summarise(rows: list[dict]) -> dict:
 
 def _write_study(stem: Path, studies: list[list[dict]], *, title: str, line: bool = False) -> None:
     """One JSON (every run, and each configuration's summary over seeds), a per-class table
-    (Markdown) and a figure of the means with their 95 % intervals and the seeds as points."""
+    (Markdown) and a figure of the means with their 95 % intervals and the seeds as points;
+    configurations without a finished run are left out."""
+    studies = [rows for rows in studies if rows]
+    if not studies:
+        print(f"{stem.name}: no finished run, nothing written")
+        return
     summary = [{"name": rows[0]["name"], **summarise(rows)} for rows in studies]
     write_json(stem.with_suffix(".json"), {"title": title, "summary": summary, "runs": [r for rows in studies for r in rows]})
     header = "| run | seeds | " + " | ".join(CLASS_NAMES) + " | macro | macro (present) | epochs | settled | minutes |"
@@ -376,6 +390,7 @@ def main() -> None:
     go.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     go.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription on shared cores)")
     go.add_argument("--parts", default="models,augment,sizes,dilation", help="comma list of models, augment, sizes, dilation")
+    go.add_argument("--report-only", action="store_true", help="train nothing: write the studies from the --records alone")
     go.add_argument("--records", type=Path, default=None, help="folder of finished-run records (kept in git: experiments/records/seg_converged); recorded runs are not trained again")
     args = parser.parse_args()
     if args.command == "make-data":
@@ -391,7 +406,8 @@ def main() -> None:
             augment_crops_per_epoch=args.augment_crops_per_epoch or args.crops_per_epoch, final_run=args.final_run,
             parts=set(args.parts.split(",")), val_every=args.val_every, seeds=tuple(args.seeds),
             train_images=images(args.train_images), patience=args.patience or None,
-            sizes=tuple(images(v) for v in args.sizes), device=args.device, records=args.records)
+            sizes=tuple(images(v) for v in args.sizes), device=args.device, records=args.records,
+            report_only=args.report_only)
 
 if __name__ == "__main__":
     main()

@@ -61,6 +61,13 @@ def test_records_carry_finished_runs_to_a_fresh_out_folder(toy, tmp_path):
     first = json.loads((tmp_path / "first" / "data_size.json").read_text())["summary"]
     second = json.loads((tmp_path / "second" / "data_size.json").read_text())["summary"]
     assert first == second
+    # report only: a size not recorded is left out, nothing is trained
+    seg_experiments.run(toy, tmp_path / "report", records=records, report_only=True, **{**options, "sizes": (1, 2)})
+    assert not (tmp_path / "report" / "runs").exists()
+    report = json.loads((tmp_path / "report" / "data_size.json").read_text())["summary"]
+    assert report == second
+    with pytest.raises(SystemExit, match="--records"):
+        seg_experiments.run(toy, tmp_path / "report", report_only=True, **options)
     row = json.loads((records / recorded[0]).read_text())
     (records / recorded[0]).write_text(json.dumps({**row, "data": {"images": 1, "names": "other"}}))
     with pytest.raises(SystemExit, match="another data set"):
