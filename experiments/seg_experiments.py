@@ -31,8 +31,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import fcntl
 import json
-import os
 import platform
 import time
 from pathlib import Path
@@ -134,7 +134,7 @@ def run(
                 "epochs_run": history.get("epochs_run", len(history["history"])), "settled": history.get("settled"),
                 "test": scores.to_dict()}
 
-    data_id = {"images": len(samples), "names": settings_hash({"names": sorted(s.name for s in samples)})[:10]}
+    data_id = _data_id(samples)
 
     def train_and_test(name: str, config: TrainConfig) -> list[dict]:
         rows = []
@@ -152,6 +152,10 @@ def run(
                 print(f"{name + ' seed ' + str(seed):>28}: not recorded, left out")
                 continue
             with _run_lock(run_dir):  # a second call on the same --out waits instead of training it too
+                row = _read_record(records, run_dir.name, data_id)  # recorded by the call waited for
+                if row is not None:
+                    rows.append({**row, "name": name, "seed": seed})
+                    continue
                 log = run_dir / "run.json"
                 before = json.loads(log.read_text()) if log.is_file() else {}
                 start, cpu = time.time(), time.process_time()
@@ -162,8 +166,8 @@ def run(
                 write_json(log, {"name": name, "seed": seed, "minutes": minutes, "cpu_minutes": cpu_minutes, **where})
                 row = {**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, "minutes": minutes,
                        "cpu_minutes": cpu_minutes, "run": run_dir.name, **where}
-            if records is not None:
-                write_json(records / f"{run_dir.name}.json", {**row, "data": data_id})
+                if records is not None:
+                    write_json(records / f"{run_dir.name}.json", {**row, "data": data_id})
             rows.append(row)
         return rows
 
@@ -198,16 +202,19 @@ def run(
     best_name = "final" if final_run is not None else max(
         results_by_name, key=lambda n: np.mean([r["val_macro_f1"] for r in results_by_name[n]]))
     best = results_by_name[best_name][0]
-    table = {"run": best["name"] if best_name == "final" else f"{best_name} seed {seeds[0]}", "class_names": list(CLASS_NAMES),
+    key = "final" if best_name == "final" else f"{best_name} seed {best['seed']}"
+    table = {"run": best["name"] if best_name == "final" else key, "class_names": list(CLASS_NAMES),
              **{k: best["test"][k] for k in ("f1", "precision", "recall", "macro_f1", "macro_f1_present", "images")}}
     write_json(out / "table4_1_per_class_f1.json", table)
     print(f"Table 4.1 ({best_name}):")
     print("  ".join(f"{n:>10}" for n in CLASS_NAMES))
     print("  ".join(f"{f:>10.3f}" for f in best["test"]["f1"]))
     if "dilation" in parts:
-        key = "final" if final_run is not None else f"{best_name} seed {seeds[0]}"
+        if key not in cache and (out / "runs" / best["run"] / "model.pt").is_file():
+            test_scores(key, out / "runs" / best["run"])
         if key not in cache:
-            raise SystemExit(f"{key} is only a record (no checkpoint here): pass --final-run for Fig. 4.8")
+            print(f"Fig. 4.8 left out: {key} is only a record here (no checkpoint); pass --final-run RUN_FOLDER")
+            return
         rows = dilation_sweep(cache[key]["truths"], cache[key]["predictions"])
         write_json(out / "fig4_8_dilation.json", {"run": key, "rows": rows_to_dicts(rows)})
         plot_dilation_sweep(rows, out / "fig4_8_dilation.png")
@@ -230,37 +237,32 @@ def _read_record(records: Path | None, run: str, data_id: dict) -> dict | None:
 
 @contextlib.contextmanager
 def _run_lock(run_dir: Path, *, poll_seconds: float = 30.0):
-    """Hold ``run_dir/lock`` while training; wait while a live process on this host holds it."""
+    """Hold an exclusive ``flock`` on ``run_dir/lock`` while training; wait while another call
+    holds it. The kernel drops the lock of a killed call, and a copied folder carries none."""
     run_dir.mkdir(parents=True, exist_ok=True)
-    lock = run_dir / "lock"
-    while True:
+    with open(run_dir / "lock", "a") as handle:
+        while True:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                print(f"{run_dir.name}: trained by another call, waiting")
+                time.sleep(poll_seconds)
         try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            owner = lock.read_text().split() if lock.is_file() else []
-            if len(owner) == 2 and owner[1] == platform.node() and not _alive(int(owner[0])):
-                lock.unlink(missing_ok=True)  # left by a killed call
-                continue
-            print(f"{run_dir.name}: trained by another call ({' '.join(owner) or 'starting'}), waiting")
-            time.sleep(poll_seconds)
-            continue
-        os.write(fd, f"{os.getpid()} {platform.node()}".encode())
-        os.close(fd)
-        break
-    try:
-        yield
-    finally:
-        lock.unlink(missing_ok=True)
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+def _data_id(samples: list) -> dict:
+    """What a record is valid for: the images' count, names and size (the same vines at another
+    ``--scale`` have the same names)."""
+    from PIL import Image
+
+    with Image.open(samples[0].image_path) as image:
+        width, height = image.size
+    return {"images": len(samples), "names": settings_hash({"names": sorted(s.name for s in samples)})[:10],
+            "size": f"{width}x{height}"}
 
 
 def _regime(config: TrainConfig) -> str:

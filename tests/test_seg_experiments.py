@@ -69,28 +69,29 @@ def test_records_carry_finished_runs_to_a_fresh_out_folder(toy, tmp_path):
     with pytest.raises(SystemExit, match="--records"):
         seg_experiments.run(toy, tmp_path / "report", report_only=True, **options)
     row = json.loads((records / recorded[0]).read_text())
+    assert row["data"]["size"] == "150x140" and row["data"]["images"] == 12  # the same names at another scale differ
     (records / recorded[0]).write_text(json.dumps({**row, "data": {"images": 1, "names": "other"}}))
     with pytest.raises(SystemExit, match="another data set"):
         seg_experiments.run(toy, tmp_path / "third", records=records, **options)
 
 
-def test_run_lock_takes_over_a_dead_call_and_waits_for_a_live_one(tmp_path, monkeypatch):
-    import os
-    import platform
+def test_run_lock_waits_for_a_live_call_and_not_for_a_killed_one(tmp_path, monkeypatch):
     import subprocess
+    import sys
 
-    dead = subprocess.Popen(["true"])
-    dead.wait()
-    (tmp_path / "lock").write_text(f"{dead.pid} {platform.node()}")
+    (tmp_path / "lock").write_text("12345 another-host")  # left by a killed call, or copied: no lock held
     with seg_experiments._run_lock(tmp_path):
-        assert (tmp_path / "lock").read_text() == f"{os.getpid()} {platform.node()}"
-    assert not (tmp_path / "lock").exists()
-    (tmp_path / "lock").write_text(f"{os.getpid()} another-host")  # alive, elsewhere: wait, not take over
+        pass
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, sys, time; f = open(sys.argv[1], 'a'); "
+                               "fcntl.flock(f, fcntl.LOCK_EX); print('held', flush=True); time.sleep(60)",
+                               str(tmp_path / "lock")], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
     calls = []
 
-    def sleep(seconds):
+    def sleep(seconds):  # the other call ends while this one waits
         calls.append(seconds)
-        (tmp_path / "lock").unlink()
+        holder.kill()
+        holder.wait()
 
     monkeypatch.setattr(seg_experiments.time, "sleep", sleep)
     with seg_experiments._run_lock(tmp_path, poll_seconds=0.01):
