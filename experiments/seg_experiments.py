@@ -15,9 +15,12 @@ Two steps::
 
 ``run`` trains every configuration of the comparisons once per seed (``--seeds``, 3 by
 default) in the thesis's data regime (``--train-images 64`` of the train split, spread over its
-vines; validation and test splits the same for every run), each until it has settled: a run
-stops when ``--patience`` validations in a row bring no new best validation macro-F1, or at
-``--epochs``. Every run is resumable and named by its config, so a later call (another
+vines; validation and test splits the same for every run), each for the whole ``--epochs``
+schedule, whose learning rate decays to zero; the checkpoint kept is the best validation one,
+and a run has settled when its last ``SETTLED_VALIDATIONS`` validations lie within
+``SETTLED_SPREAD`` macro-F1. (``--patience N`` stops a run after N validations without a new
+best instead; with a 20-epoch patience, runs whose validation still swung by 0.1-0.2 stopped
+at epoch 40-50 while their twins of another seed reached 0.95 later.) Every run is resumable and named by its config, so a later call (another
 session, another machine with ``--device cuda``) continues what an earlier one started and
 trains a config shared by two studies once. Each study writes a JSON of every run and of each
 configuration's mean, SD and 95 % interval over seeds, a per-class Markdown table and a
@@ -131,7 +134,8 @@ def run(
         cache[name] = {"truths": truths, "predictions": predictions}
         return {"name": name, "config": meta["train_config"], "best_epoch": history["best"]["epoch"],
                 "val_macro_f1": history["best"]["macro_f1"],
-                "epochs_run": history.get("epochs_run", len(history["history"])), "settled": history.get("settled"),
+                "epochs_run": history.get("epochs_run", len(history["history"])),
+                "settled": history.get("settled") if config.patience else _plateaued(history["history"]),
                 "test": scores.to_dict()}
 
     data_id = _data_id(samples)
@@ -265,9 +269,19 @@ def _data_id(samples: list) -> dict:
             "size": f"{width}x{height}"}
 
 
+SETTLED_VALIDATIONS = 4  # 20 epochs at --val-every 5
+SETTLED_SPREAD = 0.01
+
+
+def _plateaued(history: list[dict]) -> bool:
+    """True when the last ``SETTLED_VALIDATIONS`` validation macro-F1 lie within ``SETTLED_SPREAD``."""
+    scores = [h["val_macro_f1"] for h in history if h["val_macro_f1"] is not None][-SETTLED_VALIDATIONS:]
+    return len(scores) == SETTLED_VALIDATIONS and max(scores) - min(scores) <= SETTLED_SPREAD
+
+
 def _regime(config: TrainConfig) -> str:
     images = "all" if config.train_images is None else config.train_images
-    stop = f"until {config.patience} validations bring no new best" if config.patience else "every epoch"
+    stop = f"until {config.patience} validations bring no new best" if config.patience else "the whole schedule"
     return f"{images} training images, at most {config.epochs} epochs x {config.crops_per_epoch} crops, {stop}"
 
 
@@ -380,12 +394,12 @@ def main() -> None:
     go = sub.add_parser("run", help="train and evaluate; writes Fig. 4.5, 4.7, the data-size curve, 4.8 and Table 4.1")
     go.add_argument("--data", type=Path, default=Path("data/generated/seg_vines"))
     go.add_argument("--out", type=Path, default=Path("results/seg"))
-    go.add_argument("--epochs", type=int, default=150, help="most epochs of a run (same for all; with --patience a run stops earlier once settled)")
+    go.add_argument("--epochs", type=int, default=150, help="epochs of a run, the same for all (with --patience a run may stop earlier)")
     go.add_argument("--crops-per-epoch", type=int, default=TrainConfig.crops_per_epoch)
     go.add_argument("--augment-crops-per-epoch", type=int, default=None, help="crops per epoch of the ablation runs (default: --crops-per-epoch)")
     go.add_argument("--final-run", type=Path, default=None, help="finished default-config run folder: Table 4.1 and Fig. 4.8 use it")
     go.add_argument("--val-every", type=int, default=5, help="validate every N epochs (and after the last)")
-    go.add_argument("--patience", type=int, default=4, help="a run has settled (and stops) when this many validations in a row bring no new best; 0 = run every epoch")
+    go.add_argument("--patience", type=int, default=0, help="stop a run after this many validations in a row without a new best; 0 = the whole schedule")
     go.add_argument("--train-images", default="64", help="training images per run, spread over the train split's vines (Sec. 4.3.1: 64), or 'all'")
     go.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="one run per seed of each configuration")
     go.add_argument("--sizes", nargs="+", default=["16", "32", "64", "all"], help="training images of the data-size curve")

@@ -97,3 +97,12 @@ def test_run_lock_waits_for_a_live_call_and_not_for_a_killed_one(tmp_path, monke
     with seg_experiments._run_lock(tmp_path, poll_seconds=0.01):
         pass
     assert calls == [0.01]
+
+
+def test_a_full_schedule_run_has_settled_when_its_last_validations_agree():
+    def history(scores):
+        return [{"val_macro_f1": v} for v in scores]
+
+    assert seg_experiments._plateaued(history([0.5, None, 0.9, 0.905, None, 0.901, 0.899]))
+    assert not seg_experiments._plateaued(history([0.8, 0.9, 0.9, 0.9]))  # still climbing 20 epochs ago
+    assert not seg_experiments._plateaued(history([0.9, 0.9, None]))  # too few validations
