@@ -135,7 +135,7 @@ def run(
         return {"name": name, "config": meta["train_config"], "best_epoch": history["best"]["epoch"],
                 "val_macro_f1": history["best"]["macro_f1"],
                 "epochs_run": history.get("epochs_run", len(history["history"])),
-                "settled": history.get("settled") if config.patience else _plateaued(history["history"]),
+                "settled": _plateaued(history["history"]),  # also for --patience: its stop says only that no new best came
                 "test": scores.to_dict()}
 
     data_id = _data_id(samples)
