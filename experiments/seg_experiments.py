@@ -20,9 +20,10 @@ schedule, whose learning rate decays to zero; the checkpoint kept is the best va
 and a run has settled when its last ``SETTLED_VALIDATIONS`` validations lie within
 ``SETTLED_SPREAD`` macro-F1. (``--patience N`` stops a run after N validations without a new
 best instead; with a 20-epoch patience, runs whose validation still swung by 0.1-0.2 stopped
-at epoch 40-50 while their twins of another seed reached 0.95 later.) Every run is resumable and named by its config, so a later call (another
-session, another machine with ``--device cuda``) continues what an earlier one started and
-trains a config shared by two studies once. Each study writes a JSON of every run and of each
+at epoch 40-50 while their twins of another seed reached 0.95 later.) Every run is resumable
+and named by its config, so a later call (another session, another machine with ``--device
+cuda``) continues what an earlier one started and trains a config shared by two studies once;
+``--records`` keeps finished runs in git (see ``run``). Each study writes a JSON of every run and of each
 configuration's mean, SD and 95 % interval over seeds, a per-class Markdown table and a
 figure. Table 4.1 and Fig. 4.8 use ``--final-run``, a finished run of the default config (the
 one that produced the shipped checkpoint), or else the best comparison run. All numbers are
