@@ -141,6 +141,21 @@ def run(
 
     data_id = _data_id(samples)
 
+    def train_one(name: str, seed: int, config: TrainConfig, run_dir: Path) -> dict:
+        log = run_dir / "run.json"
+        before = json.loads(log.read_text()) if log.is_file() else {}
+        start, cpu = time.time(), time.process_time()
+        train(samples, run_dir, config=config)  # resumes or skips a finished run
+        minutes = before.get("minutes", 0.0) + (time.time() - start) / 60  # wall, summed over the calls that trained it
+        cpu_minutes = before.get("cpu_minutes", 0.0) + (time.process_time() - cpu) / 60
+        where = {"device": str(resolve_device(device)), "host": platform.node()}
+        write_json(log, {"name": name, "seed": seed, "minutes": minutes, "cpu_minutes": cpu_minutes, **where})
+        row = {**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, "minutes": minutes,
+               "cpu_minutes": cpu_minutes, "run": run_dir.name, **where}
+        if records is not None:
+            write_json(records / f"{run_dir.name}.json", {**row, "data": data_id})
+        return row
+
     def train_and_test(name: str, config: TrainConfig) -> list[dict]:
         rows = []
         for seed in seeds:
@@ -148,32 +163,18 @@ def run(
             # the device is left out: a run started on a CPU continues on a GPU (and back)
             settings = {k: v for k, v in seeded.to_dict().items() if k != "device"}
             run_dir = out / "runs" / f"{config.model}-{settings_hash(settings)[:10]}"
+            label = f"{name} seed {seed}"
             row = _read_record(records, run_dir.name, data_id)
             if row is not None:
-                print(f"{name + ' seed ' + str(seed):>28}: recorded, test macro-F1 {row['test']['macro_f1']:.3f}")
-                rows.append({**row, "name": name, "seed": seed})
+                print(f"{label:>28}: recorded, test macro-F1 {row['test']['macro_f1']:.3f}")
+            elif report_only:
+                print(f"{label:>28}: not recorded, left out")
                 continue
-            if report_only:
-                print(f"{name + ' seed ' + str(seed):>28}: not recorded, left out")
-                continue
-            with _run_lock(run_dir):  # a second call on the same --out waits instead of training it too
-                row = _read_record(records, run_dir.name, data_id)  # recorded by the call waited for
-                if row is not None:
-                    rows.append({**row, "name": name, "seed": seed})
-                    continue
-                log = run_dir / "run.json"
-                before = json.loads(log.read_text()) if log.is_file() else {}
-                start, cpu = time.time(), time.process_time()
-                train(samples, run_dir, config=seeded)  # resumes or skips a finished run
-                minutes = before.get("minutes", 0.0) + (time.time() - start) / 60  # wall, summed over the calls that trained it
-                cpu_minutes = before.get("cpu_minutes", 0.0) + (time.process_time() - cpu) / 60
-                where = {"device": str(resolve_device(device)), "host": platform.node()}
-                write_json(log, {"name": name, "seed": seed, "minutes": minutes, "cpu_minutes": cpu_minutes, **where})
-                row = {**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, "minutes": minutes,
-                       "cpu_minutes": cpu_minutes, "run": run_dir.name, **where}
-                if records is not None:
-                    write_json(records / f"{run_dir.name}.json", {**row, "data": data_id})
-            rows.append(row)
+            else:
+                with _run_lock(run_dir):  # a second call on the same --out waits instead of training it too
+                    # the call waited for may have recorded it meanwhile
+                    row = _read_record(records, run_dir.name, data_id) or train_one(name, seed, seeded, run_dir)
+            rows.append({**row, "name": name, "seed": seed})
         return rows
 
     unet = dataclasses.replace(base, model="unet", width=MODEL_WIDTHS["unet"])

@@ -313,7 +313,8 @@ def _run_dask(tasks, *, workers, scheduler):
         # task: two batches on one shared scheduler never share a result.
         local_processes = workers if scheduler is None else 1  # a remote host's worker count is not known here
         futures = {client.submit(_run_on_dask_worker, local_processes, crop, scan.resolve(), folder,
-                                 _absolute_checkpoint(config), options, digest, key=f"phenoskel_{crop.crop}-{scan.name}-{uuid.uuid4().hex}"): scan.name
+                                 _absolute_checkpoint(config), options, digest,
+                                 key=f"phenoskel_{crop.crop}-{scan.name}-{uuid.uuid4().hex}"): scan.name
                    for crop, scan, folder, config, options, digest in tasks}
         for future in dask_completed(futures, loop=client.loop):
             name = futures.pop(future)
