@@ -99,7 +99,7 @@ def run(
     data: Path, out: Path, *, epochs: int, crops_per_epoch: int, augment_crops_per_epoch: int, final_run: Path | None, parts: set[str],
     val_every: int = 1, seeds: tuple[int, ...] = (0,), train_images: int | None = None, patience: int | None = None,
     sizes: tuple[int | None, ...] = (16, 32, 64, None), device: str = "auto", records: Path | None = None,
-    report_only: bool = False,
+    report_only: bool = False, augmentations: tuple[str, ...] = tuple(ABLATIONS),
 ) -> None:
     """Train and score every run of the parts asked for; each run is trained once per seed.
 
@@ -189,8 +189,8 @@ def run(
     if "augment" in parts:
         studies = []
         ablation_base = dataclasses.replace(unet, crops_per_epoch=augment_crops_per_epoch)
-        for name, augment in ABLATIONS.items():
-            rows = train_and_test(f"augment_{name}", dataclasses.replace(ablation_base, augment=augment))
+        for name in augmentations:
+            rows = train_and_test(f"augment_{name}", dataclasses.replace(ablation_base, augment=ABLATIONS[name]))
             studies.append([{**r, "name": name} for r in rows])
         _write_study(out / "fig4_7_augmentations", studies, title=f"Fig. 4.7: UNet augmentations ({_regime(ablation_base)})")
     if "sizes" in parts:
@@ -408,6 +408,8 @@ def main() -> None:
     go.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda")
     go.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription on shared cores)")
     go.add_argument("--parts", default="models,augment,sizes,dilation", help="comma list of models, augment, sizes, dilation")
+    go.add_argument("--augmentations", nargs="+", choices=list(ABLATIONS), default=list(ABLATIONS),
+                    help="the Fig. 4.7 runs to train or report (default: all)")
     go.add_argument("--report-only", action="store_true", help="train nothing: write the studies from the --records alone")
     go.add_argument("--records", type=Path, default=None, help="folder of finished-run records (kept in git: experiments/records/seg_converged); recorded runs are not trained again")
     args = parser.parse_args()
@@ -425,7 +427,7 @@ def main() -> None:
             parts=set(args.parts.split(",")), val_every=args.val_every, seeds=tuple(args.seeds),
             train_images=images(args.train_images), patience=args.patience or None,
             sizes=tuple(images(v) for v in args.sizes), device=args.device, records=args.records,
-            report_only=args.report_only)
+            report_only=args.report_only, augmentations=tuple(args.augmentations))
 
 if __name__ == "__main__":
     main()

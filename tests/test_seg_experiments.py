@@ -75,6 +75,16 @@ def test_records_carry_finished_runs_to_a_fresh_out_folder(toy, tmp_path):
         seg_experiments.run(toy, tmp_path / "third", records=records, **options)
 
 
+def test_augmentations_picks_the_ablation_runs_to_train(toy, tmp_path):
+    options = dict(epochs=1, crops_per_epoch=8, augment_crops_per_epoch=8, final_run=None, parts={"augment"},
+                   val_every=1, seeds=(0,), train_images=None, patience=1, device="cpu")
+    seg_experiments.run(toy, tmp_path, augmentations=("none", "geometric"), **options)
+    study = json.loads((tmp_path / "fig4_7_augmentations.json").read_text())
+    assert [s["name"] for s in study["summary"]] == ["none", "geometric"]
+    # the UNet of the models study is the geometric run: two runs in all
+    assert len(list((tmp_path / "runs").iterdir())) == 2
+
+
 def test_run_lock_waits_for_a_live_call_and_not_for_a_killed_one(tmp_path, monkeypatch):
     import subprocess
     import sys
