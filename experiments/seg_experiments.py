@@ -144,14 +144,17 @@ def run(
     def train_one(name: str, seed: int, config: TrainConfig, run_dir: Path) -> dict:
         log = run_dir / "run.json"
         before = json.loads(log.read_text()) if log.is_file() else {}
+        # epochs a killed call trained carry their wall seconds in the history (older ones not)
+        killed_minutes, untimed = (before["minutes"], before.get("untimed_epochs", 0)) if before else _killed_calls_time(run_dir)
         start, cpu = time.time(), time.process_time()
         train(samples, run_dir, config=config)  # resumes or skips a finished run
-        minutes = before.get("minutes", 0.0) + (time.time() - start) / 60  # wall, summed over the calls that trained it
-        cpu_minutes = before.get("cpu_minutes", 0.0) + (time.process_time() - cpu) / 60
+        minutes = killed_minutes + (time.time() - start) / 60  # wall, summed over the calls that trained it
+        cpu_minutes = before.get("cpu_minutes", 0.0) + (time.process_time() - cpu) / 60  # a killed call's is lost
         where = {"device": str(resolve_device(device)), "host": platform.node()}
-        write_json(log, {"name": name, "seed": seed, "minutes": minutes, "cpu_minutes": cpu_minutes, **where})
-        row = {**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, "minutes": minutes,
-               "cpu_minutes": cpu_minutes, "run": run_dir.name, **where}
+        timed = {"minutes": minutes, "cpu_minutes": cpu_minutes, "untimed_epochs": untimed}
+        write_json(log, {"name": name, "seed": seed, **timed, **where})
+        row = {**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, **timed,
+               "run": run_dir.name, **where}
         if records is not None:
             write_json(records / f"{run_dir.name}.json", {**row, "data": data_id})
         return row
@@ -260,6 +263,14 @@ def _run_lock(run_dir: Path, *, poll_seconds: float = 30.0):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
+def _killed_calls_time(run_dir: Path) -> tuple[float, int]:
+    """Wall minutes of the epochs already in a run's history (trained by calls that were killed),
+    and how many of them carry no time (histories written before epochs were timed)."""
+    path = run_dir / "history.json"
+    history = json.loads(path.read_text())["history"] if path.is_file() else []
+    return sum(h.get("seconds", 0.0) for h in history) / 60, sum(1 for h in history if "seconds" not in h)
+
+
 def _data_id(samples: list) -> dict:
     """What a record is valid for: the images' count, names and size (the same vines at another
     ``--scale`` have the same names)."""
@@ -351,6 +362,9 @@ def _runs_table(runs: list[dict]) -> str:
     lines = [header, "|" + " --- |" * (header.count("|") - 1)]
     for r in runs:
         cpu = f"{r['cpu_minutes']:.1f}" if r.get("cpu_minutes") is not None else "?"
+        # "+": a killed call trained some epochs (how many, when known) whose time is not in the minutes
+        untimed = r.get("untimed_epochs", 0)
+        cpu += "" if untimed == 0 else f" (+{untimed or '?'} epochs untimed)"
         lines.append(f"| {r['name']} | {r['seed']} | " + " | ".join(f"{f:.3f}" for f in r["test"]["f1"])
                      + f" | {r['test']['macro_f1']:.3f} | {r['test']['macro_f1_present']:.3f} | {r['best_epoch']}"
                      + f" | {r['epochs_run']} | {r['minutes']:.1f} / {cpu} | {r.get('device', '?')} |")

@@ -70,6 +70,7 @@ def test_records_carry_finished_runs_to_a_fresh_out_folder(toy, tmp_path):
         seg_experiments.run(toy, tmp_path / "report", report_only=True, **options)
     row = json.loads((records / recorded[0]).read_text())
     assert row["data"]["size"] == "150x140" and row["data"]["images"] == 12  # the same names at another scale differ
+    assert row["untimed_epochs"] == 0 and row["minutes"] > 0
     (records / recorded[0]).write_text(json.dumps({**row, "data": {"images": 1, "names": "other"}}))
     with pytest.raises(SystemExit, match="another data set"):
         seg_experiments.run(toy, tmp_path / "third", records=records, **options)
@@ -116,3 +117,10 @@ def test_a_full_schedule_run_has_settled_when_its_last_validations_agree():
     assert seg_experiments._plateaued(history([0.5, None, 0.9, 0.905, None, 0.901, 0.899]))
     assert not seg_experiments._plateaued(history([0.8, 0.9, 0.9, 0.9]))  # still climbing 20 epochs ago
     assert not seg_experiments._plateaued(history([0.9, 0.9, None]))  # too few validations
+
+
+def test_a_killed_calls_epochs_count_by_their_seconds(tmp_path):
+    assert seg_experiments._killed_calls_time(tmp_path) == (0.0, 0)  # nothing trained yet
+    epochs = [{"epoch": 1}, {"epoch": 2, "seconds": 30.0}, {"epoch": 3, "seconds": 90.0}]
+    (tmp_path / "history.json").write_text(json.dumps({"history": epochs}))
+    assert seg_experiments._killed_calls_time(tmp_path) == (2.0, 1)  # 2 min, one epoch untimed

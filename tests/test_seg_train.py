@@ -36,6 +36,7 @@ def test_tiny_training_run_lowers_the_loss(samples, tmp_path):
     result = train(samples, tmp_path, config=config, progress=False)
     losses = [h["loss"] for h in result.history]
     assert losses[-1] < 0.8 * losses[0]
+    assert all(h["seconds"] > 0 for h in result.history)  # each epoch's wall time, kept across resumes
     assert 0 <= result.best_val_macro_f1 <= 1 and 1 <= result.best_epoch <= 6
     meta = json.loads((tmp_path / "model.json").read_text())
     assert meta["model"] == "unet" and meta["metrics"]["epoch"] == result.best_epoch

@@ -191,6 +191,7 @@ def train(
         for epoch in range(first_epoch, config.epochs):
             if _settled(history, best, config.patience):
                 break
+            epoch_start = time.time()
             torch.manual_seed(config.seed * 100_003 + epoch)
             dataset.set_epoch(epoch)
             model.train()
@@ -226,7 +227,8 @@ def train(
                         metrics={"val_macro_f1": val.macro_f1, "val_f1": val.f1, "epoch": epoch + 1},
                     )
                 bar.note(f"epoch {epoch + 1} loss {np.mean(losses):.3f} val F1 {val.macro_f1:.3f}")
-            history.append(entry)
+            # wall seconds per epoch, so a run's time adds up over the calls that resumed it
+            history.append({**entry, "seconds": time.time() - epoch_start})
             _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
             atomic.write_json(out_dir / "history.json", _history_record(config, history, best))
     atomic.write_json(out_dir / "history.json", _history_record(config, history, best))
