@@ -188,20 +188,22 @@ def run(
         for name in ("fcn", "bisenet", "segformer"):
             results_by_name[name] = train_and_test(name, dataclasses.replace(base, model=name, width=MODEL_WIDTHS[name]))
         _write_study(out / "fig4_5_models", [results_by_name[n] for n in ("unet", "fcn", "bisenet", "segformer")],
-                     title=f"Fig. 4.5: the four models ({_regime(base)})")
+                     title=f"Fig. 4.5: the four models ({_regime(base)})", reference="unet")
     if "augment" in parts:
         studies = []
         ablation_base = dataclasses.replace(unet, crops_per_epoch=augment_crops_per_epoch)
         for name in augmentations:
             rows = train_and_test(f"augment_{name}", dataclasses.replace(ablation_base, augment=ABLATIONS[name]))
             studies.append([{**r, "name": name} for r in rows])
-        _write_study(out / "fig4_7_augmentations", studies, title=f"Fig. 4.7: UNet augmentations ({_regime(ablation_base)})")
+        _write_study(out / "fig4_7_augmentations", studies, title=f"Fig. 4.7: UNet augmentations ({_regime(ablation_base)})",
+                     reference="geometric")
     if "sizes" in parts:
         studies = []
         for n in sizes:
             rows = train_and_test(f"images_{n or 'all'}", dataclasses.replace(unet, train_images=n))
             studies.append([{**r, "name": str(n or len(split.train))} for r in rows])
-        _write_study(out / "data_size", studies, title=f"UNet test F1 by training images ({_regime(unet)})", line=True)
+        _write_study(out / "data_size", studies, title=f"UNet test F1 by training images ({_regime(unet)})",
+                     reference=str(train_images or len(split.train)), line=True)
     if final_run is not None:
         results_by_name["final"] = [test_scores("final", final_run)]
     results_by_name = {n: rows for n, rows in results_by_name.items() if rows}
@@ -330,16 +332,20 @@ def summarise(rows: list[dict]) -> dict:
     }
 
 
-def _write_study(stem: Path, studies: list[list[dict]], *, title: str, line: bool = False) -> None:
-    """One JSON (every run, and each configuration's summary over seeds), a per-class table
-    (Markdown) and a figure of the means with their 95 % intervals and the seeds as points;
-    configurations without a finished run are left out."""
+def _write_study(stem: Path, studies: list[list[dict]], *, title: str, reference: str, line: bool = False) -> None:
+    """One JSON (every run, each configuration's summary over seeds, and its Welch test against
+    the ``reference`` configuration), a per-class table (Markdown) and a figure of the means with
+    their 95 % intervals and the seeds as points; configurations without a finished run are left out."""
     studies = [rows for rows in studies if rows]
     if not studies:
         print(f"{stem.name}: no finished run, nothing written")
         return
     summary = [{"name": rows[0]["name"], **summarise(rows)} for rows in studies]
-    write_json(stem.with_suffix(".json"), {"title": title, "summary": summary, "runs": [r for rows in studies for r in rows]})
+    by_name = {rows[0]["name"]: rows for rows in studies}
+    tests = [] if reference not in by_name else [
+        {"name": name, "reference": reference, **compare(rows, by_name[reference])} for name, rows in by_name.items() if name != reference]
+    write_json(stem.with_suffix(".json"), {"title": title, "summary": summary, "versus_reference": tests,
+                                           "runs": [r for rows in studies for r in rows]})
     header = "| run | seeds | " + " | ".join(CLASS_NAMES) + " | macro | macro (present) | epochs | settled | minutes |"
     lines = [header, "|" + " --- |" * (header.count("|") - 1)]
     for s in summary:
@@ -350,10 +356,42 @@ def _write_study(stem: Path, studies: list[list[dict]], *, title: str, line: boo
                      + f" | {'/'.join(map(str, s['epochs_run']))} | {sum(map(bool, s['settled']))} of {len(s['settled'])}"
                      + f" | {'/'.join(f'{m:.0f}' for m in s['minutes'])} |")
     text = (f"{title}; test split, {summary[0]['test_images']} images; mean +- 95 % CI over seeds\n\n" + "\n".join(lines)
-            + "\n\nEvery run:\n\n" + _runs_table([r for rows in studies for r in rows]) + "\n")
+            + _tests_table(tests) + "\n\nEvery run:\n\n" + _runs_table([r for rows in studies for r in rows]) + "\n")
     stem.with_suffix(".md").write_text(text)
     print(text)
     _interval_chart(summary, stem.with_suffix(".png"), title=title, line=line)
+
+
+def compare(rows: list[dict], reference: list[dict]) -> dict:
+    """Differences of the mean macro-F1 and cane F1 from the reference configuration's, each with
+    the two-sided p of Welch's t-test over seeds (NaN with fewer than 2 seeds on either side).
+
+    >>> def runs(*macro):
+    ...     return [{"test": {"macro_f1": m, "f1": [1.0, m]}} for m in macro]
+    >>> t = compare(runs(0.90, 0.91, 0.92), runs(0.80, 0.81, 0.82))
+    >>> round(t["macro_f1"]["difference"], 3), t["macro_f1"]["p"] < 0.001
+    (0.1, True)
+    """
+    from scipy import stats
+
+    def test(pick) -> dict:
+        a, b = [pick(r) for r in rows], [pick(r) for r in reference]
+        p = float(stats.ttest_ind(a, b, equal_var=False).pvalue) if min(len(a), len(b)) > 1 else float("nan")
+        return {"difference": float(np.mean(a) - np.mean(b)), "p": p, "n": [len(a), len(b)]}
+
+    return {"macro_f1": test(lambda r: r["test"]["macro_f1"]), "cane_f1": test(lambda r: r["test"]["f1"][CANE])}
+
+
+def _tests_table(tests: list[dict]) -> str:
+    if not tests:
+        return ""
+    lines = [f"\n\nAgainst {tests[0]['reference']} (Welch's t-test over seeds, two-sided p):\n",
+             "| run | seeds | macro-F1 difference | p | cane F1 difference | p |", "| --- | --- | --- | --- | --- | --- |"]
+    for t in tests:
+        m, c = t["macro_f1"], t["cane_f1"]
+        lines.append(f"| {t['name']} | {m['n'][0]} vs {m['n'][1]} | {m['difference']:+.3f} | {m['p']:.2g} "
+                     f"| {c['difference']:+.3f} | {c['p']:.2g} |")
+    return "\n".join(lines)
 
 
 def _runs_table(runs: list[dict]) -> str:

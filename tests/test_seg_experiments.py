@@ -28,10 +28,13 @@ def test_run_trains_each_config_once_per_seed_and_resumes(toy, tmp_path):
     unet = models["summary"][0]
     assert unet["macro_f1"]["n"] == 2 and len(unet["f1"]) == 6 and unet["test_images"] >= 1
     assert unet["macro_f1"]["ci95"] >= 0 and all(isinstance(s, bool) for s in unet["settled"])
+    versus = models["versus_reference"]  # each model against the UNet, Welch over the 2 seeds
+    assert [t["name"] for t in versus] == ["fcn", "bisenet", "segformer"] and versus[0]["macro_f1"]["n"] == [2, 2]
+    assert 0 <= versus[0]["macro_f1"]["p"] <= 1 or versus[0]["macro_f1"]["difference"] == 0
     sizes = json.loads((tmp_path / "data_size.json").read_text())
     assert len(sizes["summary"]) == 2 and sizes["runs"][-1]["run"] in {r["run"] for r in models["runs"]}
     table = (tmp_path / "fig4_5_models.md").read_text()
-    assert "| unet | 2 |" in table and "macro (present)" in table
+    assert "| unet | 2 |" in table and "macro (present)" in table and "Against unet" in table
     assert "| segformer | 1 |" in table and table.count(" | cpu |") == 8  # every run's own row
     assert (tmp_path / "data_size.png").stat().st_size > 0
     minutes = json.loads((tmp_path / "runs" / runs[0] / "run.json").read_text())["minutes"]
@@ -124,3 +127,9 @@ def test_a_killed_calls_epochs_count_by_their_seconds(tmp_path):
     epochs = [{"epoch": 1}, {"epoch": 2, "seconds": 30.0}, {"epoch": 3, "seconds": 90.0}]
     (tmp_path / "history.json").write_text(json.dumps({"history": epochs}))
     assert seg_experiments._killed_calls_time(tmp_path) == (2.0, 1)  # 2 min, one epoch untimed
+
+
+def test_the_docstring_examples_hold():
+    import doctest
+
+    assert doctest.testmod(seg_experiments).failed == 0
