@@ -23,9 +23,9 @@ best instead; with a 20-epoch patience, runs whose validation still swung by 0.1
 at epoch 40-50 while their twins of another seed reached 0.95 later.) Every run is resumable
 and named by its config, so a later call (another session, another machine with ``--device
 cuda``) continues what an earlier one started and trains a config shared by two studies once;
-``--records`` keeps finished runs in git (see ``run``). Each study writes a JSON of every run and of each
-configuration's mean, SD and 95 % interval over seeds, a per-class Markdown table and a
-figure. Table 4.1 and Fig. 4.8 use ``--final-run``, a finished run of the default config (the
+``--records`` keeps finished runs in git (see ``run``). Each study writes a JSON of every run, of each
+configuration's mean, SD and 95 % interval over seeds and of its Welch test against the
+study's reference configuration, a per-class Markdown table and a figure. Table 4.1 and Fig. 4.8 use ``--final-run``, a finished run of the default config (the
 one that produced the shipped checkpoint), or else the best comparison run. All numbers are
 on the test split (10 % of the images, by vine).
 """
@@ -110,7 +110,9 @@ def run(
     minutes); a run with a record is not trained again, so a folder of records kept in git
     carries the comparison across machines whose ``out`` folders are gone. ``report_only``
     trains nothing: the studies are written from the records alone, with the runs not yet
-    recorded left out (and named).
+    recorded left out (and named). ``augmentations`` names the Fig. 4.7 runs (keys of
+    ``ABLATIONS``). Each study also tests every configuration against its reference (the UNet,
+    the geometric default, the ``train_images`` point) by Welch's t-test over seeds.
     """
     if report_only and records is None:
         raise SystemExit("--report-only writes the studies from the records: pass --records DIR")
@@ -143,15 +145,11 @@ def run(
 
     def train_one(name: str, seed: int, config: TrainConfig, run_dir: Path) -> dict:
         log = run_dir / "run.json"
-        before = json.loads(log.read_text()) if log.is_file() else {}
-        # epochs a killed call trained carry their wall seconds in the history (older ones not)
-        killed_minutes, untimed = (before["minutes"], before.get("untimed_epochs", 0)) if before else _killed_calls_time(run_dir)
-        start, cpu = time.time(), time.process_time()
-        train(samples, run_dir, config=config)  # resumes or skips a finished run
-        minutes = killed_minutes + (time.time() - start) / 60  # wall, summed over the calls that trained it
-        cpu_minutes = before.get("cpu_minutes", 0.0) + (time.process_time() - cpu) / 60  # a killed call's is lost
-        where = {"device": str(resolve_device(device)), "host": platform.node()}
-        timed = {"minutes": minutes, "cpu_minutes": cpu_minutes, "untimed_epochs": untimed}
+        before = json.loads(log.read_text()) if log.is_file() else None  # a finished run's timing
+        result = train(samples, run_dir, config=config)  # resumes or skips a finished run
+        timed = _run_time(before, result.history)
+        where = ({"device": before.get("device"), "host": before.get("host")} if before
+                 else {"device": str(resolve_device(device)), "host": platform.node()})
         write_json(log, {"name": name, "seed": seed, **timed, **where})
         row = {**test_scores(f"{name} seed {seed}", run_dir), "name": name, "seed": seed, **timed,
                "run": run_dir.name, **where}
@@ -265,12 +263,17 @@ def _run_lock(run_dir: Path, *, poll_seconds: float = 30.0):
             fcntl.flock(handle, fcntl.LOCK_UN)
 
 
-def _killed_calls_time(run_dir: Path) -> tuple[float, int]:
-    """Wall minutes of the epochs already in a run's history (trained by calls that were killed),
-    and how many of them carry no time (histories written before epochs were timed)."""
-    path = run_dir / "history.json"
-    history = json.loads(path.read_text())["history"] if path.is_file() else []
-    return sum(h.get("seconds", 0.0) for h in history) / 60, sum(1 for h in history if "seconds" not in h)
+def _run_time(finished: dict | None, history: list[dict]) -> dict:
+    """Wall and CPU minutes of a run's epochs, summed over every call that trained them (a killed
+    call's epochs too), and how many epochs carry no time (trained before epochs were timed; their
+    minutes are missing). A run already finished keeps the timing it was recorded with; records
+    and ``run.json`` files without ``untimed_epochs`` were written before that key, by calls that
+    timed the whole run."""
+    if finished is not None:
+        return {k: finished.get(k, 0 if k == "untimed_epochs" else None) for k in ("minutes", "cpu_minutes", "untimed_epochs")}
+    return {"minutes": sum(h.get("seconds", 0.0) for h in history) / 60,
+            "cpu_minutes": sum(h.get("cpu_seconds", 0.0) for h in history) / 60,
+            "untimed_epochs": sum(1 for h in history if "seconds" not in h)}
 
 
 def _data_id(samples: list) -> dict:
@@ -342,8 +345,10 @@ def _write_study(stem: Path, studies: list[list[dict]], *, title: str, reference
         return
     summary = [{"name": rows[0]["name"], **summarise(rows)} for rows in studies]
     by_name = {rows[0]["name"]: rows for rows in studies}
+    if reference not in by_name:
+        print(f"{stem.name}: no finished {reference} run, so no test against it")
     tests = [] if reference not in by_name else [
-        {"name": name, "reference": reference, **compare(rows, by_name[reference])} for name, rows in by_name.items() if name != reference]
+        {"name": name, "reference": reference, **versus_reference(rows, by_name[reference])} for name, rows in by_name.items() if name != reference]
     write_json(stem.with_suffix(".json"), {"title": title, "summary": summary, "versus_reference": tests,
                                            "runs": [r for rows in studies for r in rows]})
     header = "| run | seeds | " + " | ".join(CLASS_NAMES) + " | macro | macro (present) | epochs | settled | minutes |"
@@ -362,13 +367,14 @@ def _write_study(stem: Path, studies: list[list[dict]], *, title: str, reference
     _interval_chart(summary, stem.with_suffix(".png"), title=title, line=line)
 
 
-def compare(rows: list[dict], reference: list[dict]) -> dict:
+def versus_reference(rows: list[dict], reference: list[dict]) -> dict:
     """Differences of the mean macro-F1 and cane F1 from the reference configuration's, each with
-    the two-sided p of Welch's t-test over seeds (NaN with fewer than 2 seeds on either side).
+    the two-sided p of Welch's t-test over seeds (NaN with fewer than 2 seeds on either side, or
+    when neither side varies).
 
     >>> def runs(*macro):
     ...     return [{"test": {"macro_f1": m, "f1": [1.0, m]}} for m in macro]
-    >>> t = compare(runs(0.90, 0.91, 0.92), runs(0.80, 0.81, 0.82))
+    >>> t = versus_reference(runs(0.90, 0.91, 0.92), runs(0.80, 0.81, 0.82))
     >>> round(t["macro_f1"]["difference"], 3), t["macro_f1"]["p"] < 0.001
     (0.1, True)
     """
@@ -383,6 +389,7 @@ def compare(rows: list[dict], reference: list[dict]) -> dict:
 
 
 def _tests_table(tests: list[dict]) -> str:
+    """The Welch tests of a study as Markdown, after its summary table ("" without a reference)."""
     if not tests:
         return ""
     lines = [f"\n\nAgainst {tests[0]['reference']} (Welch's t-test over seeds, two-sided p):\n",
@@ -400,12 +407,12 @@ def _runs_table(runs: list[dict]) -> str:
     lines = [header, "|" + " --- |" * (header.count("|") - 1)]
     for r in runs:
         cpu = f"{r['cpu_minutes']:.1f}" if r.get("cpu_minutes") is not None else "?"
-        # "+": a killed call trained some epochs (how many, when known) whose time is not in the minutes
+        # some epochs (how many, when known) whose time is not in the minutes
         untimed = r.get("untimed_epochs", 0)
-        cpu += "" if untimed == 0 else f" (+{untimed or '?'} epochs untimed)"
+        wall = f"{r['minutes']:.1f}" + ("" if untimed == 0 else f" (+{untimed or '?'} epochs untimed)")
         lines.append(f"| {r['name']} | {r['seed']} | " + " | ".join(f"{f:.3f}" for f in r["test"]["f1"])
                      + f" | {r['test']['macro_f1']:.3f} | {r['test']['macro_f1_present']:.3f} | {r['best_epoch']}"
-                     + f" | {r['epochs_run']} | {r['minutes']:.1f} / {cpu} | {r.get('device', '?')} |")
+                     + f" | {r['epochs_run']} | {wall} / {cpu} | {r.get('device', '?')} |")
     return "\n".join(lines)
 
 
@@ -461,7 +468,7 @@ def main() -> None:
     go.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 avoids oversubscription on shared cores)")
     go.add_argument("--parts", default="models,augment,sizes,dilation", help="comma list of models, augment, sizes, dilation")
     go.add_argument("--augmentations", nargs="+", choices=list(ABLATIONS), default=list(ABLATIONS),
-                    help="the Fig. 4.7 runs to train or report (default: all)")
+                    help="the Fig. 4.7 runs to train or report (default: all); the UNet of Fig. 4.5 is trained too")
     go.add_argument("--report-only", action="store_true", help="train nothing: write the studies from the --records alone")
     go.add_argument("--records", type=Path, default=None, help="folder of finished-run records (kept in git: experiments/records/seg_converged); recorded runs are not trained again")
     args = parser.parse_args()

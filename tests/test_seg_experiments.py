@@ -1,11 +1,15 @@
 """The Ch. 4 experiment runner: seeds, shared runs trained once, resume, summaries with intervals."""
 
 import json
+import math
 import sys
 from pathlib import Path
 
 import pytest
+import torch
 from _seg_toy import write_toy_folder
+
+from phenoskel.segmentation.train import load_weights_file
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 import seg_experiments  # noqa: E402
@@ -30,7 +34,9 @@ def test_run_trains_each_config_once_per_seed_and_resumes(toy, tmp_path):
     assert unet["macro_f1"]["ci95"] >= 0 and all(isinstance(s, bool) for s in unet["settled"])
     versus = models["versus_reference"]  # each model against the UNet, Welch over the 2 seeds
     assert [t["name"] for t in versus] == ["fcn", "bisenet", "segformer"] and versus[0]["macro_f1"]["n"] == [2, 2]
-    assert 0 <= versus[0]["macro_f1"]["p"] <= 1 or versus[0]["macro_f1"]["difference"] == 0
+    for score in ("macro_f1", "cane_f1"):
+        p = versus[0][score]["p"]
+        assert math.isnan(p) or 0 <= p <= 1  # NaN where neither model's 2 seeds differ
     sizes = json.loads((tmp_path / "data_size.json").read_text())
     assert len(sizes["summary"]) == 2 and sizes["runs"][-1]["run"] in {r["run"] for r in models["runs"]}
     table = (tmp_path / "fig4_5_models.md").read_text()
@@ -42,7 +48,7 @@ def test_run_trains_each_config_once_per_seed_and_resumes(toy, tmp_path):
     seg_experiments.run(toy, tmp_path, **options)  # everything is finished: nothing trains again
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == runs
     assert {r: (tmp_path / "runs" / r / "resume.pt").stat().st_mtime_ns for r in runs} == weights
-    assert json.loads((tmp_path / "runs" / runs[0] / "run.json").read_text())["minutes"] < minutes + 0.5
+    assert json.loads((tmp_path / "runs" / runs[0] / "run.json").read_text())["minutes"] == minutes
 
 
 def test_summary_of_one_seed_has_no_interval():
@@ -87,6 +93,9 @@ def test_augmentations_picks_the_ablation_runs_to_train(toy, tmp_path):
     assert [s["name"] for s in study["summary"]] == ["none", "geometric"]
     # the UNet of the models study is the geometric run: two runs in all
     assert len(list((tmp_path / "runs").iterdir())) == 2
+    (versus,) = study["versus_reference"]
+    assert versus["name"] == "none" and versus["reference"] == "geometric"
+    assert versus["macro_f1"]["n"] == [1, 1] and math.isnan(versus["macro_f1"]["p"])  # one seed: no test
 
 
 def test_run_lock_waits_for_a_live_call_and_not_for_a_killed_one(tmp_path, monkeypatch):
@@ -122,11 +131,33 @@ def test_a_full_schedule_run_has_settled_when_its_last_validations_agree():
     assert not seg_experiments._plateaued(history([0.9, 0.9, None]))  # too few validations
 
 
-def test_a_killed_calls_epochs_count_by_their_seconds(tmp_path):
-    assert seg_experiments._killed_calls_time(tmp_path) == (0.0, 0)  # nothing trained yet
-    epochs = [{"epoch": 1}, {"epoch": 2, "seconds": 30.0}, {"epoch": 3, "seconds": 90.0}]
-    (tmp_path / "history.json").write_text(json.dumps({"history": epochs}))
-    assert seg_experiments._killed_calls_time(tmp_path) == (2.0, 1)  # 2 min, one epoch untimed
+def test_a_runs_time_adds_up_the_epochs_of_every_call():
+    epochs = [{"epoch": 1}, {"epoch": 2, "seconds": 30.0, "cpu_seconds": 20.0}, {"epoch": 3, "seconds": 90.0, "cpu_seconds": 40.0}]
+    # epoch 1 came from a call before epochs were timed
+    assert seg_experiments._run_time(None, epochs) == {"minutes": 2.0, "cpu_minutes": 1.0, "untimed_epochs": 1}
+    # a finished run keeps its recorded time; one recorded before the key has no untimed epochs
+    assert seg_experiments._run_time({"minutes": 5.0, "cpu_minutes": 4.0}, epochs) == {
+        "minutes": 5.0, "cpu_minutes": 4.0, "untimed_epochs": 0}
+
+
+def test_a_killed_calls_epochs_are_in_the_runs_minutes(toy, tmp_path):
+    options = dict(epochs=3, crops_per_epoch=8, augment_crops_per_epoch=8, final_run=None, parts={"sizes"},
+                   val_every=1, seeds=(0,), train_images=None, patience=None, sizes=(), device="cpu")
+    seg_experiments.run(toy, tmp_path, **options)
+    (run_dir,) = (tmp_path / "runs").iterdir()
+    history = json.loads((run_dir / "history.json").read_text())["history"]
+    # as if a call had trained the run but was killed before writing run.json, the first epoch untimed
+    (run_dir / "run.json").unlink()
+    state = load_weights_file(run_dir / "resume.pt")
+    state["history"] = json.dumps([{k: v for k, v in history[0].items() if "seconds" not in k}, *history[1:]])
+    torch.save(state, run_dir / "resume.pt")
+    records = tmp_path / "records"
+    seg_experiments.run(toy, tmp_path, records=records, **options)
+    row = json.loads((records / f"{run_dir.name}.json").read_text())
+    assert row["untimed_epochs"] == 1
+    assert row["minutes"] == pytest.approx(sum(h["seconds"] for h in history[1:]) / 60)
+    assert "(+1 epochs untimed)" in seg_experiments._runs_table([{**row, "name": "unet", "seed": 0}])
+    assert "(+? epochs untimed)" in seg_experiments._runs_table([{**row, "name": "unet", "seed": 0, "untimed_epochs": None}])
 
 
 def test_the_docstring_examples_hold():

@@ -191,7 +191,7 @@ def train(
         for epoch in range(first_epoch, config.epochs):
             if _settled(history, best, config.patience):
                 break
-            epoch_start = time.time()
+            epoch_start, epoch_cpu = time.time(), time.process_time()
             torch.manual_seed(config.seed * 100_003 + epoch)
             dataset.set_epoch(epoch)
             model.train()
@@ -227,8 +227,8 @@ def train(
                         metrics={"val_macro_f1": val.macro_f1, "val_f1": val.f1, "epoch": epoch + 1},
                     )
                 bar.note(f"epoch {epoch + 1} loss {np.mean(losses):.3f} val F1 {val.macro_f1:.3f}")
-            # wall seconds per epoch, so a run's time adds up over the calls that resumed it
-            history.append({**entry, "seconds": time.time() - epoch_start})
+            # each epoch's wall and CPU seconds, so a run's time adds up over the calls that resumed it
+            history.append({**entry, "seconds": time.time() - epoch_start, "cpu_seconds": time.process_time() - epoch_cpu})
             _save_resume_state(state_path, model, optimizer, config, epoch + 1, history, best, ema)
             atomic.write_json(out_dir / "history.json", _history_record(config, history, best))
     atomic.write_json(out_dir / "history.json", _history_record(config, history, best))
