@@ -23,10 +23,11 @@ best instead; with a 20-epoch patience, runs whose validation still swung by 0.1
 at epoch 40-50 while their twins of another seed reached 0.95 later.) Every run is resumable
 and named by its config, so a later call (another session, another machine with ``--device
 cuda``) continues what an earlier one started and trains a config shared by two studies once;
-``--records`` keeps finished runs in git (see ``run``). Each study writes a JSON of every run, of each
-configuration's mean, SD and 95 % interval over seeds and of its Welch test against the
-study's reference configuration, a per-class Markdown table and a figure. Table 4.1 and Fig. 4.8 use ``--final-run``, a finished run of the default config (the
-one that produced the shipped checkpoint), or else the best comparison run. All numbers are
+``--records`` keeps finished runs in git (see ``run``). Each study writes a JSON of every
+run, of each configuration's mean, SD and 95 % interval over seeds and of its Welch test
+against the study's reference configuration, a per-class Markdown table and a figure. Table
+4.1 and Fig. 4.8 use ``--final-run``, a finished run of the default config (the one that
+produced the shipped checkpoint), or else the best comparison run. All numbers are
 on the test split (10 % of the images, by vine).
 """
 
@@ -345,10 +346,10 @@ def _write_study(stem: Path, studies: list[list[dict]], *, title: str, reference
         return
     summary = [{"name": rows[0]["name"], **summarise(rows)} for rows in studies]
     by_name = {rows[0]["name"]: rows for rows in studies}
+    tests = [{"name": name, "reference": reference, **versus_reference(rows, by_name[reference])}
+             for name, rows in by_name.items() if name != reference and reference in by_name]
     if reference not in by_name:
         print(f"{stem.name}: no finished {reference} run, so no test against it")
-    tests = [] if reference not in by_name else [
-        {"name": name, "reference": reference, **versus_reference(rows, by_name[reference])} for name, rows in by_name.items() if name != reference]
     write_json(stem.with_suffix(".json"), {"title": title, "summary": summary, "versus_reference": tests,
                                            "runs": [r for rows in studies for r in rows]})
     header = "| run | seeds | " + " | ".join(CLASS_NAMES) + " | macro | macro (present) | epochs | settled | minutes |"
