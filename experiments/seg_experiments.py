@@ -315,14 +315,12 @@ def summarise(rows: list[dict]) -> dict:
     >>> round(s["mean"], 3), round(s["ci95"], 3)
     (0.7, 0.248)
     """
-    from scipy import stats
+    from phenoskel.sorghum.ab_metrics import mean_confidence_interval  # the Student-t interval of Fig. 3.14
 
     def stat(values: list[float]) -> dict:
-        v = np.asarray(values, float)
-        n = len(v)
-        sd = float(v.std(ddof=1)) if n > 1 else float("nan")
-        half = float(stats.t.ppf(0.975, n - 1) * sd / np.sqrt(n)) if n > 1 else float("nan")
-        return {"mean": float(v.mean()), "sd": sd, "ci95": half, "n": n, "values": v.tolist()}
+        mean, _, high, n = mean_confidence_interval(values)
+        sd = float(np.std(values, ddof=1)) if n > 1 else float("nan")
+        return {"mean": mean, "sd": sd, "ci95": high - mean, "n": n, "values": [float(v) for v in values]}
 
     classes = len(rows[0]["test"]["f1"])
     return {
