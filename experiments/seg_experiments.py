@@ -24,8 +24,8 @@ at epoch 40-50 while their twins of another seed reached 0.95 later.) Every run 
 and named by its config, so a later call (another session, another machine with ``--device
 cuda``) continues what an earlier one started and trains a config shared by two studies once;
 ``--records`` keeps finished runs in git (see ``run``). Each study writes a JSON of every
-run, of each configuration's mean, SD and 95 % interval over seeds and of its Welch test
-against the study's reference configuration, a per-class Markdown table and a figure. Table
+run, of each configuration's mean, SD and 95 % interval over seeds and of its Welch tests
+against the study's reference configurations, per-class and per-seed Markdown tables and a figure. Table
 4.1 and Fig. 4.8 use ``--final-run``, a finished run of the default config (the one that
 produced the shipped checkpoint), or else the best comparison run. All numbers are
 on the test split (10 % of the images, by vine).
@@ -112,8 +112,8 @@ def run(
     carries the comparison across machines whose ``out`` folders are gone. ``report_only``
     trains nothing: the studies are written from the records alone, with the runs not yet
     recorded left out (and named). ``augmentations`` names the Fig. 4.7 runs (keys of
-    ``ABLATIONS``). Each study also tests every configuration against its reference (the UNet,
-    the geometric default, the ``train_images`` point) by Welch's t-test over seeds.
+    ``ABLATIONS``). Each study also tests every configuration against its references (the UNet;
+    the geometric default and no augmentation; the ``train_images`` point) by Welch's t-test over seeds.
     """
     if report_only and records is None:
         raise SystemExit("--report-only writes the studies from the records: pass --records DIR")
@@ -187,7 +187,7 @@ def run(
         for name in ("fcn", "bisenet", "segformer"):
             results_by_name[name] = train_and_test(name, dataclasses.replace(base, model=name, width=MODEL_WIDTHS[name]))
         _write_study(out / "fig4_5_models", [results_by_name[n] for n in ("unet", "fcn", "bisenet", "segformer")],
-                     title=f"Fig. 4.5: the four models ({_regime(base)})", reference="unet")
+                     title=f"Fig. 4.5: the four models ({_regime(base)})", references=("unet",))
     if "augment" in parts:
         studies = []
         ablation_base = dataclasses.replace(unet, crops_per_epoch=augment_crops_per_epoch)
@@ -195,14 +195,14 @@ def run(
             rows = train_and_test(f"augment_{name}", dataclasses.replace(ablation_base, augment=ABLATIONS[name]))
             studies.append([{**r, "name": name} for r in rows])
         _write_study(out / "fig4_7_augmentations", studies, title=f"Fig. 4.7: UNet augmentations ({_regime(ablation_base)})",
-                     reference="geometric")
+                     references=("geometric", "none"))
     if "sizes" in parts:
         studies = []
         for n in sizes:
             rows = train_and_test(f"images_{n or 'all'}", dataclasses.replace(unet, train_images=n))
             studies.append([{**r, "name": str(n or len(split.train))} for r in rows])
         _write_study(out / "data_size", studies, title=f"UNet test F1 by training images ({_regime(unet)})",
-                     reference=str(train_images or len(split.train)), line=True)
+                     references=(str(train_images or len(split.train)),), line=True)
     if final_run is not None:
         results_by_name["final"] = [test_scores("final", final_run)]
     results_by_name = {n: rows for n, rows in results_by_name.items() if rows}
@@ -328,16 +328,18 @@ def summarise(rows: list[dict]) -> dict:
         "macro_f1_present": stat([r["test"]["macro_f1_present"] for r in rows]),
         "f1": [stat([r["test"]["f1"][c] for r in rows]) for c in range(classes)],
         "test_images": rows[0]["test"].get("images"),
+        "seeds": [r.get("seed") for r in rows],
         "minutes": [r["minutes"] for r in rows],
         "settled": [r["settled"] for r in rows],
         "epochs_run": [r["epochs_run"] for r in rows],
     }
 
 
-def _write_study(stem: Path, studies: list[list[dict]], *, title: str, reference: str, line: bool = False) -> None:
-    """One JSON (every run, each configuration's summary over seeds, and its Welch test against
-    the ``reference`` configuration), a per-class table (Markdown) and a figure of the means with
-    their 95 % intervals and the seeds as points; configurations without a finished run are left out."""
+def _write_study(stem: Path, studies: list[list[dict]], *, title: str, references: tuple[str, ...], line: bool = False) -> None:
+    """One JSON (every run, each configuration's summary over seeds, and its Welch tests against
+    each of the ``references`` configurations), a per-class table and a per-seed table (Markdown)
+    and a figure of the means with their 95 % intervals and the seeds as points; configurations
+    without a finished run are left out."""
     studies = [rows for rows in studies if rows]
     if not studies:
         print(f"{stem.name}: no finished run, nothing written")
@@ -345,8 +347,9 @@ def _write_study(stem: Path, studies: list[list[dict]], *, title: str, reference
     summary = [{"name": rows[0]["name"], **summarise(rows)} for rows in studies]
     by_name = {rows[0]["name"]: rows for rows in studies}
     tests = [{"name": name, "reference": reference, **versus_reference(rows, by_name[reference])}
-             for name, rows in by_name.items() if name != reference and reference in by_name]
-    if reference not in by_name:
+             for reference in references if reference in by_name
+             for name, rows in by_name.items() if name != reference]
+    for reference in set(references) - set(by_name):
         print(f"{stem.name}: no finished {reference} run, so no test against it")
     write_json(stem.with_suffix(".json"), {"title": title, "summary": summary, "versus_reference": tests,
                                            "runs": [r for rows in studies for r in rows]})
@@ -360,7 +363,8 @@ def _write_study(stem: Path, studies: list[list[dict]], *, title: str, reference
                      + f" | {'/'.join(map(str, s['epochs_run']))} | {sum(map(bool, s['settled']))} of {len(s['settled'])}"
                      + f" | {'/'.join(f'{m:.0f}' for m in s['minutes'])} |")
     text = (f"{title}; test split, {summary[0]['test_images']} images; mean +- 95 % CI over seeds\n\n" + "\n".join(lines)
-            + _tests_table(tests) + "\n\nEvery run:\n\n" + _runs_table([r for rows in studies for r in rows]) + "\n")
+            + _tests_table(tests) + "\n\nTest macro-F1 / cane F1 per seed:\n\n" + _seeds_table(summary)
+            + "\n\nEvery run:\n\n" + _runs_table([r for rows in studies for r in rows]) + "\n")
     stem.with_suffix(".md").write_text(text)
     print(text)
     _interval_chart(summary, stem.with_suffix(".png"), title=title, line=line)
@@ -388,15 +392,32 @@ def versus_reference(rows: list[dict], reference: list[dict]) -> dict:
 
 
 def _tests_table(tests: list[dict]) -> str:
-    """The Welch tests of a study as Markdown, after its summary table ("" without a reference)."""
-    if not tests:
-        return ""
-    lines = [f"\n\nAgainst {tests[0]['reference']} (Welch's t-test over seeds, two-sided p):\n",
-             "| run | seeds | macro-F1 difference | p | cane F1 difference | p |", "| --- | --- | --- | --- | --- | --- |"]
-    for t in tests:
-        m, c = t["macro_f1"], t["cane_f1"]
-        lines.append(f"| {t['name']} | {m['n'][0]} vs {m['n'][1]} | {m['difference']:+.3f} | {m['p']:.2g} "
-                     f"| {c['difference']:+.3f} | {c['p']:.2g} |")
+    """The Welch tests of a study as Markdown, one table per reference ("" without one)."""
+    text = ""
+    for reference in dict.fromkeys(t["reference"] for t in tests):
+        lines = [f"\n\nAgainst {reference} (Welch's t-test over seeds, two-sided p):\n",
+                 "| run | seeds | macro-F1 difference | p | cane F1 difference | p |", "| --- | --- | --- | --- | --- | --- |"]
+        for t in (t for t in tests if t["reference"] == reference):
+            m, c = t["macro_f1"], t["cane_f1"]
+            lines.append(f"| {t['name']} | {m['n'][0]} vs {m['n'][1]} | {m['difference']:+.3f} | {m['p']:.2g} "
+                         f"| {c['difference']:+.3f} | {c['p']:.2g} |")
+        text += "\n".join(lines)
+    return text
+
+
+def _seeds_table(summary: list[dict]) -> str:
+    """Each configuration's test macro-F1 / cane F1 seed by seed, then their means +- 95 % interval."""
+    seeds = sorted({seed for s in summary for seed in s["seeds"]})
+    header = "| run | " + " | ".join(f"seed {seed}" for seed in seeds) + " | macro-F1 | cane F1 |"
+    lines = [header, "|" + " --- |" * (header.count("|") - 1)]
+    for s in summary:
+        by_seed = {seed: f"{m:.3f} / {c:.3f}" for seed, m, c in zip(s["seeds"], s["macro_f1"]["values"], s["f1"][CANE]["values"])}
+        pairs = [by_seed.get(seed, "—") for seed in seeds]
+
+        def interval(stat: dict) -> str:
+            return f"{stat['mean']:.3f}" + ("" if stat["n"] < 2 else f" +- {stat['ci95']:.3f}")
+
+        lines.append(f"| {s['name']} | " + " | ".join(pairs) + f" | {interval(s['macro_f1'])} | {interval(s['f1'][CANE])} |")
     return "\n".join(lines)
 
 

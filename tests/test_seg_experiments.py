@@ -93,9 +93,14 @@ def test_augmentations_picks_the_ablation_runs_to_train(toy, tmp_path):
     assert [s["name"] for s in study["summary"]] == ["none", "geometric"]
     # the UNet of the models study is the geometric run: two runs in all
     assert len(list((tmp_path / "runs").iterdir())) == 2
-    (versus,) = study["versus_reference"]
-    assert versus["name"] == "none" and versus["reference"] == "geometric"
+    # against the thesis's default and against no augmentation
+    versus, back = study["versus_reference"]
+    assert (versus["name"], versus["reference"]) == ("none", "geometric") and (back["name"], back["reference"]) == ("geometric", "none")
     assert versus["macro_f1"]["n"] == [1, 1] and math.isnan(versus["macro_f1"]["p"])  # one seed: no test
+    assert back["macro_f1"]["difference"] == pytest.approx(-versus["macro_f1"]["difference"])
+    table = (tmp_path / "fig4_7_augmentations.md").read_text()
+    assert "Against geometric" in table and "Against none" in table
+    assert "| run | seed 0 | macro-F1 | cane F1 |" in table  # the per-seed table
 
 
 def test_run_lock_waits_for_a_live_call_and_not_for_a_killed_one(tmp_path, monkeypatch):
