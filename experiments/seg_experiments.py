@@ -181,7 +181,9 @@ def run(
 
     unet = dataclasses.replace(base, model="unet", width=MODEL_WIDTHS["unet"])
     results_by_name: dict[str, list[dict]] = {}
-    if parts & {"models", "augment", "sizes"}:
+    # the UNet is Fig. 4.5's reference, Fig. 4.7's geometric run and the curve's default point;
+    # an ablation call without it (say "none" alone, beside another call) does not wait for it
+    if "models" in parts or "sizes" in parts or ("augment" in parts and "geometric" in augmentations):
         results_by_name["unet"] = train_and_test("unet", unet)
     if "models" in parts:
         for name in ("fcn", "bisenet", "segformer"):

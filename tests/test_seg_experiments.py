@@ -101,6 +101,11 @@ def test_augmentations_picks_the_ablation_runs_to_train(toy, tmp_path):
     table = (tmp_path / "fig4_7_augmentations.md").read_text()
     assert "Against geometric" in table and "Against none" in table
     assert "| run | seed 0 | macro-F1 | cane F1 |" in table  # the per-seed table
+    # an ablation alone trains only itself, not the geometric UNet
+    seg_experiments.run(toy, tmp_path / "alone", augmentations=("rotation",), **options)
+    assert len(list((tmp_path / "alone" / "runs").iterdir())) == 1
+    alone = json.loads((tmp_path / "alone" / "fig4_7_augmentations.json").read_text())
+    assert [s["name"] for s in alone["summary"]] == ["rotation"] and alone["versus_reference"] == []
 
 
 def test_run_lock_waits_for_a_live_call_and_not_for_a_killed_one(tmp_path, monkeypatch):
