@@ -351,7 +351,7 @@ def _write_study(stem: Path, studies: list[list[dict]], *, title: str, reference
     tests = [{"name": name, "reference": reference, **versus_reference(rows, by_name[reference])}
              for reference in references if reference in by_name
              for name, rows in by_name.items() if name != reference]
-    for reference in set(references) - set(by_name):
+    for reference in (r for r in references if r not in by_name):
         print(f"{stem.name}: no finished {reference} run, so no test against it")
     write_json(stem.with_suffix(".json"), {"title": title, "summary": summary, "versus_reference": tests,
                                            "runs": [r for rows in studies for r in rows]})
@@ -409,16 +409,15 @@ def _tests_table(tests: list[dict]) -> str:
 
 def _seeds_table(summary: list[dict]) -> str:
     """Each configuration's test macro-F1 / cane F1 seed by seed, then their means +- 95 % interval."""
+    def interval(stat: dict) -> str:
+        return f"{stat['mean']:.3f}" + ("" if stat["n"] < 2 else f" +- {stat['ci95']:.3f}")
+
     seeds = sorted({seed for s in summary for seed in s["seeds"]})
     header = "| run | " + " | ".join(f"seed {seed}" for seed in seeds) + " | macro-F1 | cane F1 |"
     lines = [header, "|" + " --- |" * (header.count("|") - 1)]
     for s in summary:
         by_seed = {seed: f"{m:.3f} / {c:.3f}" for seed, m, c in zip(s["seeds"], s["macro_f1"]["values"], s["f1"][CANE]["values"])}
         pairs = [by_seed.get(seed, "—") for seed in seeds]
-
-        def interval(stat: dict) -> str:
-            return f"{stat['mean']:.3f}" + ("" if stat["n"] < 2 else f" +- {stat['ci95']:.3f}")
-
         lines.append(f"| {s['name']} | " + " | ".join(pairs) + f" | {interval(s['macro_f1'])} | {interval(s['f1'][CANE])} |")
     return "\n".join(lines)
 
