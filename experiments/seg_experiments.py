@@ -112,8 +112,9 @@ def run(
     carries the comparison across machines whose ``out`` folders are gone. ``report_only``
     trains nothing: the studies are written from the records alone, with the runs not yet
     recorded left out (and named). ``augmentations`` names the Fig. 4.7 runs (keys of
-    ``ABLATIONS``). Each study also tests every configuration against its references (the UNet;
-    the geometric default and no augmentation; the ``train_images`` point) by Welch's t-test over seeds.
+    ``ABLATIONS``). Each study also tests every configuration against its references by
+    Welch's t-test over seeds: the UNet, Segformer and BiSeNet (so every pair of models); the
+    geometric default and no augmentation; the ``train_images`` point.
     """
     if report_only and records is None:
         raise SystemExit("--report-only writes the studies from the records: pass --records DIR")
@@ -189,7 +190,7 @@ def run(
         for name in ("fcn", "bisenet", "segformer"):
             results_by_name[name] = train_and_test(name, dataclasses.replace(base, model=name, width=MODEL_WIDTHS[name]))
         _write_study(out / "fig4_5_models", [results_by_name[n] for n in ("unet", "fcn", "bisenet", "segformer")],
-                     title=f"Fig. 4.5: the four models ({_regime(base)})", references=("unet",))
+                     title=f"Fig. 4.5: the four models ({_regime(base)})", references=("unet", "segformer", "bisenet"))
     if "augment" in parts:
         studies = []
         ablation_base = dataclasses.replace(unet, crops_per_epoch=augment_crops_per_epoch)
@@ -203,7 +204,7 @@ def run(
         for n in sizes:
             rows = train_and_test(f"images_{n or 'all'}", dataclasses.replace(unet, train_images=n))
             studies.append([{**r, "name": str(n or len(split.train))} for r in rows])
-        _write_study(out / "data_size", studies, title=f"UNet test F1 by training images ({_regime(unet)})",
+        _write_study(out / "data_size", studies, title=f"UNet test F1 by training images ({_regime(unet, images=False)})",
                      references=(str(train_images or len(split.train)),), line=True)
     if final_run is not None:
         results_by_name["final"] = [test_scores("final", final_run)]
@@ -300,10 +301,11 @@ def _plateaued(history: list[dict]) -> bool:
     return len(scores) == SETTLED_VALIDATIONS and max(scores) - min(scores) <= SETTLED_SPREAD
 
 
-def _regime(config: TrainConfig) -> str:
-    images = "all" if config.train_images is None else config.train_images
+def _regime(config: TrainConfig, *, images: bool = True) -> str:
+    """The training regime of a study's title; ``images=False`` for a study that varies them."""
+    count = "all" if config.train_images is None else config.train_images
     stop = f"until {config.patience} validations bring no new best" if config.patience else "the whole schedule"
-    return f"{images} training images, at most {config.epochs} epochs x {config.crops_per_epoch} crops, {stop}"
+    return (f"{count} training images, " if images else "") + f"at most {config.epochs} epochs x {config.crops_per_epoch} crops, {stop}"
 
 
 def summarise(rows: list[dict]) -> dict:

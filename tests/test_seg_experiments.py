@@ -32,8 +32,11 @@ def test_run_trains_each_config_once_per_seed_and_resumes(toy, tmp_path):
     unet = models["summary"][0]
     assert unet["macro_f1"]["n"] == 2 and len(unet["f1"]) == 6 and unet["test_images"] >= 1
     assert unet["macro_f1"]["ci95"] >= 0 and all(isinstance(s, bool) for s in unet["settled"])
-    versus = models["versus_reference"]  # each model against the UNet, Welch over the 2 seeds
-    assert [t["name"] for t in versus] == ["fcn", "bisenet", "segformer"] and versus[0]["macro_f1"]["n"] == [2, 2]
+    versus = models["versus_reference"]  # Welch over the 2 seeds, every pair of models
+    against_unet = [t["name"] for t in versus if t["reference"] == "unet"]
+    assert against_unet == ["fcn", "bisenet", "segformer"] and versus[0]["macro_f1"]["n"] == [2, 2]
+    pairs = {frozenset((t["name"], t["reference"])) for t in versus}
+    assert len(pairs) == 6
     for score in ("macro_f1", "cane_f1"):
         p = versus[0][score]["p"]
         assert math.isnan(p) or 0 <= p <= 1  # NaN where neither model's 2 seeds differ
