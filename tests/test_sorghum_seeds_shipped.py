@@ -7,8 +7,9 @@ from phenoskel.sorghum import seed_model
 from phenoskel.sorghum.seed_eval import make_segmenter
 from phenoskel.sorghum.seed_metrics import seed_scores
 
-# Measured on the view below with the shipped checkpoint: network F1 0.938 (whole lit region;
-# 0.931 in 120x90 tiles), baseline F1 0.498; the floors leave room for other BLAS / CPU builds.
+# Measured on the view below with the shipped checkpoint: network F1 0.951 (whole lit region;
+# 0.938 without the mirrored-image averaging and in 120x90 tiles), baseline F1 0.498; the floors
+# leave room for other BLAS / CPU builds.
 NETWORK_F1_FLOOR = 0.85
 MARGIN_OVER_BASELINE = 0.25
 
@@ -33,6 +34,7 @@ def test_shipped_model_is_present_and_small():
     model, meta = seed_model.load_seed_checkpoint(path)
     assert meta["task"] == "sorghum_seeds" and len(meta["train_images"]) == 10
     assert meta["decode"]["calibration"] is not None
+    assert seed_model.checkpoint_flip(meta)  # its decoding was chosen on mirrored-averaged maps
 
 
 def test_shipped_model_finds_the_seeds_of_a_generated_view(view):
@@ -64,7 +66,7 @@ def test_missing_shipped_model_is_a_clear_error(tmp_path, monkeypatch):
 
 def test_a_half_size_view_needs_the_scale_step(view):
     """The view at half size (seeds of 5-12 px, as at 720x540): enlarged 2x first, the shipped
-    model scores F1 0.917 on it, as it is 0.800 (measured); floors leave room for other builds."""
+    model scores F1 0.958 on it, as it is 0.879 (measured); floors leave room for other builds."""
     import cv2
 
     image, truth = view

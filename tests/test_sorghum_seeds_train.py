@@ -86,6 +86,36 @@ def test_tiny_training_lowers_the_loss_and_round_trips_the_checkpoint(data, tmp_
     assert ((distance >= 0) & (distance <= 1)).all()
 
 
+def test_mirrored_averaging_is_symmetric_and_recorded_by_training(data, tmp_path):
+    from phenoskel.sorghum.seed_model import checkpoint_flip, load_seed_checkpoint, seed_maps
+
+    samples = find_seed_images(data)
+    result = train_seeds(samples, tmp_path / "run", config=SeedTrainConfig(**TINY, device="cpu"), progress=False)
+    model, meta = load_seed_checkpoint(result.checkpoint)
+    assert meta["inference"] == {"flip": True} and checkpoint_flip(meta) is True  # the default training tunes with it
+    image = drawn_seeds(9)[0]
+    plain_p, plain_d = seed_maps(model, image)
+    mirrored_p, mirrored_d = seed_maps(model, image[:, ::-1])
+    p, d = seed_maps(model, image, flip=True)
+    assert np.allclose(p, (plain_p + mirrored_p[..., ::-1]) / 2, atol=1e-6) and np.allclose(d, (plain_d + mirrored_d[..., ::-1]) / 2, atol=1e-6)
+    p2, d2 = seed_maps(model, np.ascontiguousarray(image[:, ::-1]), flip=True)  # the mirrored image gives the mirrored maps
+    assert np.allclose(p2[..., ::-1], p, atol=1e-5) and np.allclose(d2[..., ::-1], d, atol=1e-5)
+    assert checkpoint_flip({}) is False
+    with pytest.raises(ValueError, match="inference.flip"):
+        checkpoint_flip({"inference": {"flip": "yes"}})
+
+
+def test_cli_flip_follows_the_checkpoint_unless_told(data, tmp_path):
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(run), *TINY_ARGS]).exit_code == 0
+    ckpt = str(run / "model.pt")
+    for extra, expected in (([], True), (["--no-flip"], False)):
+        out = tmp_path / f"ev{len(extra)}"
+        result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", ckpt, "--no-baseline", *extra, "--out", str(out)])
+        assert result.exit_code == 0, result.output
+        assert json.loads((out / "scores.json").read_text())["flip"] is expected
+
+
 def test_fine_tuning_starts_from_the_init_checkpoint(data, tmp_path):
     from phenoskel.sorghum.seed_model import load_seed_checkpoint
 

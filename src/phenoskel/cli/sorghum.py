@@ -28,6 +28,7 @@ _CONFIG_HELP = ("Pipeline settings, YAML or JSON, nested like SorghumConfig (sta
 _CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
 _FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
 _SCALE_HELP = "Enlarge each image by this factor before the network (the seed ids come back at the image's size). Default: the model's training image width over the first image's (the shipped model learnt from 1440x1080 views, so 720x540 views get 2; docs/sorghum_seeds.md)."
+_FLIP_HELP = "Average the network's maps with those of the mirrored image (twice the forward passes). Default: as the checkpoint's decoding was chosen (on for the shipped model; docs/sorghum_seeds.md)."
 _MODE_HELP = "'whole': one pass over the lit part of the image (default: as accurate, faster on a CPU); 'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1)."
 _ABLATION_HELP = (
     "Fig. 3.14 ablation: 'none' (ours), 'no-shift' (no mask-shift refinement of the priors), 'no-final-opt' "
@@ -171,6 +172,7 @@ def eval_command(
     method: Method = typer.Option("network", help="'network' (the seed model) or 'baseline' (threshold + distance + watershed)."),
     mode: Mode = typer.Option("whole", help=_MODE_HELP),
     scale: Optional[float] = typer.Option(None, "--scale", help=_SCALE_HELP),
+    flip: Optional[bool] = typer.Option(None, "--flip/--no-flip", help=_FLIP_HELP),
     baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="With --method network, also score the classical baseline on the same images (under 'baseline' in scores.json)."),
     include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained or validated on (left out by default)."),
     out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
@@ -199,8 +201,9 @@ def eval_command(
                 if not samples:
                     raise ValueError(f"every image of {data} was used to train {_checkpoint(checkpoint)}; pass --include-training to score them anyway")
             scale = _seed_scale(scale, meta, samples[0].image_path)
-            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(meta), scale=scale)
-            extra.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale)
+            flip = _flip(flip, meta)
+            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(meta), scale=scale, flip=flip)
+            extra.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale, flip=flip)
         else:
             segmenter = make_segmenter(method)
         result = evaluate_seeds(samples, segmenter, progress=True, desc=f"scoring {method}")
@@ -225,6 +228,7 @@ def predict_command(
     method: Method = typer.Option("network", help="'network' or 'baseline'."),
     mode: Mode = typer.Option("whole", help=_MODE_HELP),
     scale: Optional[float] = typer.Option(None, "--scale", help=_SCALE_HELP),
+    flip: Optional[bool] = typer.Option(None, "--flip/--no-flip", help=_FLIP_HELP),
     device: Device = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
@@ -243,8 +247,9 @@ def predict_command(
         if method == "network":
             model, model_meta = _load_model(checkpoint, device=device)
             scale = _seed_scale(scale, model_meta, images[0][1])
-            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(model_meta), scale=scale)
-            meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale)
+            flip = _flip(flip, model_meta)
+            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(model_meta), scale=scale, flip=flip)
+            meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale, flip=flip)
         else:
             segmenter = make_segmenter(method)
         with result_folder(out, command="sorghum seeds predict", inputs=inputs, force=force) as folder:
@@ -358,6 +363,12 @@ def _decode_config(meta: dict):
     from phenoskel.sorghum.seed_model import checkpoint_decode_config
 
     return checkpoint_decode_config(meta)
+
+
+def _flip(flip: bool | None, meta: dict) -> bool:
+    from phenoskel.sorghum.seed_model import checkpoint_flip
+
+    return checkpoint_flip(meta) if flip is None else flip
 
 
 def _seed_scale(scale: float | None, meta: dict, first_image) -> float:

@@ -38,6 +38,7 @@ def make_segmenter(
     lit: LitRegionConfig | None = LitRegionConfig(),
     device: str = "cpu",
     scale: float = 1.0,
+    flip: bool | None = None,
 ) -> Segmenter:
     """``image -> SeedInstances`` of the seed network or of the classical baseline.
 
@@ -67,6 +68,11 @@ def make_segmenter(
         taken back at the image's size (ours; 1 = as it is). The shipped model is trained on
         seeds of 10-25 px (1440x1080 views); 720x540 views need 2 (docs/sorghum_seeds.md).
         The baseline ignores it.
+    flip : bool, optional
+        Average the network's maps with those of the mirrored image (ours,
+        :func:`phenoskel.sorghum.seed_model.seed_maps`). Default: what the loaded checkpoint's
+        decoding was chosen with (``inference.flip`` in its JSON; on for the shipped model),
+        off with a ``model`` passed in.
 
     Raises
     ------
@@ -84,19 +90,22 @@ def make_segmenter(
     if method != "network":
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if model is None:
-        from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint, resolve_checkpoint
+        from phenoskel.sorghum.seed_model import checkpoint_decode_config, checkpoint_flip, load_seed_checkpoint, resolve_checkpoint
 
         model, meta = load_seed_checkpoint(resolve_checkpoint(checkpoint), device=device)
         if decode is None:
             decode = checkpoint_decode_config(meta)
+        if flip is None:
+            flip = checkpoint_flip(meta)
     elif checkpoint is not None:
         raise ValueError("pass either a model or a checkpoint, not both")
     if not (np.isfinite(scale) and scale > 0):
         raise ValueError(f"scale must be a positive number, got {scale}")
     decode = DecodeConfig() if decode is None else decode
+    flip = bool(flip)
     if scale == 1:
-        return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode, lit=lit)
-    return lambda image: _predict_scaled(image, scale, lambda big: predict_seeds(model, big, mode=mode, tiles=tiles, decode=decode, lit=lit))
+        return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode, lit=lit, flip=flip)
+    return lambda image: _predict_scaled(image, scale, lambda big: predict_seeds(model, big, mode=mode, tiles=tiles, decode=decode, lit=lit, flip=flip))
 
 
 def _predict_scaled(image: np.ndarray, scale: float, predict: Segmenter) -> SeedInstances:

@@ -64,7 +64,7 @@ def resolve_checkpoint(path: str | Path | None = None) -> Path:
 
 
 @torch.no_grad()
-def seed_maps(model: torch.nn.Module, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def seed_maps(model: torch.nn.Module, images: np.ndarray, *, flip: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Class probabilities and centre distance of a batch of RGB images.
 
     Parameters
@@ -72,6 +72,10 @@ def seed_maps(model: torch.nn.Module, images: np.ndarray) -> tuple[np.ndarray, n
     model : torch.nn.Module
         A network with 4 output channels (:class:`~phenoskel.segmentation.models.SeedUNet`).
     images : (B, H, W, 3) or (H, W, 3) uint8 array
+    flip : bool
+        Average the maps with those of the left-right mirrored images, mirrored back (test-time
+        augmentation, ours): twice the forward passes for about +0.01 instance F1 on held-out
+        panicles (docs/sorghum_seeds.md).
 
     Returns
     -------
@@ -79,7 +83,24 @@ def seed_maps(model: torch.nn.Module, images: np.ndarray) -> tuple[np.ndarray, n
         Softmax of background, seed interior, seed boundary.
     distance : (B, H, W) float32
         Sigmoid of the distance channel, in [0, 1].
+
+    Examples
+    --------
+    >>> from phenoskel.segmentation.models import build_model
+    >>> model = build_model("seed_unet", 4, width=2, depth=2).eval()
+    >>> probabilities, distance = seed_maps(model, np.zeros((2, 16, 24, 3), np.uint8), flip=True)
+    >>> probabilities.shape, distance.shape
+    ((2, 3, 16, 24), (2, 16, 24))
     """
+    probabilities, distance = _forward(model, images)
+    if flip:
+        mirrored_p, mirrored_d = _forward(model, np.ascontiguousarray(np.asarray(images)[..., ::-1, :]))
+        probabilities = (probabilities + mirrored_p[..., ::-1]) / 2
+        distance = (distance + mirrored_d[..., ::-1]) / 2
+    return probabilities, distance
+
+
+def _forward(model: torch.nn.Module, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     device = next(model.parameters()).device
     out = model(to_tensor(images).to(device))
     if out.shape[1] != SEED_CHANNELS:
@@ -156,6 +177,15 @@ def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torc
         first = str(exc).strip().splitlines()[0]
         raise ValueError(f"weights {path} do not match the model described in {meta_path}: {first}") from None
     return model.to(resolve_device(device)).eval(), meta
+
+
+def checkpoint_flip(meta: dict) -> bool:
+    """Whether the checkpoint's decoding was chosen on maps averaged with the mirrored image
+    (``"inference": {"flip": true}`` in its JSON; :func:`seed_maps`)."""
+    flip = meta.get("inference", {}).get("flip", False)
+    if not isinstance(flip, bool):
+        raise ValueError(f"checkpoint metadata 'inference.flip' must be true or false, got {flip!r}")
+    return flip
 
 
 def checkpoint_decode_config(meta: dict) -> DecodeConfig:

@@ -178,6 +178,7 @@ def predict_seeds(
     tiles: TileConfig = TileConfig(),
     decode: DecodeConfig = DecodeConfig(),
     lit: LitRegionConfig | None = LitRegionConfig(),
+    flip: bool = False,
 ) -> SeedInstances:
     """Seed instances of one RGB image with the seed network.
 
@@ -195,6 +196,9 @@ def predict_seeds(
         Only the lit part of the image is segmented (:mod:`phenoskel.sorghum.seed_roi`): the
         whole-image pass runs on the lit region's bounding box, the tiled pass skips tiles
         without a lit pixel. None segments every pixel.
+    flip : bool
+        Average the network's maps with those of the mirrored image
+        (:func:`phenoskel.sorghum.seed_model.seed_maps`).
 
     Returns
     -------
@@ -218,7 +222,7 @@ def predict_seeds(
         box = (slice(0, h), slice(0, w)) if lit is None else lit_box(image, config=lit)
         if box is None:
             return empty_instances((h, w))
-        probabilities, distance = seed_maps(model, image[box][None])
+        probabilities, distance = seed_maps(model, image[box][None], flip=flip)
         found = decode_seeds(probabilities[0], distance[0], config=decode)
         if found.labels.shape == (h, w):
             return found
@@ -233,7 +237,7 @@ def predict_seeds(
     decoded = []
     for start in range(0, len(origins), tiles.batch_size):
         batch = origins[start : start + tiles.batch_size]
-        probabilities, distance = seed_maps(model, np.stack([image[y : y + th, x : x + tw] for y, x in batch]))
+        probabilities, distance = seed_maps(model, np.stack([image[y : y + th, x : x + tw] for y, x in batch]), flip=flip)
         for (y, x), p, d in zip(batch, probabilities, distance):
             decoded.append((y, x, decode_seeds(p, d, config=decode)))
     return merge_tile_instances((h, w), decoded, config=tiles, min_area=decode.min_area)

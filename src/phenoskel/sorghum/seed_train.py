@@ -72,6 +72,7 @@ class SeedTrainConfig:
     val_every: int = 1
     val_mode: str = "whole"  # inference mode of validation ("whole" is faster on a CPU)
     tune_decode: bool = True  # choose the decoding thresholds on the validation images (ours)
+    tune_flip: bool = True  # tune them on maps averaged with the mirrored image, and infer so (ours)
     # fine-tune: start from the weights of this seed model.pt (same model, width and depth)
     # instead of random ones; Sec. 3.3.1 fine-tunes a pretrained network
     init_checkpoint: str | None = None
@@ -211,9 +212,10 @@ def train_seeds(
         from phenoskel.sorghum.seed_model import load_seed_checkpoint
 
         best_model, meta = load_seed_checkpoint(out_dir / "model.pt", device=str(device))
-        tuned, tuned_scores = tune_decode(best_model, val_pairs, base=dataclasses.replace(decode, calibration=None))
+        tuned, tuned_scores = tune_decode(best_model, val_pairs, base=dataclasses.replace(decode, calibration=None), flip=config.tune_flip)
         calibration = fit_calibration(*tuned_scores[1:]) if decode.calibration is None else decode.calibration
         meta["decode"] = asdict(dataclasses.replace(tuned, calibration=calibration))
+        meta["inference"] = {"flip": config.tune_flip}
         meta["metrics"].update(val_f1_tuned_decode=tuned_scores[0].instance_f1, val_count_mae_tuned_decode=tuned_scores[0].count_mae)
         best["f1_tuned_decode"] = tuned_scores[0].instance_f1
         atomic.write_json(out_dir / "model.json", meta)
@@ -313,14 +315,17 @@ DECODE_GRID: dict[str, tuple] = {
 }
 
 
-def tune_decode(model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict[str, tuple] | None = None, rounds: int = 2):
+def tune_decode(
+    model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict[str, tuple] | None = None, rounds: int = 2, flip: bool = False,
+):  # fmt: skip
     """The decoding of ``grid`` (default :data:`DECODE_GRID`) with the best instance F1 on the
     labelled ``pairs`` (image, instances).
 
     Coordinate search from ``base``: each option in turn takes the grid value that scores best
     with the others held, for ``rounds`` passes over the options (a full product of the default
     grid is 192 decodings per image; the search needs about 30). The network's maps are
-    computed once per image; only the decoding is repeated. Returns ``(DecodeConfig,
+    computed once per image (``flip``: averaged with the mirrored image's,
+    :func:`~phenoskel.sorghum.seed_model.seed_maps`); only the decoding is repeated. Returns ``(DecodeConfig,
     (SeedScores, confidence, is_tp))`` of the winner, with raw (uncalibrated) confidences for
     fitting the calibration.
 
@@ -347,7 +352,7 @@ def tune_decode(model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict
     maps = []
     for image, truth in pairs:
         box = lit_box(image) or (slice(0, image.shape[0]), slice(0, image.shape[1]))
-        probabilities, distance = seed_maps(model, image[box][None])
+        probabilities, distance = seed_maps(model, image[box][None], flip=flip)
         maps.append((probabilities[0], distance[0], truth[box]))
     tried: dict[DecodeConfig, tuple] = {}
 
