@@ -116,6 +116,25 @@ def test_cli_flip_follows_the_checkpoint_unless_told(data, tmp_path):
         assert json.loads((out / "scores.json").read_text())["flip"] is expected
 
 
+def test_cli_tune_rechooses_the_decoding_and_keeps_the_weights(data, tmp_path):
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(run), *TINY_ARGS, "--images", "2"]).exit_code == 0
+    tuned = tmp_path / "tuned"
+    result = runner.invoke(app, ["sorghum", "seeds", "tune", str(data), "--checkpoint", str(run / "model.pt"), "--no-flip", "--out", str(tuned)])
+    assert result.exit_code == 0, result.output
+    assert (tuned / "model.pt").read_bytes() == (run / "model.pt").read_bytes()
+    meta = json.loads((tuned / "model.json").read_text())
+    trained = json.loads((run / "model.json").read_text())["train_images"]
+    assert meta["inference"] == {"flip": False} and meta["tuned_on"] and not set(meta["tuned_on"]) & set(trained)
+    assert set(meta["decode"]) >= {"marker_threshold", "min_area", "calibration"} and "tuned_f1" in meta["metrics"]
+    result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", str(tuned / "model.pt"), "--no-baseline", "--out", str(tmp_path / "ev")])
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "ev" / "scores.json").read_text())["flip"] is False
+    result = runner.invoke(app, ["sorghum", "seeds", "tune", str(data), "--checkpoint", str(run / "model.pt"), "--images", "0", "--out", str(tmp_path / "bad")])
+    _one_line_error(result, "--images must be at least 1")
+    assert not (tmp_path / "bad").exists()
+
+
 def test_fine_tuning_starts_from_the_init_checkpoint(data, tmp_path):
     from phenoskel.sorghum.seed_model import load_seed_checkpoint
 

@@ -165,6 +165,46 @@ def train_command(
         typer.echo(f"checkpoint: {result.checkpoint} (+ .json)")
 
 
+@seeds.command("tune")
+def tune_command(
+    data: Path = typer.Argument(..., help=_DATA_HELP),
+    checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
+    images: Optional[int] = typer.Option(None, help="Use this many of the labelled images, spread over species and panicles (default: all)."),
+    flip: bool = typer.Option(True, "--flip/--no-flip", help="Tune on maps averaged with the mirrored image's, and record that the model infers so."),
+    out: Path = typer.Option(Path("runs/seeds_tuned"), "--out", "-o", help="Folder for model.pt (the same weights) and model.json (the new decoding)."),
+    threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
+    force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
+) -> None:
+    """Choose a seed model's decoding thresholds and calibration again on other labelled images
+    (the images it was trained on are left out); writes a checkpoint with the new decoding."""
+    with user_errors():
+        from phenoskel.outputs import check_out, result_folder
+        from phenoskel.sorghum.seed_data import describe, find_seed_images, spread_over_species
+        from phenoskel.sorghum.seed_train import retune_checkpoint
+
+        inputs = [data, checkpoint]
+        check_out(out, command="sorghum seeds tune", inputs=inputs, force=force)
+        _set_threads(threads)
+        from phenoskel.sorghum.seed_model import load_seed_checkpoint, resolve_checkpoint
+
+        path = resolve_checkpoint(checkpoint)
+        _, meta = load_seed_checkpoint(path)
+        trained = set(meta.get("train_images", []))
+        samples = [s for s in find_seed_images(data) if s.name not in trained]
+        if not samples:
+            raise ValueError(f"every image of {data} was used to train {path}")
+        if images is not None:
+            if images < 1:
+                raise ValueError(f"--images must be at least 1, got {images}")
+            samples = spread_over_species(samples, images)
+        typer.echo(f"tuning on {describe(samples)}")
+        with result_folder(out, command="sorghum seeds tune", inputs=inputs, force=force) as folder:
+            _, decode, scores = retune_checkpoint(path, samples, folder, flip=flip)
+        typer.echo(f"decoding: foreground {decode.foreground_threshold}, marker {decode.marker_threshold}, "
+                   f"absorb {decode.absorb_area}, min area {decode.min_area}; {scores.summary()}")
+        typer.echo(f"checkpoint: {out / 'model.pt'} (+ .json)")
+
+
 @seeds.command("eval")
 def eval_command(
     data: Path = typer.Argument(..., help=_DATA_HELP),

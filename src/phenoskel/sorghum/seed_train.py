@@ -38,7 +38,7 @@ from phenoskel import atomic
 from phenoskel.progress import progress_bar
 from phenoskel.sorghum.seed_data import SeedImage, read_seed_pair, spread_over_species
 from phenoskel.sorghum.seed_decode import DecodeConfig, SeedInstances, seed_targets
-from phenoskel.sorghum.seed_metrics import fit_calibration
+from phenoskel.sorghum.seed_metrics import SeedScores, fit_calibration
 
 
 @dataclass(frozen=True)
@@ -309,7 +309,7 @@ def _validate(model, val_pairs, config: SeedTrainConfig, decode: DecodeConfig):
 # decoding thresholds tried by tune_decode (the best F1 on the validation images wins; ours)
 DECODE_GRID: dict[str, tuple] = {
     "foreground_threshold": (0.4, 0.5, 0.6),
-    "marker_threshold": (0.3, 0.4, 0.5, 0.6),
+    "marker_threshold": (0.3, 0.35, 0.4, 0.5, 0.6),
     "absorb_area": (0, 20, 40, 60),
     "min_area": (10, 15, 20, 30),
 }
@@ -317,6 +317,7 @@ DECODE_GRID: dict[str, tuple] = {
 
 def tune_decode(
     model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict[str, tuple] | None = None, rounds: int = 2, flip: bool = False,
+    bar=None,
 ):  # fmt: skip
     """The decoding of ``grid`` (default :data:`DECODE_GRID`) with the best instance F1 on the
     labelled ``pairs`` (image, instances).
@@ -327,7 +328,8 @@ def tune_decode(
     computed once per image (``flip``: averaged with the mirrored image's,
     :func:`~phenoskel.sorghum.seed_model.seed_maps`); only the decoding is repeated. Returns ``(DecodeConfig,
     (SeedScores, confidence, is_tp))`` of the winner, with raw (uncalibrated) confidences for
-    fitting the calibration.
+    fitting the calibration. ``bar`` (a :class:`phenoskel.progress.ProgressBar`) advances once
+    per image's maps and once per decoding tried, ``len(pairs) + rounds * (values in grid)``.
 
     Examples
     --------
@@ -354,6 +356,8 @@ def tune_decode(
         box = lit_box(image) or (slice(0, image.shape[0]), slice(0, image.shape[1]))
         probabilities, distance = seed_maps(model, image[box][None], flip=flip)
         maps.append((probabilities[0], distance[0], truth[box]))
+        if bar is not None:
+            bar.advance()
     tried: dict[DecodeConfig, tuple] = {}
 
     def score(decode: DecodeConfig) -> float:
@@ -370,8 +374,50 @@ def tune_decode(
     for _ in range(rounds):
         for key in sorted(grid):
             candidates = [dataclasses.replace(best, **{key: value}) for value in grid[key]]
-            best = max([best, *candidates], key=score)  # ties keep the earlier: the current choice first
+            best = max([best, *candidates], key=score)
+            if bar is not None:
+                bar.advance(len(candidates), note=f"{key} {getattr(best, key)}, F1 {tried[best][0]:.3f}")  # ties keep the earlier: the current choice first
     return best, tried[best][1]
+
+
+def retune_checkpoint(
+    checkpoint: str | Path, samples: list[SeedImage], out_dir: str | Path, *, flip: bool = True, progress: bool = True,
+) -> tuple[Path, DecodeConfig, SeedScores]:  # fmt: skip
+    """Choose a trained checkpoint's decoding and calibration again, on other labelled images.
+
+    :func:`tune_decode` from the checkpoint's own decoding on ``samples`` (maps averaged with
+    the mirrored image's when ``flip``), then the confidence calibration refitted on the
+    winner. Writes ``out_dir/model.pt`` (the same weights) and ``model.json`` (the new
+    ``decode``, ``inference.flip`` and the names of the images, under ``tuned_on``). More
+    labelled images than the training's few validation views give a steadier choice.
+
+    Returns the checkpoint written, the decoding and its scores on ``samples``.
+    """
+    import shutil
+
+    from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint
+
+    if not samples:
+        raise ValueError("retuning a seed checkpoint needs labelled images")
+    model, meta = load_seed_checkpoint(checkpoint)
+    rounds = 2
+    with progress_bar(2 * len(samples) + rounds * sum(map(len, DECODE_GRID.values())), what="tuning the decoding", enabled=progress) as bar:
+        pairs = []
+        for sample in samples:
+            pairs.append(read_seed_pair(sample))
+            bar.advance(note=sample.name)
+        base = dataclasses.replace(checkpoint_decode_config(meta), calibration=None)
+        tuned, (scores, confidence, is_tp) = tune_decode(model, pairs, base=base, rounds=rounds, flip=flip, bar=bar)
+    meta["decode"] = asdict(dataclasses.replace(tuned, calibration=fit_calibration(confidence, is_tp)))
+    meta["inference"] = {"flip": flip}
+    meta["tuned_on"] = [s.name for s in samples]
+    meta["metrics"] = {**meta.get("metrics", {}), "tuned_f1": scores.instance_f1, "tuned_count_mae": scores.count_mae}
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with atomic.atomic_path(out_dir / "model.pt") as tmp:
+        shutil.copyfile(checkpoint, tmp)
+    atomic.write_json(out_dir / "model.json", meta)
+    return out_dir / "model.pt", tuned, scores
 
 
 class SeedCrops:
