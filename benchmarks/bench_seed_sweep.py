@@ -46,7 +46,7 @@ def main() -> None:
 
     from phenoskel.sorghum.seed_data import describe, find_seed_images, held_out_split, spread_over_species
     from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter
-    from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint
+    from phenoskel.sorghum.seed_model import load_seed_checkpoint
     from phenoskel.sorghum.seed_train import SeedTrainConfig, train_seeds
 
     samples = find_seed_images(args.dataset)
@@ -70,7 +70,7 @@ def main() -> None:
             trained = train_seeds(split.pool, args.out / f"{by}_{n}", config=config, progress=False)
             cpu = time.process_time() - cpu
             model, meta = load_seed_checkpoint(trained.checkpoint, device=args.device)
-            scores = evaluate_seeds(test, make_segmenter("network", model=model, mode=args.mode, decode=checkpoint_decode_config(meta))).scores
+            scores = evaluate_seeds(test, make_segmenter("network", model=model, meta=meta, mode=args.mode)).scores
             row = {
                 "holdout": by, "held_out": split.held_out, "images": n, "test_images": len(test),
                 "instance_f1": scores.instance_f1, "precision": scores.precision, "recall": scores.recall,

@@ -41,7 +41,7 @@ def main() -> None:
 
     from phenoskel.sorghum.seed_data import find_seed_images
     from phenoskel.sorghum.seed_eval import evaluate_seeds, make_segmenter
-    from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint
+    from phenoskel.sorghum.seed_model import load_seed_checkpoint
     from phenoskel.sorghum.seed_train import SeedTrainConfig, train_seeds
 
     if args.threads:
@@ -52,12 +52,11 @@ def main() -> None:
     config = SeedTrainConfig(images=args.train, val_images=2, epochs=args.epochs, crops_per_epoch=args.crops_per_epoch)
     trained = train_seeds(find_seed_images(train_dir), args.out / "run", config=config)
     model, meta = load_seed_checkpoint(trained.checkpoint)
-    decode = checkpoint_decode_config(meta)  # with the confidence calibration fitted in training
     test = find_seed_images(test_dir)
     rows = {}
     for label, segmenter in (
-        ("network, 120x90 tiles", make_segmenter("network", model=model, mode="tiles", decode=decode)),
-        ("network, whole image", make_segmenter("network", model=model, mode="whole", decode=decode)),
+        ("network, 120x90 tiles", make_segmenter("network", model=model, meta=meta, mode="tiles")),
+        ("network, whole image", make_segmenter("network", model=model, meta=meta, mode="whole")),
         ("baseline", make_segmenter("baseline")),
     ):
         result = evaluate_seeds(test, segmenter)
@@ -69,8 +68,8 @@ def main() -> None:
     big = np.concatenate([np.concatenate([draw_seed_image(2000 + 4 * r + c)[0] for c in range(4)], axis=1) for r in range(4)], axis=0)
     assert big.shape == (1080, 1440, 3)
     for label, segmenter in (
-        ("network, 120x90 tiles", make_segmenter("network", model=model, mode="tiles", decode=decode)),
-        ("network, whole image", make_segmenter("network", model=model, mode="whole", decode=decode)),
+        ("network, 120x90 tiles", make_segmenter("network", model=model, meta=meta, mode="tiles")),
+        ("network, whole image", make_segmenter("network", model=model, meta=meta, mode="whole")),
         ("baseline", make_segmenter("baseline")),
     ):
         times = []

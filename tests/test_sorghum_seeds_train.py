@@ -101,8 +101,9 @@ def test_mirrored_averaging_is_symmetric_and_recorded_by_training(data, tmp_path
     p2, d2 = seed_maps(model, np.ascontiguousarray(image[:, ::-1]), flip=True)  # the mirrored image gives the mirrored maps
     assert np.allclose(p2[..., ::-1], p, atol=1e-5) and np.allclose(d2[..., ::-1], d, atol=1e-5)
     assert checkpoint_flip({}) is False
-    with pytest.raises(ValueError, match="inference.flip"):
-        checkpoint_flip({"inference": {"flip": "yes"}})
+    for bad in ({"flip": "yes"}, True):
+        with pytest.raises(ValueError, match="'inference' must be an object"):
+            checkpoint_flip({"inference": bad})
 
 
 def test_cli_flip_follows_the_checkpoint_unless_told(data, tmp_path):
@@ -120,19 +121,43 @@ def test_cli_tune_rechooses_the_decoding_and_keeps_the_weights(data, tmp_path):
     run = tmp_path / "run"
     assert runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(run), *TINY_ARGS, "--images", "2"]).exit_code == 0
     tuned = tmp_path / "tuned"
-    result = runner.invoke(app, ["sorghum", "seeds", "tune", str(data), "--checkpoint", str(run / "model.pt"), "--no-flip", "--out", str(tuned)])
+    result = runner.invoke(app, ["sorghum", "seeds", "tune", str(data), "--checkpoint", str(run / "model.pt"), "--no-flip", "--images", "1", "--out", str(tuned)])
     assert result.exit_code == 0, result.output
     assert (tuned / "model.pt").read_bytes() == (run / "model.pt").read_bytes()
     meta = json.loads((tuned / "model.json").read_text())
-    trained = json.loads((run / "model.json").read_text())["train_images"]
-    assert meta["inference"] == {"flip": False} and meta["tuned_on"] and not set(meta["tuned_on"]) & set(trained)
+    assert meta["inference"] == {"flip": False} and len(meta["tuned_on"]) == 1 and meta["tuned_on"][0] not in meta["train_images"]
     assert set(meta["decode"]) >= {"marker_threshold", "min_area", "calibration"} and "tuned_f1" in meta["metrics"]
     result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", str(tuned / "model.pt"), "--no-baseline", "--out", str(tmp_path / "ev")])
     assert result.exit_code == 0, result.output
-    assert json.loads((tmp_path / "ev" / "scores.json").read_text())["flip"] is False
+    scores = json.loads((tmp_path / "ev" / "scores.json").read_text())
+    seen = set(meta["train_images"]) | set(meta["val_images"]) | set(meta["tuned_on"])
+    assert scores["flip"] is False and len(scores["per_image"]) == len(find_seed_images(data)) - len(seen)  # tuned images are not scored
     result = runner.invoke(app, ["sorghum", "seeds", "tune", str(data), "--checkpoint", str(run / "model.pt"), "--images", "0", "--out", str(tmp_path / "bad")])
-    _one_line_error(result, "--images must be at least 1")
+    _one_line_error(result, "--images must be between 1 and")
     assert not (tmp_path / "bad").exists()
+
+
+def test_bad_inference_settings_in_a_checkpoint_are_one_line_naming_the_file(data, tmp_path):
+    from phenoskel.sorghum.seed_eval import make_segmenter
+    from phenoskel.sorghum.seed_model import load_seed_checkpoint
+    from phenoskel.sorghum.seed_train import retune_checkpoint
+
+    run = tmp_path / "run"
+    assert runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(run), *TINY_ARGS]).exit_code == 0
+    good = json.loads((run / "model.json").read_text())
+    model, meta = load_seed_checkpoint(run / "model.pt")
+    with pytest.raises(ValueError, match="meta describes a model"):
+        make_segmenter("network", meta=meta)
+    with pytest.raises(ValueError, match="would overwrite it"):
+        retune_checkpoint(run / "model.pt", find_seed_images(data), run, progress=False)
+    for key, value, message in (("inference", True, "'inference' must be an object"), ("decode", {"marker": 0.3}, "unknown 'decode' setting"),
+                                ("decode", [0.3], "'decode' must be an object"), ("metrics", 3, "'metrics' must be a JSON object")):
+        (run / "model.json").write_text(json.dumps({**good, key: value}))
+        with pytest.raises(ValueError, match=message) as caught:
+            load_seed_checkpoint(run / "model.pt")
+        assert str(run / "model.json") in str(caught.value)
+        result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", str(run / "model.pt"), "--no-baseline", "--out", str(tmp_path / "ev")])
+        _one_line_error(result, message)
 
 
 def test_fine_tuning_starts_from_the_init_checkpoint(data, tmp_path):

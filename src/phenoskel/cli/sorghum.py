@@ -194,8 +194,8 @@ def tune_command(
         if not samples:
             raise ValueError(f"every image of {data} was used to train {path}")
         if images is not None:
-            if images < 1:
-                raise ValueError(f"--images must be at least 1, got {images}")
+            if not 1 <= images <= len(samples):
+                raise ValueError(f"--images must be between 1 and the {len(samples)} labelled images of {data} not trained on, got {images}")
             samples = spread_over_species(samples, images)
         typer.echo(f"tuning on {describe(samples)}")
         with result_folder(out, command="sorghum seeds tune", inputs=inputs, force=force) as folder:
@@ -214,7 +214,7 @@ def eval_command(
     scale: Optional[float] = typer.Option(None, "--scale", help=_SCALE_HELP),
     flip: Optional[bool] = typer.Option(None, "--flip/--no-flip", help=_FLIP_HELP),
     baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="With --method network, also score the classical baseline on the same images (under 'baseline' in scores.json)."),
-    include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained or validated on (left out by default)."),
+    include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained, validated or tuned on (left out by default)."),
     out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice); 1 is fastest when other jobs share the cores."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
@@ -236,13 +236,13 @@ def eval_command(
         if method == "network":
             model, meta = _load_model(checkpoint)
             if not include_training:
-                seen = set(meta.get("train_images", [])) | set(meta.get("val_images", []))
+                seen = set(meta.get("train_images", [])) | set(meta.get("val_images", [])) | set(meta.get("tuned_on", []))
                 samples = [s for s in samples if s.name not in seen]
                 if not samples:
-                    raise ValueError(f"every image of {data} was used to train {_checkpoint(checkpoint)}; pass --include-training to score them anyway")
+                    raise ValueError(f"every image of {data} was used to train or tune {_checkpoint(checkpoint)}; pass --include-training to score them anyway")
             scale = _seed_scale(scale, meta, samples[0].image_path)
             flip = _flip(flip, meta)
-            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(meta), scale=scale, flip=flip)
+            segmenter = make_segmenter("network", model=model, meta=meta, mode=mode, scale=scale, flip=flip)
             extra.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale, flip=flip)
         else:
             segmenter = make_segmenter(method)
@@ -288,7 +288,7 @@ def predict_command(
             model, model_meta = _load_model(checkpoint, device=device)
             scale = _seed_scale(scale, model_meta, images[0][1])
             flip = _flip(flip, model_meta)
-            segmenter = make_segmenter("network", model=model, mode=mode, decode=_decode_config(model_meta), scale=scale, flip=flip)
+            segmenter = make_segmenter("network", model=model, meta=model_meta, mode=mode, scale=scale, flip=flip)
             meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale, flip=flip)
         else:
             segmenter = make_segmenter(method)
@@ -397,12 +397,6 @@ def _load_model(path: Path | None, *, device: str = "cpu"):
     from phenoskel.sorghum.seed_model import load_seed_checkpoint, resolve_checkpoint
 
     return load_seed_checkpoint(resolve_checkpoint(path), device=device)
-
-
-def _decode_config(meta: dict):
-    from phenoskel.sorghum.seed_model import checkpoint_decode_config
-
-    return checkpoint_decode_config(meta)
 
 
 def _flip(flip: bool | None, meta: dict) -> bool:

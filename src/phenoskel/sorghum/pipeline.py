@@ -643,7 +643,7 @@ def _segmenter(scan, config: SorghumConfig, segmenter):
 
     if source == "baseline":
         return make_segmenter("baseline"), source, None
-    from phenoskel.sorghum.seed_model import checkpoint_decode_config, checkpoint_flip, load_seed_checkpoint, seed_scale_for
+    from phenoskel.sorghum.seed_model import load_seed_checkpoint, seed_scale_for
 
     path = _checkpoint_path(config)
     _check_seed_source(config)
@@ -656,8 +656,7 @@ def _segmenter(scan, config: SorghumConfig, segmenter):
     if scale != 1:
         log.info(f"scan {scan.name!r}: views of {width} px wide are enlarged {scale:g}x for the seed network "
                  f"(trained on {meta.get('image_width')} px views)")
-    segment = make_segmenter("network", model=model, decode=checkpoint_decode_config(meta), scale=scale, flip=checkpoint_flip(meta))
-    return segment, source, float(scale)
+    return make_segmenter("network", model=model, meta=meta, scale=scale), source, float(scale)
 
 
 def _check_seed_source(config: SorghumConfig) -> None:

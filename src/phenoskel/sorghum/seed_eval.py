@@ -30,6 +30,7 @@ def make_segmenter(
     method: str = "network",
     *,
     model=None,
+    meta: dict | None = None,
     checkpoint: str | Path | None = None,
     mode: str = "whole",
     tiles: TileConfig = TileConfig(),
@@ -51,14 +52,17 @@ def make_segmenter(
     model : torch.nn.Module, optional
         A loaded seed network; without it (and without ``checkpoint``) the seed model shipped
         with phenoskel (:data:`phenoskel.sorghum.seed_model.DEFAULT_CHECKPOINT`) is loaded.
+    meta : dict, optional
+        The checkpoint metadata of ``model`` (:func:`phenoskel.sorghum.seed_model.load_seed_checkpoint`):
+        its decoding and ``inference.flip`` become the defaults of ``decode`` and ``flip``.
     checkpoint : path, optional
         A seed checkpoint (``.pt`` with its ``.json``) to load instead of the shipped one.
     mode : {"whole", "tiles"}
         Whole lit region in one pass (the default: as accurate and faster on a CPU, see
         docs/sorghum_seeds.md) or the 120x90 tiles and merge of Sec. 3.3.1.
     decode : DecodeConfig, optional
-        Default: the loaded checkpoint's decoding and confidence calibration (``DecodeConfig()``
-        with a ``model`` passed in).
+        Default: the checkpoint's decoding and confidence calibration (``DecodeConfig()`` with a
+        ``model`` passed in without its ``meta``).
     tiles, baseline, lit
         :class:`TileConfig`, :class:`BaselineConfig`, :class:`LitRegionConfig` (None: every pixel).
     device : str
@@ -70,9 +74,9 @@ def make_segmenter(
         The baseline ignores it.
     flip : bool, optional
         Average the network's maps with those of the mirrored image (ours,
-        :func:`phenoskel.sorghum.seed_model.seed_maps`). Default: what the loaded checkpoint's
-        decoding was chosen with (``inference.flip`` in its JSON; on for the shipped model),
-        off with a ``model`` passed in.
+        :func:`phenoskel.sorghum.seed_model.seed_maps`). Default: what the checkpoint's decoding
+        was chosen with (``inference.flip`` in its JSON; on for the shipped model), off with a
+        ``model`` passed in without its ``meta``.
 
     Raises
     ------
@@ -89,16 +93,17 @@ def make_segmenter(
         return lambda image: segment_seeds_classical(image, config=baseline, lit=lit)
     if method != "network":
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if model is None:
-        from phenoskel.sorghum.seed_model import checkpoint_decode_config, checkpoint_flip, load_seed_checkpoint, resolve_checkpoint
+    from phenoskel.sorghum.seed_model import checkpoint_decode_config, checkpoint_flip, load_seed_checkpoint, resolve_checkpoint
 
+    if model is None:
+        if meta is not None:
+            raise ValueError("meta describes a model: pass it with the model, or pass a checkpoint")
         model, meta = load_seed_checkpoint(resolve_checkpoint(checkpoint), device=device)
-        if decode is None:
-            decode = checkpoint_decode_config(meta)
-        if flip is None:
-            flip = checkpoint_flip(meta)
     elif checkpoint is not None:
         raise ValueError("pass either a model or a checkpoint, not both")
+    if meta is not None:
+        decode = checkpoint_decode_config(meta) if decode is None else decode
+        flip = checkpoint_flip(meta) if flip is None else flip
     if not (np.isfinite(scale) and scale > 0):
         raise ValueError(f"scale must be a positive number, got {scale}")
     decode = DecodeConfig() if decode is None else decode

@@ -166,6 +166,13 @@ def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torc
     for key in ("model", "model_kwargs"):
         if key not in meta:
             raise ValueError(f"checkpoint metadata {meta_path} lacks {key!r}")
+    try:  # the inference settings fail now, naming the file, not when the first image is segmented
+        checkpoint_decode_config(meta)
+        checkpoint_flip(meta)
+    except ValueError as exc:
+        raise ValueError(f"checkpoint metadata {meta_path}: {exc}") from None
+    if not isinstance(meta.get("metrics", {}), dict):
+        raise ValueError(f"checkpoint metadata {meta_path}: 'metrics' must be a JSON object")
     try:
         model = build_model(meta["model"], SEED_CHANNELS, **meta["model_kwargs"])
     except (TypeError, ValueError) as exc:
@@ -182,15 +189,19 @@ def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torc
 def checkpoint_flip(meta: dict) -> bool:
     """Whether the checkpoint's decoding was chosen on maps averaged with the mirrored image
     (``"inference": {"flip": true}`` in its JSON; :func:`seed_maps`)."""
-    flip = meta.get("inference", {}).get("flip", False)
+    inference = meta.get("inference", {})
+    flip = inference.get("flip", False) if isinstance(inference, dict) else None
     if not isinstance(flip, bool):
-        raise ValueError(f"checkpoint metadata 'inference.flip' must be true or false, got {flip!r}")
+        raise ValueError(f"'inference' must be an object whose 'flip' is true or false, got {inference!r}")
     return flip
 
 
 def checkpoint_decode_config(meta: dict) -> DecodeConfig:
     """The decoding a checkpoint was validated with, its confidence calibration included."""
+    decode = meta.get("decode", {})
+    if not isinstance(decode, dict):
+        raise ValueError(f"'decode' must be an object of DecodeConfig settings, got {decode!r}")
     try:
-        return DecodeConfig(**meta.get("decode", {}))
+        return DecodeConfig(**decode)
     except TypeError as exc:
-        raise ValueError(f"checkpoint metadata has an unknown 'decode' setting: {exc}") from None
+        raise ValueError(f"unknown 'decode' setting: {exc}") from None

@@ -212,12 +212,9 @@ def train_seeds(
         from phenoskel.sorghum.seed_model import load_seed_checkpoint
 
         best_model, meta = load_seed_checkpoint(out_dir / "model.pt", device=str(device))
-        tuned, tuned_scores = tune_decode(best_model, val_pairs, base=dataclasses.replace(decode, calibration=None), flip=config.tune_flip)
-        calibration = fit_calibration(*tuned_scores[1:]) if decode.calibration is None else decode.calibration
-        meta["decode"] = asdict(dataclasses.replace(tuned, calibration=calibration))
-        meta["inference"] = {"flip": config.tune_flip}
-        meta["metrics"].update(val_f1_tuned_decode=tuned_scores[0].instance_f1, val_count_mae_tuned_decode=tuned_scores[0].count_mae)
-        best["f1_tuned_decode"] = tuned_scores[0].instance_f1
+        meta, tuned_scores = _retuned(best_model, meta, val_pairs, base=decode, flip=config.tune_flip, calibration=decode.calibration)
+        meta["metrics"].update(val_f1_tuned_decode=tuned_scores.instance_f1, val_count_mae_tuned_decode=tuned_scores.count_mae)
+        best["f1_tuned_decode"] = tuned_scores.instance_f1
         atomic.write_json(out_dir / "model.json", meta)
         atomic.write_json(out_dir / "history.json", {"config": config.to_dict(), "history": history, "best": best, **names})
     return SeedTrainResult(out_dir / "model.pt", best["f1"], best["epoch"], history, time.time() - start_time, names["train_images"], names["val_images"])
@@ -324,7 +321,7 @@ def tune_decode(
 
     Coordinate search from ``base``: each option in turn takes the grid value that scores best
     with the others held, for ``rounds`` passes over the options (a full product of the default
-    grid is 192 decodings per image; the search needs about 30). The network's maps are
+    grid is 240 decodings per image; the search needs about 35). The network's maps are
     computed once per image (``flip``: averaged with the mirrored image's,
     :func:`~phenoskel.sorghum.seed_model.seed_maps`); only the decoding is repeated. Returns ``(DecodeConfig,
     (SeedScores, confidence, is_tp))`` of the winner, with raw (uncalibrated) confidences for
@@ -374,9 +371,9 @@ def tune_decode(
     for _ in range(rounds):
         for key in sorted(grid):
             candidates = [dataclasses.replace(best, **{key: value}) for value in grid[key]]
-            best = max([best, *candidates], key=score)
+            best = max([best, *candidates], key=score)  # ties keep the earlier: the current choice first
             if bar is not None:
-                bar.advance(len(candidates), note=f"{key} {getattr(best, key)}, F1 {tried[best][0]:.3f}")  # ties keep the earlier: the current choice first
+                bar.advance(len(candidates), note=f"{key} {getattr(best, key)}, F1 {tried[best][0]:.3f}")
     return best, tried[best][1]
 
 
@@ -399,6 +396,9 @@ def retune_checkpoint(
 
     if not samples:
         raise ValueError("retuning a seed checkpoint needs labelled images")
+    out_dir = Path(out_dir)
+    if (out_dir / "model.pt").resolve() == Path(checkpoint).resolve():
+        raise ValueError(f"retuning {checkpoint} would overwrite it: write the retuned checkpoint to another folder")
     model, meta = load_seed_checkpoint(checkpoint)
     rounds = 2
     with progress_bar(2 * len(samples) + rounds * sum(map(len, DECODE_GRID.values())), what="tuning the decoding", enabled=progress) as bar:
@@ -406,18 +406,24 @@ def retune_checkpoint(
         for sample in samples:
             pairs.append(read_seed_pair(sample))
             bar.advance(note=sample.name)
-        base = dataclasses.replace(checkpoint_decode_config(meta), calibration=None)
-        tuned, (scores, confidence, is_tp) = tune_decode(model, pairs, base=base, rounds=rounds, flip=flip, bar=bar)
-    meta["decode"] = asdict(dataclasses.replace(tuned, calibration=fit_calibration(confidence, is_tp)))
-    meta["inference"] = {"flip": flip}
+        meta, scores = _retuned(model, meta, pairs, base=checkpoint_decode_config(meta), flip=flip, rounds=rounds, bar=bar)
     meta["tuned_on"] = [s.name for s in samples]
     meta["metrics"] = {**meta.get("metrics", {}), "tuned_f1": scores.instance_f1, "tuned_count_mae": scores.count_mae}
-    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     with atomic.atomic_path(out_dir / "model.pt") as tmp:
         shutil.copyfile(checkpoint, tmp)
     atomic.write_json(out_dir / "model.json", meta)
-    return out_dir / "model.pt", tuned, scores
+    return out_dir / "model.pt", checkpoint_decode_config(meta), scores
+
+
+def _retuned(model, meta: dict, pairs, *, base: DecodeConfig, flip: bool, calibration=None, rounds: int = 2, bar=None):
+    """``meta`` with the decoding :func:`tune_decode` chooses on ``pairs`` from ``base``, its
+    calibration (fitted on the winner unless given) and ``inference.flip``; and the winner's scores."""
+    tuned, (scores, confidence, is_tp) = tune_decode(
+        model, pairs, base=dataclasses.replace(base, calibration=None), rounds=rounds, flip=flip, bar=bar,
+    )  # fmt: skip
+    calibration = fit_calibration(confidence, is_tp) if calibration is None else calibration
+    return {**meta, "decode": asdict(dataclasses.replace(tuned, calibration=calibration)), "inference": {"flip": flip}}, scores
 
 
 class SeedCrops:
