@@ -280,6 +280,19 @@ def test_pairwise_results_are_reused_and_only_the_graph_runs():
         register_views(views, priors, edges[:-1], config=config, pairwise=first.edges)
 
 
+def test_an_edge_counts_by_its_share_of_partnered_points_or_by_their_number():
+    views, priors, _, edges = _small_ring()
+    common = dict(ring_neighbours=1, between_neighbours=1, min_fitness=1.0)  # only edges whose every point has a partner
+    by_share = register_views(views, priors, edges, config=SeedRegistrationConfig(**common, min_inliers=10**9))
+    assert all(e.accepted == (e.fitness >= 1.0) for e in by_share.edges) and not all(e.accepted for e in by_share.edges)
+    by_count = register_views(views, priors, edges, config=SeedRegistrationConfig(**common, min_inliers=3), pairwise=None)
+    assert all(e.accepted for e in by_count.edges) and by_count.registered.all()
+    assert all(0 < e.inliers <= len(views[e.edge.source]) for e in by_count.edges)
+    assert by_count.edges[0].to_dict()["inliers"] == by_count.edges[0].inliers
+    with pytest.raises(ValueError, match="min_inliers"):
+        SeedRegistrationConfig(min_inliers=0)
+
+
 def test_kinematic_prior_edges_pull_the_graph_to_the_priors():
     views, priors, truth, edges = _small_ring()
     config = SeedRegistrationConfig(ring_neighbours=1, between_neighbours=1)

@@ -11,8 +11,9 @@ and pose graph optimization is performed using the Levenberg-Marquardt algorithm
 - **Pairwise ICP** on the landmark points of the two views (:func:`phenoskel.registration.align_icp`,
   point-to-plane, coarse to fine), started from the relative pose prior (refined by the mask
   shift of :mod:`phenoskel.sorghum.shift_prior` where given). An edge is kept when enough of
-  the source points found a partner (``min_fitness``); its information matrix is Open3D's
-  from the correspondences.
+  the source points found a partner: a share of them (``min_fitness``) or a number
+  (``min_inliers``, for the band where the two rings of a long head overlap); its information
+  matrix is Open3D's from the correspondences.
 - **Pose graph**: Open3D's ``PoseGraph`` with the views as nodes (initialised at their priors)
   and the kept edges, optimised by ``global_optimization`` with Levenberg-Marquardt. ``ring``
   edges are certain; ``loop``, ``skip`` and ``between`` edges are uncertain, so its line
@@ -54,6 +55,9 @@ class SeedRegistrationConfig:
     ring_neighbours: int = 2  # edges to the next 1..k views on the ring (1: neighbours only)
     between_neighbours: int = 2  # edges to the views of the next ring nearest in angle
     min_fitness: float = 0.3  # share of source points with a partner for the edge to count
+    # ... or this many source points with a partner (finest ICP level): the two rings of a long
+    # head overlap on a band only, a small share of each view but many points
+    min_inliers: int = 300
     min_points: int = 100  # views with fewer landmark points take part in no edge
     max_correspondence_distance: float = 0.001  # of the pose graph's line process (Open3D option)
     edge_prune_threshold: float = 0.25  # uncertain edges with a lower line-process weight are pruned
@@ -71,8 +75,8 @@ class SeedRegistrationConfig:
     def __post_init__(self) -> None:
         if self.ring_neighbours < 1 or self.between_neighbours < 0:
             raise ValueError("SeedRegistrationConfig: ring_neighbours must be >= 1 and between_neighbours >= 0")
-        if not 0 <= self.min_fitness <= 1 or self.min_points < 3:
-            raise ValueError("SeedRegistrationConfig: min_fitness must lie in [0, 1] and min_points be >= 3")
+        if not 0 <= self.min_fitness <= 1 or self.min_points < 3 or self.min_inliers < 3:
+            raise ValueError("SeedRegistrationConfig: min_fitness must lie in [0, 1], min_points and min_inliers be >= 3")
         if not self.max_correspondence_distance > 0 or not 0 <= self.edge_prune_threshold <= 1:
             raise ValueError("SeedRegistrationConfig: max_correspondence_distance > 0 and edge_prune_threshold in [0, 1] needed")
         if self.prior_weight < 0 or not (self.prior_translation_sigma > 0 and self.prior_rotation_sigma > 0):
@@ -99,11 +103,12 @@ class EdgeResult:
     accepted: bool
     pruned: bool = False
     information: np.ndarray | None = None
+    inliers: int = 0  # source points with a partner at the finest ICP level
 
     def to_dict(self, names: list[str] | None = None) -> dict:
         name = (lambda i: names[i]) if names is not None else (lambda i: i)
         return {"source": name(self.edge.source), "target": name(self.edge.target), "kind": self.edge.kind,
-                "fitness": round(self.fitness, 4), "inlier_rmse_mm": round(1000 * self.inlier_rmse, 4),
+                "fitness": round(self.fitness, 4), "inliers": self.inliers, "inlier_rmse_mm": round(1000 * self.inlier_rmse, 4),
                 "accepted": self.accepted, "pruned": self.pruned}
 
 
@@ -286,14 +291,15 @@ def _pairwise(prepared: _Prepared, priors, edge: Edge, init, config: SeedRegistr
             result = reg.registration_icp(source, target, icp.max_correspondence_distance * scale, transformation,
                                           estimation, criteria)
             transformation = np.asarray(result.transformation, float).copy()
-    accepted = result.fitness >= config.min_fitness
+    inliers = round(result.fitness * len(levels[-1][1].points))
+    accepted = result.fitness >= config.min_fitness or inliers >= config.min_inliers
     information = None
     if accepted:
         information = np.asarray(reg.get_information_matrix_from_point_clouds(
             prepared.scales(s)[-1], prepared.scales(t)[-1], icp.max_correspondence_distance * icp.scales[-1],
             transformation))
     return EdgeResult(edge, transformation, float(result.fitness), float(result.inlier_rmse), accepted,
-                      information=information)
+                      information=information, inliers=inliers)
 
 
 def _component(count: int, accepted: list[EdgeResult], reference: int) -> np.ndarray:
