@@ -27,6 +27,7 @@ COMMANDS = {
     "synth vines": lambda src: ["synth", "vines", "--count", "1"],
     "synth panicles": lambda src: ["synth", "panicles", "--count", "1"],
     "sorghum seeds train": lambda src: ["sorghum", "seeds", "train", str(src)],
+    "sorghum seeds tune": lambda src: ["sorghum", "seeds", "tune", str(src)],
     "sorghum seeds eval": lambda src: ["sorghum", "seeds", "eval", str(src)],
     "sorghum seeds predict": lambda src: ["sorghum", "seeds", "predict", str(src)],
     "sorghum run": lambda src: ["sorghum", "run", str(src)],
