@@ -169,7 +169,7 @@ def train_command(
 def tune_command(
     data: Path = typer.Argument(..., help=_DATA_HELP),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
-    images: Optional[int] = typer.Option(None, help="Use this many of the labelled images, spread over species and panicles (default: all)."),
+    images: Optional[int] = typer.Option(None, help="Use this many of the labelled images not trained on, spread over species and panicles (default: all)."),
     flip: bool = typer.Option(True, "--flip/--no-flip", help="Tune on maps averaged with the mirrored image's, and record that the model infers so."),
     out: Path = typer.Option(Path("runs/seeds_tuned"), "--out", "-o", help="Folder for model.pt (the same weights) and model.json (the new decoding)."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
@@ -179,28 +179,19 @@ def tune_command(
     (the images it was trained on are left out); writes a checkpoint with the new decoding."""
     with user_errors():
         from phenoskel.outputs import check_out, result_folder
-        from phenoskel.sorghum.seed_data import describe, find_seed_images, spread_over_species
+        from phenoskel.sorghum.seed_data import find_seed_images
+        from phenoskel.sorghum.seed_model import resolve_checkpoint
         from phenoskel.sorghum.seed_train import retune_checkpoint
 
         inputs = [data, checkpoint]
         check_out(out, command="sorghum seeds tune", inputs=inputs, force=force)
         _set_threads(threads)
-        from phenoskel.sorghum.seed_model import load_seed_checkpoint, resolve_checkpoint
-
-        path = resolve_checkpoint(checkpoint)
-        _, meta = load_seed_checkpoint(path)
-        trained = set(meta.get("train_images", []))
-        samples = [s for s in find_seed_images(data) if s.name not in trained]
-        if not samples:
-            raise ValueError(f"every image of {data} was used to train {path}")
-        if images is not None:
-            if not 1 <= images <= len(samples):
-                raise ValueError(f"--images must be between 1 and the {len(samples)} labelled images of {data} not trained on, got {images}")
-            samples = spread_over_species(samples, images)
-        typer.echo(f"tuning on {describe(samples)}")
+        if images is not None and images < 1:
+            raise ValueError(f"--images must be between 1 and the number of labelled images, got {images}")
+        samples = find_seed_images(data)
         with result_folder(out, command="sorghum seeds tune", inputs=inputs, force=force) as folder:
-            _, decode, scores = retune_checkpoint(path, samples, folder, flip=flip)
-        typer.echo(f"decoding: foreground {decode.foreground_threshold}, marker {decode.marker_threshold}, "
+            _, decode, scores = retune_checkpoint(resolve_checkpoint(checkpoint), samples, folder, images=images, flip=flip)
+        typer.echo(f"tuned on {scores.images} images of {data}; decoding: foreground {decode.foreground_threshold}, marker {decode.marker_threshold}, "
                    f"absorb {decode.absorb_area}, min area {decode.min_area}; {scores.summary()}")
         typer.echo(f"checkpoint: {out / 'model.pt'} (+ .json)")
 

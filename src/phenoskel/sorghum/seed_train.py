@@ -378,28 +378,37 @@ def tune_decode(
 
 
 def retune_checkpoint(
-    checkpoint: str | Path, samples: list[SeedImage], out_dir: str | Path, *, flip: bool = True, progress: bool = True,
+    checkpoint: str | Path, samples: list[SeedImage], out_dir: str | Path, *, images: int | None = None, flip: bool = True,
+    progress: bool = True,
 ) -> tuple[Path, DecodeConfig, SeedScores]:  # fmt: skip
     """Choose a trained checkpoint's decoding and calibration again, on other labelled images.
 
-    :func:`tune_decode` from the checkpoint's own decoding on ``samples`` (maps averaged with
-    the mirrored image's when ``flip``), then the confidence calibration refitted on the
-    winner. Writes ``out_dir/model.pt`` (the same weights) and ``model.json`` (the new
-    ``decode``, ``inference.flip`` and the names of the images, under ``tuned_on``). More
-    labelled images than the training's few validation views give a steadier choice.
+    The images of ``samples`` the checkpoint was trained on are left out, and of the rest
+    ``images`` spread over species and panicles are used (None: all). :func:`tune_decode`
+    starts from the checkpoint's own decoding (maps averaged with the mirrored image's when
+    ``flip``), then the confidence calibration is refitted on the winner. Writes
+    ``out_dir/model.pt`` (the same weights) and ``model.json`` (the new ``decode``,
+    ``inference.flip`` and the names of the images, under ``tuned_on``). More labelled images
+    than the training's few validation views give a steadier choice.
 
-    Returns the checkpoint written, the decoding and its scores on ``samples``.
+    Returns the checkpoint written, the decoding and its scores on the images used.
     """
     import shutil
 
     from phenoskel.sorghum.seed_model import checkpoint_decode_config, load_seed_checkpoint
 
-    if not samples:
-        raise ValueError("retuning a seed checkpoint needs labelled images")
     out_dir = Path(out_dir)
     if (out_dir / "model.pt").resolve() == Path(checkpoint).resolve():
         raise ValueError(f"retuning {checkpoint} would overwrite it: write the retuned checkpoint to another folder")
     model, meta = load_seed_checkpoint(checkpoint)
+    trained = set(meta.get("train_images", []))
+    samples = [s for s in samples if s.name not in trained]
+    if not samples:
+        raise ValueError(f"retuning {checkpoint} needs labelled images it was not trained on")
+    if images is not None:
+        if not 1 <= images <= len(samples):
+            raise ValueError(f"images must be between 1 and the {len(samples)} labelled images {checkpoint} was not trained on, got {images}")
+        samples = spread_over_species(samples, images)
     rounds = 2
     with progress_bar(2 * len(samples) + rounds * sum(map(len, DECODE_GRID.values())), what="tuning the decoding", enabled=progress) as bar:
         pairs = []
