@@ -12,6 +12,7 @@ from phenoskel.sorghum.count_2d import compare_2d_3d, panicle_counts_2d, quarter
 from phenoskel.sorghum.counting import CountConfig, count_seeds, dbscan_labels, local_maxima, plot_counting, seed_density
 from phenoskel.sorghum.regression import RegressionConfig, count_regression, cross_validate, fit_line, r2_score, write_report
 from phenoskel.sorghum.site_truth import match_sites, site_truth
+from phenoskel.sorghum.seed_size import SeedSizeConfig, seed_size, seed_volume_cm3
 
 D = 0.0033  # seed diameter
 
@@ -237,6 +238,32 @@ def test_regression_leaves_out_failed_rows_and_scores_both_targets():
     assert report.rows_dropped == ["panicle_0002"] and len(report.rows_used) == 29
     assert report.count.r2_fit > 0.95 and len(report.weight.x) == 28
     assert report.to_dict()["count"]["splits"] == 10
+
+
+def test_seed_volume_explains_the_weight_of_lines_with_other_seed_sizes(tmp_path):
+    rng = np.random.default_rng(3)
+    table = _table(30, rng)
+    diameter = rng.choice([0.0028, 0.0034], 30)  # two lines: seed mass ~ diameter^3
+    table["truth.seed_weight_g"] = table["truth.seed_count"] * 1.3 * np.pi / 6 * (100 * diameter) ** 3
+    table["seed_volume_cm3"] = [seed_volume_cm3(c, d) for c, d in zip(table["seed_count"], diameter)]
+    table.loc[7, "seed_volume_cm3"] = np.nan  # no seed size: left out of that fit only
+    report = count_regression(table)
+    assert len(report.weight.x) == 30 and len(report.weight_volume.x) == 29
+    assert report.weight_volume.r2_fit > 0.98 > report.weight.r2_fit
+    summary = write_report(table, tmp_path)
+    assert summary["weight_volume"]["name"] == "seed volume vs seed weight"
+    assert (tmp_path / "weight_volume_fit.png").is_file() and len(pd.read_csv(tmp_path / "regression.csv")) == 3
+    assert count_regression(table.drop(columns=["seed_volume_cm3"])).weight_volume is None
+
+
+def test_seed_size_takes_an_upper_quantile_and_refuses_a_bad_one():
+    size = seed_size([np.array([0.003, np.nan, 0.0]), np.zeros(0), np.array([0.002, 0.004])])
+    assert size.seeds == 3 and size.diameter == pytest.approx(0.0035)  # quantile 0.75 of 2, 3, 4 mm
+    assert seed_size([np.zeros(0)]).summary() == {"diameter_mm": None, "seeds": 0, "quantile": 0.75}
+    assert seed_size([np.array([0.002, 0.004])], config=SeedSizeConfig(quantile=1.0)).diameter == pytest.approx(0.004)
+    assert seed_volume_cm3(6 / np.pi, 0.01) == pytest.approx(1.0)  # 6/pi spheres of 1 cm
+    with pytest.raises(ValueError, match="quantile"):
+        SeedSizeConfig(quantile=0)
 
 
 # --- 2D vs 3D (Sec. 3.6.1) ---------------------------------------------------------------

@@ -127,6 +127,19 @@ def test_seed_centre_is_the_median_of_its_points():
         SeedPointConfig(centre_depth=-0.001)
 
 
+def test_seed_diameter_is_the_mask_circle_at_the_seed_depth():
+    rig, disparity, valid = _flat_view()
+    labels = np.zeros((60, 80), int)
+    labels[20:30, 30:40] = 1  # 100 px, of which 10 without disparity: the mask still counts them
+    labels[40:45, 10:15] = 2  # 25 px, twice as far
+    disparity[40:45, 10:15] = 10.0
+    valid[20, 30:40] = False
+    seeds = seed_points(labels, np.ones(2), disparity, valid, rig, config=SeedPointConfig(outlier_min_share=0.0))
+    metres_per_px = rig.disparity_to_depth(np.array([20.0, 10.0])) / rig.camera.fx
+    np.testing.assert_allclose(seeds.diameters, 2 * np.sqrt(np.array([100, 25]) / np.pi) * metres_per_px)
+    assert seeds.diameters[0] == pytest.approx(seeds.diameters[1])  # half the side at twice the depth
+
+
 def test_seed_points_edge_cases():
     rig, disparity, valid = _flat_view()
     empty = seed_points(np.zeros((60, 80), int), np.zeros(0), disparity, valid, rig)

@@ -11,6 +11,8 @@ panicle -> registered views -> a colour panicle cloud, a seed cloud and seed cen
     fusion:        colour panicle cloud, seed cloud, seed centres of every view in the world
     counting:      DBSCAN on the seed centres, 3D Gaussian density on the centres (or the seed
                    cloud, as the thesis), local maxima: the seed sites and the count (Sec. 3.3.3)
+    seed size:     an upper quantile of the kept seeds' mask diameters, and the total seed
+                   volume it gives with the count, the predictor of seed weight (ours)
     metric:        alpha-beta-MSE and alpha-beta-SSIM of the cloud against the images (Sec. 3.4)
     truth:         pose error of every view, seed-centre scatter, seed sites matched to the
                    true seeds (precision, recall, misses by cause), on generated scans
@@ -43,6 +45,7 @@ from phenoskel.pointcloud import PointCloud, concatenate, voxel_downsample, writ
 from phenoskel.sorghum.ab_metrics import ABConfig, ABScores, alpha_beta_scores
 from phenoskel.sorghum.counting import CountConfig, SeedCount, count_seeds
 from phenoskel.sorghum.seed_points import SeedPointConfig, SeedPoints, disparity_in_region, panicle_region, seed_points
+from phenoskel.sorghum.seed_size import SeedSize, SeedSizeConfig, seed_size, seed_volume_cm3
 from phenoskel.sorghum.seed_registration import (SeedRegistration, SeedRegistrationConfig, pose_graph_edges,
                                                  register_views)
 from phenoskel.sorghum.shift_prior import ShiftConfig, ShiftPrior, shift_prior
@@ -102,6 +105,7 @@ class SorghumConfig:
     registration: SeedRegistrationConfig = field(default_factory=SeedRegistrationConfig)
     fusion: FusionConfig = field(default_factory=FusionConfig)
     counting: CountConfig = field(default_factory=CountConfig)
+    size: SeedSizeConfig = field(default_factory=SeedSizeConfig)
     metric: ABConfig = field(default_factory=ABConfig)
     figures: bool = True  # write the figures (no result depends on them)
 
@@ -345,6 +349,7 @@ def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None 
     with timer("counting"):
         all_centres = np.concatenate([c.reshape(-1, 3) for c in centres])
         count = count_seeds(all_centres, cloud=seed_cloud.points, config=config.counting)
+        size = seed_size([v.seeds.diameters for v in views], config=config.size)
     with timer("metric"):
         scores = alpha_beta_scores(points=cloud.points, colours=cloud.colors, images=[f.left for f in frames],
                                    camera_matrix=frames[0].rig.camera.K, poses=poses,
@@ -365,7 +370,7 @@ def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None 
                           warnings)
     if prepared.seed_scale is not None:
         result["seed_scale"] = prepared.seed_scale
-    result.update(_count_summary(count, scores))
+    result.update(_count_summary(count, size, scores))
     result.update(_counts_2d(views, names))
     sites_truth = None
     if truth is not None or scan.ground_truth is not None:
@@ -409,11 +414,14 @@ def _reusable_pairwise(reuse: PanicleResult | None, config: SorghumConfig, edges
     return reuse.registration.edges
 
 
-def _count_summary(count: SeedCount, scores: ABScores) -> dict:
-    """The count and the unsupervised metric as result.json reports them (NaN metric: its reason)."""
+def _count_summary(count: SeedCount, size: SeedSize, scores: ABScores) -> dict:
+    """The count, the seed size and the unsupervised metric as result.json reports them (NaN
+    metric: its reason)."""
     summary = {
         "seed_count": int(count.count),
         "counting": {**count.summary(), "settings": count.config},
+        "seed_size": size.summary(),
+        "seed_volume_cm3": round(seed_volume_cm3(count.count, size.diameter), 4) if size.seeds else None,
         "ab_mse": float(scores.ab_mse),
         "ab_ssim": float(scores.ab_ssim),
         "metric": {"seeds_used": int(scores.seeds_used), "images": int(len(scores.image_mse))},

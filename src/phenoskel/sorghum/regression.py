@@ -9,6 +9,10 @@ prediction error of 295 seeds"; against seed weight R^2 0.819 and 8.5 g. Here, p
 - ``repeats`` random 75/25 splits: the line fitted on the 75 %, R^2 and RMSE of its predictions
   on the 25 % (mean and standard deviation over the splits).
 
+Beyond the thesis, when the table has it, the seed weight is also fitted on the total seed
+volume (``seed_volume_cm3``: the count times the volume of a seed of the panicle's measured
+diameter, :mod:`phenoskel.sorghum.seed_size`), since the lines' seeds differ in mass.
+
 Tables are pandas DataFrames, one row per panicle (the ``counts`` table of ``phenoskel sorghum
 batch``): the 3D count in ``seed_count``, the truth in ``truth.seed_count`` and
 ``truth.seed_weight_g``. Rows whose ``status`` is not ``ok`` or with a missing value are left
@@ -37,6 +41,7 @@ class RegressionConfig:
     count: str = "seed_count"  # the 3D count (CV count)
     truth_count: str = "truth.seed_count"  # the true total (the hand count: truth.counted_seeds)
     truth_weight: str = "truth.seed_weight_g"  # seed weight, g (Fig. 3.16)
+    volume: str = "seed_volume_cm3"  # total seed volume from count and seed size, the second weight predictor (ours)
     min_test_rows: int = 4  # ours: an R^2 from 3 test rows means little
     min_train_rows: int = 3  # a line and a residual
 
@@ -137,15 +142,18 @@ def cross_validate(x: np.ndarray, y: np.ndarray, *, name: str = "", config: Regr
 
 @dataclass
 class RegressionReport:
-    """Fig. 3.15 (count vs true count) and Fig. 3.16 (count vs seed weight)."""
+    """Fig. 3.15 (count vs true count), Fig. 3.16 (count vs seed weight) and the seed volume vs
+    seed weight (ours)."""
 
     count: FitScores
     weight: FitScores | None
     rows_used: list[str]
     rows_dropped: list[str]
+    weight_volume: FitScores | None = None
 
     def to_dict(self) -> dict:
         return {"count": self.count.summary(), "weight": None if self.weight is None else self.weight.summary(),
+                "weight_volume": None if self.weight_volume is None else self.weight_volume.summary(),
                 "rows_used": len(self.rows_used), "rows_dropped": self.rows_dropped}
 
 
@@ -170,7 +178,8 @@ def usable_rows(table, columns, *, where: str = "table"):
 
 
 def count_regression(table, *, config: RegressionConfig = RegressionConfig(), where: str = "table") -> RegressionReport:
-    """Count vs true count (Fig. 3.15) and, when the table has it, vs seed weight (Fig. 3.16)."""
+    """Count vs true count (Fig. 3.15) and, when the table has the columns, count vs seed weight
+    (Fig. 3.16) and seed volume vs seed weight."""
     used, dropped = usable_rows(table, [config.count, config.truth_count], where=where)
     names = used["scan"].astype(str).tolist() if "scan" in used.columns else used.index.astype(str).tolist()
     count = used[config.count].astype(float).to_numpy()
@@ -179,12 +188,16 @@ def count_regression(table, *, config: RegressionConfig = RegressionConfig(), wh
         raise ValueError(f"{where}: {len(zero)} panicle(s) with no seed found ({', '.join(zero[:5])}): the count "
                          "failed there; fix or drop those rows before the regression")
     fit = cross_validate(count, used[config.truth_count].astype(float).to_numpy(), name="count vs true count", config=config)
-    weight = None
+    weight = volume = None
     if config.truth_weight in table.columns:
         wused, _ = usable_rows(used, [config.truth_weight], where=where)
         weight = cross_validate(wused[config.count].astype(float).to_numpy(), wused[config.truth_weight].astype(float).to_numpy(),
                                 name="count vs seed weight", config=config)
-    return RegressionReport(fit, weight, names, dropped)
+        if config.volume in table.columns:
+            vused, _ = usable_rows(wused, [config.volume], where=where)
+            volume = cross_validate(vused[config.volume].astype(float).to_numpy(), vused[config.truth_weight].astype(float).to_numpy(),
+                                    name="seed volume vs seed weight", config=config)
+    return RegressionReport(fit, weight, names, dropped, volume)
 
 
 def plot_fit(scores: FitScores, path: str | os.PathLike, *, xlabel: str, ylabel: str, title: str = "",
@@ -215,7 +228,8 @@ def plot_fit(scores: FitScores, path: str | os.PathLike, *, xlabel: str, ylabel:
 def write_report(table, out: str | os.PathLike, *, config: RegressionConfig = RegressionConfig(),
                  where: str = "table") -> dict:
     """Write the Sec. 3.6 report into the folder ``out``: ``regression.json``, ``regression.csv``
-    (one line per fit), ``count_fit.png`` (Fig. 3.15), ``weight_fit.png`` (Fig. 3.16) and, when
+    (one line per fit), ``count_fit.png`` (Fig. 3.15), ``weight_fit.png`` (Fig. 3.16),
+    ``weight_volume_fit.png`` when the table has the seed volume and, when
     the table has 2D counts (:mod:`phenoskel.sorghum.count_2d`), ``count_2d_vs_3d.png``
     (Fig. 3.17) and ``count_2d_spread.png`` (Fig. 3.18). Returns the JSON summary."""
     from pathlib import Path
@@ -228,10 +242,13 @@ def write_report(table, out: str | os.PathLike, *, config: RegressionConfig = Re
     out = Path(out)
     report = count_regression(table, config=config, where=where)
     summary = {"config": {k: getattr(config, k) for k in config.__dataclass_fields__}, **report.to_dict()}
-    fits = [report.count] + ([report.weight] if report.weight is not None else [])
+    fits = [f for f in (report.count, report.weight, report.weight_volume) if f is not None]
     plot_fit(report.count, out / "count_fit.png", xlabel="3D count (CV count)", ylabel="true seed count")
     if report.weight is not None:
         plot_fit(report.weight, out / "weight_fit.png", xlabel="3D count (CV count)", ylabel="seed weight (g)")
+    if report.weight_volume is not None:
+        plot_fit(report.weight_volume, out / "weight_volume_fit.png", xlabel="seed volume from count and seed size (cm^3)",
+                 ylabel="seed weight (g)")
     if all(c in table.columns for c in (*count_2d.COLUMNS, count_2d.WHOLE)):
         try:
             comparison = count_2d.compare_2d_3d(table, config=config, where=where)

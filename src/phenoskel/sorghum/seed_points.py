@@ -93,6 +93,9 @@ class SeedPoints:
         Median of each kept seed's points (the seed centre).
     landmark : (S,) bool array
         Kept seeds with at least ``min_confidence``: the registration's landmarks.
+    diameters : (S,) array
+        Diameter of the circle of each kept seed's mask area, in metres at the depth of its
+        median point (the seed's size as this view sees it; :mod:`phenoskel.sorghum.seed_size`).
     detected : int
         Seeds in the mask.
     dropped : dict of str -> int
@@ -106,6 +109,7 @@ class SeedPoints:
     confidence: np.ndarray
     centres: np.ndarray
     landmark: np.ndarray
+    diameters: np.ndarray
     detected: int
     dropped: dict
 
@@ -198,10 +202,11 @@ def seed_points(
     starts = np.searchsorted(point_seed, ids)
     ends = np.searchsorted(point_seed, ids, side="right")
     centres = np.array([np.median(points[a:b], axis=0) for a, b in zip(starts, ends)]).reshape(-1, 3)
+    diameters = 2.0 * np.sqrt(area[ids] / np.pi) * centres[:, 2] / rig.camera.fx
     centres = _behind_surface(centres, config.centre_depth)
     seed_confidence = confidence[ids - 1]
     return SeedPoints(points, point_seed, pixels, ids, seed_confidence, centres,
-                      seed_confidence >= config.min_confidence, detected, dropped)
+                      seed_confidence >= config.min_confidence, diameters, detected, dropped)
 
 
 def _behind_surface(centres: np.ndarray, depth: float) -> np.ndarray:
@@ -218,7 +223,7 @@ def _behind_surface(centres: np.ndarray, depth: float) -> np.ndarray:
 
 def _empty(detected: int, dropped: dict) -> SeedPoints:
     return SeedPoints(np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, 2), np.int64), np.zeros(0, np.int64),
-                      np.zeros(0), np.zeros((0, 3)), np.zeros(0, bool), detected, dropped)
+                      np.zeros(0), np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0), detected, dropped)
 
 
 def panicle_region(image: np.ndarray, *, min_brightness: int = 25, margin: int = 16) -> tuple[int, int, int, int]:
