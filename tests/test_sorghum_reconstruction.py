@@ -76,7 +76,7 @@ def _flat_view(size=(60, 80), disparity=20.0):
     return rig, np.full(size, disparity), np.ones(size, bool)
 
 
-def test_seed_dropped_when_more_than_15_percent_of_its_pixels_lack_disparity():
+def test_seed_dropped_when_more_than_its_share_of_pixels_lack_disparity():
     rig, disparity, valid = _flat_view()
     labels = np.zeros((60, 80), int)
     labels[5:15, 5:15] = 1  # 100 px each
@@ -87,10 +87,15 @@ def test_seed_dropped_when_more_than_15_percent_of_its_pixels_lack_disparity():
     valid[7, 30:31] = False  # seed 2: 17 % invalid
     valid[30, 5:15] = False
     valid[31, 5:10] = False  # seed 3: exactly 15 %: kept
-    seeds = seed_points(labels, np.array([0.9, 0.9, 0.3]), disparity, valid, rig)
+    thesis = SeedPointConfig(max_invalid_share=0.15)
+    seeds = seed_points(labels, np.array([0.9, 0.9, 0.3]), disparity, valid, rig, config=thesis)
     assert seeds.ids.tolist() == [1, 3] and seeds.dropped["invalid_disparity"] == 1
     assert seeds.landmark.tolist() == [True, False]  # seed 3's confidence is below min_confidence
     assert seeds.detected == 3
+    valid[8:10, 30:40] = False  # seed 2: 17 + 20 = 37 % invalid, over the default 35 %
+    assert seed_points(labels, np.ones(3), disparity, valid, rig).ids.tolist() == [1, 3]
+    valid[8:10, 30:40] = True  # 17 % again: the default keeps it
+    assert seed_points(labels, np.ones(3), disparity, valid, rig).ids.tolist() == [1, 2, 3]
 
 
 def test_seed_dropped_when_the_radius_filter_removes_more_than_15_percent():

@@ -222,6 +222,9 @@ def reconstruct_demo(scan: Path, out: Path, *, seeds: str) -> None:
     log.info(f"  seed count {r['seed_count']} (truth: {truth['visible_seeds']} visible in the kept views, "
           f"{truth['total_seeds']} on the panicle); seed sites precision {truth['site_precision']:.2f}, "
           f"recall of visible seeds {truth['site_visible_recall']:.2f}")
+    if r.get("seed_volume_cm3") is not None:
+        log.info(f"  seed diameter {r['seed_size']['diameter_mm']:.2f} mm from {r['seed_size']['seeds']} seed masks, "
+                 f"total seed volume {r['seed_volume_cm3']:.1f} cm^3 (the predictor of seed weight)")
     log.info(f"  alpha-beta-MSE {r['ab_mse']:.4f}, alpha-beta-SSIM {r['ab_ssim']:.4f} (no truth needed)")
 
 

@@ -65,16 +65,31 @@ SEED_SOURCES = ("auto", "model", "baseline", "truth")
 
 @dataclass(frozen=True)
 class StereoConfig:
-    """SGBM on the panicle region of each view (metres)."""
+    """SGBM on the panicle region of each view (metres).
+
+    A seed is 10-20 px across at 1440 x 1080 and its smooth face carries little texture, so the
+    matcher's checks are looser than :class:`phenoskel.stereo.SGBMConfig`'s defaults for canes:
+    a seed at a depth step is an island of disparity smaller than the canes' 100 px speckle
+    window, and the uniqueness test rejects much of its face. On 20 views of ten generated
+    panicles, against the true seed masks, these two settings raise the share of seeds with at
+    most 15 % of their pixels without disparity from 52 % to 58 %, while those whose median
+    depth is over 2 mm off go from 1.3 % to 2.0 % of the seeds
+    (``benchmarks/bench_sorghum_stereo.py``, ``docs/sorghum_counting.md``).
+    """
 
     min_depth: float = 0.2  # nearest surface searched: the ring's 0.34 m less the widest heads (ours)
     max_depth: float = 0.5  # farther points are the cloth or the far side of the head (ours)
-    sgbm: SGBMConfig | None = None  # None: SGBM's search sized to the rig for min..max depth
+    speckle_window_size: int = 20  # px; smaller disparity islands are removed (SGBMConfig: 100 for canes; ours)
+    uniqueness_ratio: int = 5  # % the best match must beat the second (SGBMConfig: 10; ours)
+    sgbm: SGBMConfig | None = None  # None: SGBM's search sized to the rig for min..max depth, with the two checks above
     region_margin: int = 16  # px round the lit pixels that stereo and segmentation look at (ours)
 
     def __post_init__(self) -> None:
         if not 0 < self.min_depth < self.max_depth:
             raise ValueError(f"StereoConfig: need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
+        if self.speckle_window_size < 0 or not 0 <= self.uniqueness_ratio <= 100:
+            raise ValueError(f"StereoConfig: need speckle_window_size >= 0 and uniqueness_ratio in [0, 100], got "
+                             f"{self.speckle_window_size}, {self.uniqueness_ratio}")
 
 
 @dataclass(frozen=True)
@@ -701,7 +716,9 @@ def _segment_view(frame, segment, region: tuple[int, int, int, int]) -> tuple[np
 
 
 def _sgbm(rig, stereo: StereoConfig) -> SGBMConfig:
-    return stereo.sgbm or SGBMConfig.for_depth_range(rig, near=stereo.min_depth, far=stereo.max_depth)
+    return stereo.sgbm or SGBMConfig.for_depth_range(rig, near=stereo.min_depth, far=stereo.max_depth,
+                                                     speckle_window_size=stereo.speckle_window_size,
+                                                     uniqueness_ratio=stereo.uniqueness_ratio)
 
 
 def _view_cloud(frame, disparity: np.ndarray, valid: np.ndarray, config: SorghumConfig) -> PointCloud:

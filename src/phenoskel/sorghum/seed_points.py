@@ -6,6 +6,16 @@ segmented pixels have invalid disparity are removed. Then seeds where more than 
 pixels are dropped by a radius outlier filter are also removed. The remaining points are used
 as 3D seed points, and the median of each seed cloud is treated as the seed center."
 
+The thesis computed disparity with RAFT-Stereo, a learned matcher that leaves few pixels
+without a disparity; its weights cannot be had here, and SGBM leaves many seed pixels empty
+(the smooth face of a seed, the occluded rim beside a nearer seed). With the thesis's 15 %
+half of the seeds a view segments are dropped, and seeds that only a few views see vanish from
+the count. The default is therefore 35 % (``max_invalid_share``; ``0.15`` is the thesis's): with the
+pipeline's SGBM checks for seeds (:class:`phenoskel.sorghum.pipeline.StereoConfig`) it moves
+the count of nine generated tuning panicles from 4 to 7 of 9 within 5 % of the visible seeds
+(``docs/sorghum_counting.md``). The seed's centre stays the median of the points
+it has, and the radius filter below still removes a seed whose points fly off.
+
 The radius outlier filter runs on the seed points of the whole view (a seed's own points and
 its neighbours'), so a seed whose disparity jumped off the panicle surface, a flying patch at
 a depth edge, loses its points there. The thesis gives no radius; ours is measured in pixel
@@ -56,7 +66,7 @@ from phenoskel.pointcloud import radius_outlier_mask
 class SeedPointConfig:
     """Seed filters and landmarks (lengths in metres)."""
 
-    max_invalid_share: float = 0.15  # a seed with more pixels of invalid disparity is removed (Sec. 3.3.1)
+    max_invalid_share: float = 0.35  # a seed with more pixels of invalid disparity is removed (Sec. 3.3.1: 0.15, with RAFT-Stereo; SGBM: ours)
     max_outlier_share: float = 0.15  # a seed losing more of its points to the radius filter is removed (Sec. 3.3.1)
     outlier_radius_px: float = 3.0  # radius of the outlier filter, in pixel footprints (ours)
     outlier_min_share: float = 0.2  # neighbours needed, as a share of a facing surface's (ours)

@@ -1,0 +1,162 @@
+"""SGBM settings and the invalid-disparity filter of the seed points, on generated panicles.
+
+    python benchmarks/bench_sorghum_stereo.py views DATA [--views 2]
+    python benchmarks/bench_sorghum_stereo.py pipeline SCAN [SCAN ...]
+
+``views``: on the first ``--views`` frames of every panicle of DATA (a ``phenoskel synth
+panicles`` folder), SGBM with each setting of :data:`SGBM_VARIANTS` on the panicle region, the
+true seed masks (seeds of >= 30 px), and per threshold of the invalid-pixel share: the share of
+seeds that pass, and the share of seeds that pass with a median depth over 2 mm from the true
+depth. Ratios are against the first setting (the canes' SGBM checks), run in the same process.
+
+``pipeline``: each scan through the whole reconstruction once per variant of
+:data:`PIPELINE_VARIANTS` (stereo checks x filter share), the seed network run once per scan and
+its instances reused, and the count against the visible seeds, site precision and visible
+recall, pose error and the seeds kept, one JSON line per scan and variant, then a summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+CANES = {"speckle_window_size": 100, "uniqueness_ratio": 10}  # phenoskel.stereo.SGBMConfig's defaults
+SGBM_VARIANTS = {
+    "canes' checks": CANES,
+    "speckle 20": {**CANES, "speckle_window_size": 20},
+    "speckle 20, uniqueness 5 (default)": {"speckle_window_size": 20, "uniqueness_ratio": 5},
+    "no speckle filter": {**CANES, "speckle_window_size": 0},
+    "no checks": {"uniqueness_ratio": 0, "speckle_window_size": 0, "disp12_max_diff": -1},
+    "block 3": {"block_size": 3},
+    "block 7": {"block_size": 7},
+    "8 paths (hh)": {"mode": "hh"},
+    "half the penalties": {"p1_factor": 4, "p2_factor": 16},
+}
+THRESHOLDS = (0.15, 0.25, 0.35, 0.5)
+PIPELINE_VARIANTS = {
+    "15 %, canes' checks": (CANES, 0.15),
+    "35 %, canes' checks": (CANES, 0.35),
+    "50 %, canes' checks": (CANES, 0.5),
+    "35 %, seeds' checks (default)": ({}, 0.35),
+}
+
+
+def views(data: Path, per_panicle: int) -> None:
+    from phenoskel.datasets import read_scan
+    from phenoskel.datasets.synthetic import read_scan_index
+    from phenoskel.sorghum.pipeline import StereoConfig, _sgbm
+    from phenoskel.sorghum.seed_points import disparity_in_region, panicle_region
+
+    scans = sorted(p for p in data.glob("panicle_*") if (p / "scan.json").is_file())
+    if not scans:
+        raise SystemExit(f"{data}: no panicle scans")
+    passed = {name: [] for name in SGBM_VARIANTS}
+    seconds = {name: 0.0 for name in SGBM_VARIANTS}
+    for path in scans:
+        names = read_scan_index(path).frames[:per_panicle]
+        scan = read_scan(path, frames=names, maps=("instance_map", "depth"))
+        for frame in scan.frames:
+            region = panicle_region(frame.left)
+            labels = frame.instance_map.astype(np.int64)
+            ids, area = np.unique(labels[labels > 0], return_counts=True)
+            seeds = ids[area >= 30]
+            true_depth = _median_per_seed(labels, frame.depth, seeds)
+            for name, overrides in SGBM_VARIANTS.items():
+                config = dataclasses.replace(_sgbm(frame.rig, StereoConfig()), **overrides)
+                start = time.process_time()
+                disparity, valid = disparity_in_region(frame.left, frame.right, region, config)
+                seconds[name] += time.process_time() - start
+                depth = np.where(valid, frame.rig.disparity_to_depth(np.where(valid, disparity, 1.0)), np.nan)
+                share = 1.0 - np.bincount(labels[valid], minlength=labels.max() + 1)[seeds] / np.bincount(labels.ravel())[seeds]
+                error = np.abs(_median_per_seed(labels, depth, seeds) - true_depth)
+                passed[name].append(np.stack([share, np.nan_to_num(error, nan=np.inf)], 1))
+    base = None
+    print(f"{len(scans)} panicles x {per_panicle} views")
+    for name, rows in passed.items():
+        rows = np.concatenate(rows)
+        cells = []
+        for t in THRESHOLDS:
+            ok = rows[:, 0] <= t
+            cells.append(f"<= {t:.0%}: pass {ok.mean():.3f}, over 2 mm {np.mean(ok & (rows[:, 1] > 0.002)):.3f}")
+        base = base or seconds[name]
+        print(f"{name:36s} {len(rows)} seeds | " + " | ".join(cells) + f" | SGBM {seconds[name] / base:.2f}x")
+
+
+def _median_per_seed(labels: np.ndarray, depth: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    out = np.full(len(seeds), np.nan)
+    finite = np.isfinite(depth) & (labels > 0)
+    order = np.argsort(labels[finite], kind="stable")
+    keys, values = labels[finite][order], depth[finite][order]
+    starts, ends = np.searchsorted(keys, seeds), np.searchsorted(keys, seeds, side="right")
+    for k, (a, b) in enumerate(zip(starts, ends)):
+        if b > a:
+            out[k] = np.median(values[a:b])
+    return out
+
+
+class _Memo:
+    """The shipped seed network, run once per distinct image crop."""
+
+    def __init__(self, segment):
+        self.segment, self.seen = segment, {}
+
+    def __call__(self, image):
+        key = hashlib.sha1(np.ascontiguousarray(image).tobytes()).hexdigest()
+        if key not in self.seen:
+            self.seen[key] = self.segment(image)
+        return self.seen[key]
+
+
+def pipeline(scans: list[Path]) -> None:
+    from phenoskel.sorghum import pipeline as P
+
+    rows = []
+    for path in scans:
+        scan = P.load_panicle_scan(path)
+        segment, _, _ = P._segmenter(scan, P.SorghumConfig(), None)
+        memo = _Memo(segment)
+        for name, (checks, share) in PIPELINE_VARIANTS.items():
+            config = P.SorghumConfig(figures=False)
+            config = dataclasses.replace(config, stereo=dataclasses.replace(config.stereo, **checks),
+                                         seed_points=dataclasses.replace(config.seed_points, max_invalid_share=share))
+            start = time.time()
+            result = P.run_panicle(scan, config, segmenter=memo).result
+            truth, kept = result["truth"], result["seed_points"]["total"]
+            row = {"scan": scan.name, "species": scan.metadata.get("species"), "variant": name,
+                   "count": result["seed_count"], "visible": truth["visible_seeds"],
+                   "error_pct": round(100 * (result["seed_count"] - truth["visible_seeds"]) / truth["visible_seeds"], 2),
+                   "precision": round(truth["site_precision"], 3), "visible_recall": round(truth["site_visible_recall"], 3),
+                   "pose_mm": round(truth["pose_error_mm_median"], 3), "kept_share": round(kept["kept"] / kept["detected"], 3),
+                   "seconds": round(time.time() - start, 1)}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    print(f"{len(scans)} panicles")
+    for name in PIPELINE_VARIANTS:
+        error = np.array([r["error_pct"] for r in rows if r["variant"] == name])
+        print(f"{name:32s} within 5 %: {(np.abs(error) <= 5).sum()} | median {np.median(error):+.1f} % | "
+              f"mean absolute {np.abs(error).mean():.1f} %")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="mode", required=True)
+    v = sub.add_parser("views")
+    v.add_argument("data", type=Path)
+    v.add_argument("--views", type=int, default=2)
+    p = sub.add_parser("pipeline")
+    p.add_argument("scans", type=Path, nargs="+")
+    args = parser.parse_args()
+    if args.mode == "views":
+        views(args.data, args.views)
+    else:
+        pipeline(args.scans)
+
+
+if __name__ == "__main__":
+    main()
