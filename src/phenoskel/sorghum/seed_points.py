@@ -12,9 +12,9 @@ without a disparity; its weights cannot be had here, and SGBM leaves many seed p
 half of the seeds a view segments are dropped, and seeds that only a few views see vanish from
 the count. The default is therefore 35 % (``max_invalid_share``; ``0.15`` is the thesis's): with the
 pipeline's SGBM checks for seeds (:class:`phenoskel.sorghum.pipeline.StereoConfig`) it moves
-the count of nine generated tuning panicles from 4 to 7 of 9 within 5 % of the visible seeds
-(``docs/sorghum_counting.md``). The seed's centre stays the median of the points
-it has, and the radius filter below still removes a seed whose points fly off.
+the count of ten generated tuning panicles from 5 to 7 of 10 within 5 % of the visible seeds
+(``docs/sorghum_counting.md``). The seed's centre stays the median of the points it has, and
+the radius filter below still removes a seed whose points fly off.
 
 The radius outlier filter runs on the seed points of the whole view (a seed's own points and
 its neighbours'), so a seed whose disparity jumped off the panicle surface, a flying patch at
@@ -181,7 +181,7 @@ def seed_points(
     present = area > 0
     present[0] = False
     detected = int(present.sum())
-    passed = present & (area - valid_area <= config.max_invalid_share * area + 1e-9)  # "more than 15 %" goes
+    passed = present & (area - valid_area <= config.max_invalid_share * area + 1e-9)  # "more than" the share goes
     dropped["invalid_disparity"] = int((present & ~passed).sum())
     rows, cols = np.nonzero(valid & passed[labels])
     point_seed = labels[rows, cols].astype(np.int64)
