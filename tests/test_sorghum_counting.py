@@ -254,6 +254,9 @@ def test_seed_volume_explains_the_weight_of_lines_with_other_seed_sizes(tmp_path
     assert summary["weight_volume"]["name"] == "seed volume vs seed weight"
     assert (tmp_path / "weight_volume_fit.png").is_file() and len(pd.read_csv(tmp_path / "regression.csv")) == 3
     assert count_regression(table.drop(columns=["seed_volume_cm3"])).weight_volume is None
+    table["seed_volume_cm3"] = np.nan  # a table of runs that predate the seed size: the other fits stand
+    report = count_regression(table)
+    assert report.weight_volume is None and report.weight is not None
 
 
 def test_seed_size_takes_an_upper_quantile_and_refuses_a_bad_one():

@@ -193,8 +193,8 @@ def count_regression(table, *, config: RegressionConfig = RegressionConfig(), wh
         wused, _ = usable_rows(used, [config.truth_weight], where=where)
         weight = cross_validate(wused[config.count].astype(float).to_numpy(), wused[config.truth_weight].astype(float).to_numpy(),
                                 name="count vs seed weight", config=config)
-        if config.volume in table.columns:
-            vused, _ = usable_rows(wused, [config.volume], where=where)
+        vused = usable_rows(wused, [config.volume], where=where)[0] if config.volume in table.columns else wused[:0]
+        if len(vused) >= config.min_rows():  # fewer rows with a seed volume (runs that predate it): no such fit
             volume = cross_validate(vused[config.volume].astype(float).to_numpy(), vused[config.truth_weight].astype(float).to_numpy(),
                                     name="seed volume vs seed weight", config=config)
     return RegressionReport(fit, weight, names, dropped, volume)
