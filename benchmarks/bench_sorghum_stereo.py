@@ -1,7 +1,7 @@
 """SGBM settings and the invalid-disparity filter of the seed points, on generated panicles.
 
     python benchmarks/bench_sorghum_stereo.py views DATA [--views 2]
-    python benchmarks/bench_sorghum_stereo.py pipeline SCAN [SCAN ...]
+    python benchmarks/bench_sorghum_stereo.py pipeline SCAN [SCAN ...] [--variant NAME ...]
 
 ``views``: on the first ``--views`` frames of every panicle of DATA (a ``phenoskel synth
 panicles`` folder), SGBM with each setting of :data:`SGBM_VARIANTS` on the panicle region, the
@@ -39,11 +39,13 @@ SGBM_VARIANTS = {
     "half the penalties": {"p1_factor": 4, "p2_factor": 16},
 }
 THRESHOLDS = (0.15, 0.25, 0.35, 0.5)
+_STEREO_FIELDS = ("speckle_window_size", "uniqueness_ratio")  # the SGBM checks the sorghum StereoConfig sets
 PIPELINE_VARIANTS = {
     "15 %, canes' checks": (CANES, 0.15),
     "35 %, canes' checks": (CANES, 0.35),
     "50 %, canes' checks": (CANES, 0.5),
     "35 %, seeds' checks (default)": ({}, 0.35),
+    "35 %, seeds' checks, block 3": ({"block_size": 3}, 0.35),
 }
 
 
@@ -113,17 +115,26 @@ class _Memo:
         return self.seen[key]
 
 
-def pipeline(scans: list[Path]) -> None:
+def pipeline(scans: list[Path], variants: list[str]) -> None:
     from phenoskel.sorghum import pipeline as P
+
+    unknown = [v for v in variants if v not in PIPELINE_VARIANTS]
+    if unknown:
+        raise SystemExit(f"unknown variant {unknown[0]!r}; choose from {list(PIPELINE_VARIANTS)}")
 
     rows = []
     for path in scans:
         scan = P.load_panicle_scan(path)
         segment, _, _ = P._segmenter(scan, P.SorghumConfig(), None)
         memo = _Memo(segment)
-        for name, (checks, share) in PIPELINE_VARIANTS.items():
+        for name in variants:
+            checks, share = PIPELINE_VARIANTS[name]
             config = P.SorghumConfig(figures=False)
-            config = dataclasses.replace(config, stereo=dataclasses.replace(config.stereo, **checks),
+            stereo = dataclasses.replace(config.stereo, **{k: v for k, v in checks.items() if k in _STEREO_FIELDS})
+            matcher = {k: v for k, v in checks.items() if k not in _STEREO_FIELDS}  # other SGBM settings
+            if matcher:
+                stereo = dataclasses.replace(stereo, sgbm=dataclasses.replace(P._sgbm(scan.frames[0].rig, stereo), **matcher))
+            config = dataclasses.replace(config, stereo=stereo,
                                          seed_points=dataclasses.replace(config.seed_points, max_invalid_share=share))
             start = time.time()
             result = P.run_panicle(scan, config, segmenter=memo).result
@@ -137,7 +148,7 @@ def pipeline(scans: list[Path]) -> None:
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(f"{len(scans)} panicles")
-    for name in PIPELINE_VARIANTS:
+    for name in variants:
         error = np.array([r["error_pct"] for r in rows if r["variant"] == name])
         print(f"{name:32s} within 5 %: {(np.abs(error) <= 5).sum()} | median {np.median(error):+.1f} % | "
               f"mean absolute {np.abs(error).mean():.1f} %")
@@ -151,11 +162,12 @@ def main() -> None:
     v.add_argument("--views", type=int, default=2)
     p = sub.add_parser("pipeline")
     p.add_argument("scans", type=Path, nargs="+")
+    p.add_argument("--variant", action="append", default=None, help="a variant of PIPELINE_VARIANTS (repeat; default all)")
     args = parser.parse_args()
     if args.mode == "views":
         views(args.data, args.views)
     else:
-        pipeline(args.scans)
+        pipeline(args.scans, args.variant or list(PIPELINE_VARIANTS))
 
 
 if __name__ == "__main__":
