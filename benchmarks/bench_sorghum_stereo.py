@@ -91,15 +91,12 @@ def views(data: Path, per_panicle: int) -> None:
 
 
 def _median_per_seed(labels: np.ndarray, depth: np.ndarray, seeds: np.ndarray) -> np.ndarray:
-    out = np.full(len(seeds), np.nan)
-    finite = np.isfinite(depth) & (labels > 0)
-    order = np.argsort(labels[finite], kind="stable")
-    keys, values = labels[finite][order], depth[finite][order]
-    starts, ends = np.searchsorted(keys, seeds), np.searchsorted(keys, seeds, side="right")
-    for k, (a, b) in enumerate(zip(starts, ends)):
-        if b > a:
-            out[k] = np.median(values[a:b])
-    return out
+    """Median depth of each seed's pixels that have one; NaN for a seed without any."""
+    from scipy import ndimage
+
+    finite = np.isfinite(depth)
+    medians = np.asarray(ndimage.median(np.where(finite, depth, 0.0), labels=np.where(finite, labels, 0), index=seeds))
+    return np.where(medians > 0, medians, np.nan)  # 0: none of the seed's pixels has a depth
 
 
 class _Memo:
