@@ -403,7 +403,7 @@ def tiny_panicle(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def ablation_results(tiny_panicle):
-    from phenoskel.sorghum.pipeline import ABLATIONS, SorghumConfig, run_panicle
+    from phenoskel.sorghum.pipeline import ABLATIONS, run_panicle
 
     scan, _ = tiny_panicle
     return {a: run_panicle(scan, _light_config(), ablation=a) for a in ABLATIONS}
@@ -589,3 +589,15 @@ def test_seed_network_sees_seeds_at_its_training_scale(monkeypatch, width, given
     assert (source, scale) == ("model", expected)  # the factor result.json reports as seed_scale
     with pytest.raises(ValueError, match="seed_scale"):
         pipeline.SorghumConfig(seed_scale=0.0)
+
+
+def test_panicle_stereo_settings_reach_sgbm_and_bad_ones_are_refused():
+    from phenoskel.sorghum.pipeline import StereoConfig, _sgbm
+
+    rig = StereoRig(PinholeCamera.from_fov(width=320, height=240, hfov_deg=40), baseline=0.05)
+    sgbm = _sgbm(rig, StereoConfig(block_size=3))
+    assert (sgbm.block_size, sgbm.speckle_window_size, sgbm.uniqueness_ratio) == (3, 20, 5)
+    assert sgbm.min_disparity == int(np.floor(rig.depth_to_disparity(0.5)))  # the search spans 0.2-0.5 m
+    for bad in ({"block_size": 4}, {"uniqueness_ratio": 101}, {"speckle_window_size": -1}):
+        with pytest.raises(ValueError, match="StereoConfig"):
+            StereoConfig(**bad)

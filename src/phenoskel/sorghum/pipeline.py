@@ -81,15 +81,16 @@ class StereoConfig:
     max_depth: float = 0.5  # farther points are the cloth or the far side of the head (ours)
     speckle_window_size: int = 20  # px; smaller disparity islands are removed (SGBMConfig: 100 for canes; ours)
     uniqueness_ratio: int = 5  # % the best match must beat the second (SGBMConfig: 10; ours)
-    sgbm: SGBMConfig | None = None  # None: SGBM's search sized to the rig for min..max depth, with the two checks above
+    block_size: int = 5  # px, odd: SGBM's matching window (SGBMConfig's; ours)
+    sgbm: SGBMConfig | None = None  # None: SGBM's search sized to the rig for min..max depth, with the settings above
     region_margin: int = 16  # px round the lit pixels that stereo and segmentation look at (ours)
 
     def __post_init__(self) -> None:
         if not 0 < self.min_depth < self.max_depth:
             raise ValueError(f"StereoConfig: need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}")
-        if self.speckle_window_size < 0 or not 0 <= self.uniqueness_ratio <= 100:
-            raise ValueError(f"StereoConfig: need speckle_window_size >= 0 and uniqueness_ratio in [0, 100], got "
-                             f"{self.speckle_window_size}, {self.uniqueness_ratio}")
+        if self.speckle_window_size < 0 or not 0 <= self.uniqueness_ratio <= 100 or self.block_size < 1 or self.block_size % 2 == 0:
+            raise ValueError(f"StereoConfig: need speckle_window_size >= 0, uniqueness_ratio in [0, 100] and an odd "
+                             f"block_size >= 1, got {self.speckle_window_size}, {self.uniqueness_ratio}, {self.block_size}")
 
 
 @dataclass(frozen=True)
@@ -718,7 +719,8 @@ def _segment_view(frame, segment, region: tuple[int, int, int, int]) -> tuple[np
 def _sgbm(rig, stereo: StereoConfig) -> SGBMConfig:
     return stereo.sgbm or SGBMConfig.for_depth_range(rig, near=stereo.min_depth, far=stereo.max_depth,
                                                      speckle_window_size=stereo.speckle_window_size,
-                                                     uniqueness_ratio=stereo.uniqueness_ratio)
+                                                     uniqueness_ratio=stereo.uniqueness_ratio,
+                                                     block_size=stereo.block_size)
 
 
 def _view_cloud(frame, disparity: np.ndarray, valid: np.ndarray, config: SorghumConfig) -> PointCloud:
