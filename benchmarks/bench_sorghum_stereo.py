@@ -39,7 +39,6 @@ SGBM_VARIANTS = {
     "half the penalties": {"p1_factor": 4, "p2_factor": 16},
 }
 THRESHOLDS = (0.15, 0.25, 0.35, 0.5)
-_STEREO_FIELDS = ("speckle_window_size", "uniqueness_ratio")  # the SGBM checks the sorghum StereoConfig sets
 PIPELINE_VARIANTS = {
     "15 %, canes' checks": (CANES, 0.15),
     "35 %, canes' checks": (CANES, 0.35),
@@ -127,11 +126,7 @@ def pipeline(scans: list[Path], variants: list[str]) -> None:
         for name in variants:
             checks, share = PIPELINE_VARIANTS[name]
             config = P.SorghumConfig(figures=False)
-            stereo = dataclasses.replace(config.stereo, **{k: v for k, v in checks.items() if k in _STEREO_FIELDS})
-            matcher = {k: v for k, v in checks.items() if k not in _STEREO_FIELDS}  # other SGBM settings
-            if matcher:
-                stereo = dataclasses.replace(stereo, sgbm=dataclasses.replace(P._sgbm(scan.frames[0].rig, stereo), **matcher))
-            config = dataclasses.replace(config, stereo=stereo,
+            config = dataclasses.replace(config, stereo=dataclasses.replace(config.stereo, **checks),
                                          seed_points=dataclasses.replace(config.seed_points, max_invalid_share=share))
             start = time.time()
             result = P.run_panicle(scan, config, segmenter=memo).result
