@@ -10,7 +10,7 @@ seeds that pass, and the share of seeds that pass with a median depth over 2 mm 
 depth. Ratios are against the first setting (the canes' SGBM checks), run in the same process.
 
 ``pipeline``: each scan through the whole reconstruction once per variant of
-:data:`PIPELINE_VARIANTS` (stereo checks x filter share), the seed network run once per scan and
+:data:`PIPELINE_VARIANTS` (stereo checks, seed filters), the seed network run once per scan and
 its instances reused, and the count against the visible seeds, site precision and visible
 recall, pose error and the seeds kept, one JSON line per scan and variant, then a summary.
 """
@@ -39,12 +39,16 @@ SGBM_VARIANTS = {
     "half the penalties": {"p1_factor": 4, "p2_factor": 16},
 }
 THRESHOLDS = (0.15, 0.25, 0.35, 0.5)
-PIPELINE_VARIANTS = {
-    "15 %, canes' checks": (CANES, 0.15),
-    "35 %, canes' checks": (CANES, 0.35),
-    "50 %, canes' checks": (CANES, 0.5),
-    "35 %, seeds' checks (default)": ({}, 0.35),
-    "35 %, seeds' checks, block 3": ({"block_size": 3}, 0.35),
+PIPELINE_VARIANTS = {  # name: overrides of SorghumConfig's stages (stereo, seed_points, counting)
+    "15 %, canes' checks": {"stereo": CANES, "seed_points": {"max_invalid_share": 0.15}},
+    "35 %, canes' checks": {"stereo": CANES},
+    "50 %, canes' checks": {"stereo": CANES, "seed_points": {"max_invalid_share": 0.5}},
+    "35 %, seeds' checks (default)": {},
+    "35 %, seeds' checks, block 3": {"stereo": {"block_size": 3}},
+    "block 3, outliers 25 %": {"stereo": {"block_size": 3}, "seed_points": {"max_outlier_share": 0.25}},
+    "block 3, outliers 25 %, invalid 50 %": {"stereo": {"block_size": 3},
+                                             "seed_points": {"max_outlier_share": 0.25, "max_invalid_share": 0.5}},
+    "block 3, outlier radius 4 px": {"stereo": {"block_size": 3}, "seed_points": {"outlier_radius_px": 4.0}},
 }
 
 
@@ -124,10 +128,9 @@ def pipeline(scans: list[Path], variants: list[str]) -> None:
         segment, _, _ = P._segmenter(scan, P.SorghumConfig(), None)
         memo = _Memo(segment)
         for name in variants:
-            checks, share = PIPELINE_VARIANTS[name]
             config = P.SorghumConfig(figures=False)
-            config = dataclasses.replace(config, stereo=dataclasses.replace(config.stereo, **checks),
-                                         seed_points=dataclasses.replace(config.seed_points, max_invalid_share=share))
+            config = dataclasses.replace(config, **{stage: dataclasses.replace(getattr(config, stage), **overrides)
+                                                    for stage, overrides in PIPELINE_VARIANTS[name].items()})
             start = time.time()
             result = P.run_panicle(scan, config, segmenter=memo).result
             truth, kept = result["truth"], result["seed_points"]["total"]

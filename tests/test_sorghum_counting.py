@@ -8,7 +8,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from phenoskel.sorghum.count_2d import compare_2d_3d, panicle_counts_2d, quarter_views, result_entry, view_count_2d
+from phenoskel.sorghum.count_2d import (
+    compare_2d_3d,
+    panicle_counts_2d,
+    quarter_views,
+    result_entry,
+    view_count_2d,
+    whole_ring_counts_2d,
+)
 from phenoskel.sorghum.counting import CountConfig, count_seeds, dbscan_labels, local_maxima, plot_counting, seed_density
 from phenoskel.sorghum.regression import RegressionConfig, count_regression, cross_validate, fit_line, r2_score, write_report
 from phenoskel.sorghum.site_truth import match_sites, site_truth
@@ -284,6 +291,24 @@ def test_view_count_and_quarter_views():
     counts = panicle_counts_2d([labels] * 4, quarter_views(names))
     entry = result_entry(counts)
     assert entry["count_2d_0"] == 4 and entry["count_2d_whole"] is False and entry["count_2d_views"].startswith("lower_000,")
+
+
+def test_whole_ring_counts_take_the_ring_that_frames_the_head():
+    whole = np.zeros((20, 30), np.uint16)
+    whole[5:8, 5:8], whole[10:12, 20:22] = 1, 2
+    cut = whole.copy()
+    cut[0, 10] = 3  # the lower ring's view cuts the top of the head
+    lower = {f"lower_{k:03d}": cut for k in range(8)}
+    upper = {f"upper_{k:03d}": whole for k in range(8)}
+    counts = whole_ring_counts_2d({**lower, **upper})
+    assert counts.views == ["upper_000", "upper_002", "upper_004", "upper_006"] and counts.whole_in_four
+    assert counts.counts.tolist() == [2, 2, 2, 2]
+    both_whole = whole_ring_counts_2d({**{n: whole for n in lower}, **upper})
+    assert both_whole.views[0] == "lower_000"  # the first ring of RINGS wins a tie
+    neither = whole_ring_counts_2d({**lower, **{n: cut for n in upper}})
+    assert neither.views[0] == "lower_000" and not neither.whole_in_four and neither.counts.tolist() == [3] * 4
+    assert whole_ring_counts_2d({"lower_000": whole, "upper_000": whole}) is None  # no ring has four views
+    assert whole_ring_counts_2d({}) is None
 
 
 def test_2d_vs_3d_comparison_and_report(tmp_path):

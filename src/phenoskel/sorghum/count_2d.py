@@ -3,8 +3,12 @@
 "We obtained 2D segment counts from images spaced 90 degrees apart ... we only use counts
 where the full panicle is visible in four 2D views" (36 of the thesis's 100 panicles). Here:
 
-- **The four views**: stops 0, n/4, n/2 and 3n/4 of the lower ring's n views
-  (:func:`quarter_views`), 90 degrees apart round the panicle.
+- **The four views**: stops 0, n/4, n/2 and 3n/4 of one ring's n views
+  (:func:`quarter_views`), 90 degrees apart round the panicle. The thesis shows such views for
+  both rings (Fig. 3.2); :func:`whole_ring_counts_2d` takes the first ring of ``RINGS`` in which
+  the panicle is whole in all four. On the generated rig the lower ring frames the head's lower
+  part and cuts the top of most heads (7 of 50 whole, from the true masks), the upper ring
+  frames it whole more often (21 of 50).
 - **A 2D count** is the number of seed instances the segmenter finds in one image
   (:func:`view_count_2d`); any segmenter ``image -> SeedInstances``
   (:func:`phenoskel.sorghum.seed_eval.make_segmenter`), or the truth instance masks.
@@ -32,6 +36,7 @@ from phenoskel.sorghum.regression import FitScores, RegressionConfig, cross_vali
 
 COLUMNS = tuple(f"count_2d_{k}" for k in range(4))
 WHOLE = "count_2d_whole"
+RINGS = ("lower", "upper")  # the rings tried for four whole views, in order (Fig. 3.2)
 
 
 def quarter_views(view_names: Sequence[str], *, ring: str = "lower") -> list[str]:
@@ -95,6 +100,33 @@ def panicle_counts_2d(images: Sequence, views: Sequence[str], *, segmenter: Call
         counts.append(count)
         whole.append(is_whole)
     return PanicleCounts2D(list(views), np.array(counts, np.int64), np.array(whole, bool))
+
+
+def whole_ring_counts_2d(labels: dict, *, border: int = 2, min_pixels: int = 1) -> PanicleCounts2D | None:
+    """The 2D counts of the first ring of ``RINGS`` in which the panicle is whole in all four
+    quarter views, else those of the first ring that has four views (not whole); ``None``
+    when no ring has four views. ``labels`` maps view names to instance label images.
+
+    Examples
+    --------
+    >>> cut = np.zeros((8, 8), int); cut[0, 3] = 1          # a seed on the top edge
+    >>> whole = np.zeros((8, 8), int); whole[3:5, 3:5] = 1
+    >>> views = {f"lower_{k}": cut for k in range(4)} | {f"upper_{k}": whole for k in range(4)}
+    >>> counts = whole_ring_counts_2d(views)
+    >>> counts.views, counts.whole_in_four
+    (['upper_0', 'upper_1', 'upper_2', 'upper_3'], True)
+    """
+    first = None
+    for ring in RINGS:
+        try:
+            quarter = quarter_views(list(labels), ring=ring)
+        except ValueError:
+            continue
+        counts = panicle_counts_2d([labels[n] for n in quarter], quarter, border=border, min_pixels=min_pixels)
+        if counts.whole_in_four:
+            return counts
+        first = first or counts
+    return first
 
 
 def result_entry(counts: PanicleCounts2D) -> dict:

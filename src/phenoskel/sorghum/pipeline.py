@@ -448,15 +448,13 @@ def _count_summary(count: SeedCount, size: SeedSize, scores: ABScores) -> dict:
 
 
 def _counts_2d(views: list[PanicleView], names: list[str]) -> dict:
-    """Seed instances in the four lower-ring views 90 degrees apart (Sec. 3.6.1), for 2D vs 3D;
-    nothing when the lower ring has fewer than four kept views."""
-    from phenoskel.sorghum.count_2d import panicle_counts_2d, quarter_views, result_entry
+    """Seed instances in four kept views of one ring 90 degrees apart (Sec. 3.6.1), for 2D vs
+    3D: the first ring in which the panicle is whole in all four; nothing when no ring has four
+    kept views."""
+    from phenoskel.sorghum.count_2d import result_entry, whole_ring_counts_2d
 
-    try:
-        quarter = quarter_views(names)
-    except ValueError:
-        return {}
-    return result_entry(panicle_counts_2d([views[names.index(n)].labels for n in quarter], quarter))
+    counts = whole_ring_counts_2d({n: v.labels for n, v in zip(names, views)})
+    return {} if counts is None else result_entry(counts)
 
 
 def _sites_truth(count: SeedCount, centres: np.ndarray, views: list[PanicleView], names: list[str], truth,
