@@ -49,6 +49,15 @@ PIPELINE_VARIANTS = {  # name: overrides of SorghumConfig's stages (stereo, seed
     "block 3, outliers 25 %, invalid 50 %": {"stereo": {"block_size": 3},
                                              "seed_points": {"max_outlier_share": 0.25, "max_invalid_share": 0.5}},
     "block 3, outlier radius 4 px": {"stereo": {"block_size": 3}, "seed_points": {"outlier_radius_px": 4.0}},
+    "block 3, outliers 25 %, landmarks 15 %": {"stereo": {"block_size": 3},
+                                               "seed_points": {"max_outlier_share": 0.25, "landmark_max_outlier_share": 0.15}},
+    "block 3, outliers 25 %, landmarks 15 % / 15 %": {
+        "stereo": {"block_size": 3},
+        "seed_points": {"max_outlier_share": 0.25, "landmark_max_outlier_share": 0.15, "landmark_max_invalid_share": 0.15}},
+    "block 3, outliers 25 %, invalid 50 %, landmarks 15 % / 35 %": {
+        "stereo": {"block_size": 3},
+        "seed_points": {"max_outlier_share": 0.25, "max_invalid_share": 0.5, "landmark_max_outlier_share": 0.15,
+                        "landmark_max_invalid_share": 0.35}},
 }
 
 

@@ -113,6 +113,25 @@ def test_seed_dropped_when_the_radius_filter_removes_more_than_15_percent():
     assert seed_points(labels, np.ones(3), disparity, valid, rig, config=off).ids.tolist() == [1, 2, 3]
 
 
+def test_landmarks_can_pass_stricter_filters_than_the_counted_seeds():
+    rig, disparity, valid = _flat_view()
+    labels = np.zeros((60, 80), int)
+    labels[10:20, 10:20] = 1
+    labels[10:20, 40:50] = 2
+    labels[35:45, 10:20] = 3
+    disparity[10:12, 40:48] = 12.0  # seed 2: 16 % of its points fly off
+    valid[35:37, 10:20] = False  # seed 3: 20 % without disparity
+    loose = SeedPointConfig(max_outlier_share=0.25)
+    seeds = seed_points(labels, np.ones(3), disparity, valid, rig, config=loose)
+    assert seeds.ids.tolist() == [1, 2, 3] and seeds.landmark.tolist() == [True, True, True]
+    strict = SeedPointConfig(max_outlier_share=0.25, landmark_max_outlier_share=0.15, landmark_max_invalid_share=0.15)
+    seeds = seed_points(labels, np.ones(3), disparity, valid, rig, config=strict)
+    assert seeds.ids.tolist() == [1, 2, 3] and seeds.landmark.tolist() == [True, False, False]
+    assert len(seeds.landmark_points) == 100
+    with pytest.raises(ValueError, match="landmark_max_outlier_share"):
+        SeedPointConfig(landmark_max_outlier_share=1.5)
+
+
 def test_seed_centre_is_the_median_of_its_points():
     rig, disparity, valid = _flat_view()
     labels = np.zeros((60, 80), int)

@@ -72,11 +72,15 @@ class SeedPointConfig:
     outlier_min_share: float = 0.2  # neighbours needed, as a share of a facing surface's (ours)
     min_points: int = 8  # a seed with fewer points left has no reliable centre (ours)
     min_confidence: float = 0.5  # landmarks: seeds with at least this confidence (Sec. 3.3.2; ours)
+    # Landmarks may pass stricter filters than the counted seeds; None: the counted seeds' shares (ours).
+    landmark_max_invalid_share: float | None = None
+    landmark_max_outlier_share: float | None = None
     centre_depth: float = 0.0016  # metres from the median of a seed's visible surface to its centre along the view ray (ours; 0 is the thesis's median)
 
     def __post_init__(self) -> None:
-        for name in ("max_invalid_share", "max_outlier_share", "min_confidence"):
-            if not 0 <= getattr(self, name) <= 1:
+        for name in ("max_invalid_share", "max_outlier_share", "min_confidence", "landmark_max_invalid_share",
+                     "landmark_max_outlier_share"):
+            if getattr(self, name) is not None and not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"SeedPointConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
         if not self.centre_depth >= 0:
             raise ValueError(f"SeedPointConfig.centre_depth must be >= 0 (metres), got {self.centre_depth}")
@@ -195,6 +199,7 @@ def seed_points(
         total = np.bincount(point_seed, minlength=n + 1)
         removed = total - np.bincount(point_seed[inlier], minlength=n + 1)
         survived = passed & (removed <= config.max_outlier_share * total + 1e-9)
+        strict = _landmark_filters(config, area - valid_area, area, removed, total)
         dropped["outliers"] = int((passed & ~survived).sum())
         keep_point = inlier & survived[point_seed]
         counts = np.bincount(point_seed[keep_point], minlength=n + 1)
@@ -202,7 +207,7 @@ def seed_points(
         dropped["too_few_points"] = int((survived & ~enough).sum())
         keep_point &= enough[point_seed]
     else:
-        enough = np.zeros(n + 1, bool)
+        enough = strict = np.zeros(n + 1, bool)
         keep_point = np.zeros(0, bool)
     ids = np.flatnonzero(enough)
     points, point_seed = points[keep_point], point_seed[keep_point]
@@ -216,7 +221,14 @@ def seed_points(
     centres = _behind_surface(centres, config.centre_depth)
     seed_confidence = confidence[ids - 1]
     return SeedPoints(points, point_seed, pixels, ids, seed_confidence, centres,
-                      seed_confidence >= config.min_confidence, diameters, detected, dropped)
+                      (seed_confidence >= config.min_confidence) & strict[ids], diameters, detected, dropped)
+
+
+def _landmark_filters(config: SeedPointConfig, invalid, area, removed, total) -> np.ndarray:
+    """Per seed id: whether it passes the landmarks' own shares (the counted seeds' where unset)."""
+    invalid_share = config.max_invalid_share if config.landmark_max_invalid_share is None else config.landmark_max_invalid_share
+    outlier_share = config.max_outlier_share if config.landmark_max_outlier_share is None else config.landmark_max_outlier_share
+    return (invalid <= invalid_share * area + 1e-9) & (removed <= outlier_share * total + 1e-9)
 
 
 def _behind_surface(centres: np.ndarray, depth: float) -> np.ndarray:
