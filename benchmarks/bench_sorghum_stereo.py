@@ -7,7 +7,8 @@
 panicles`` folder), SGBM with each setting of :data:`SGBM_VARIANTS` on the panicle region, the
 true seed masks (seeds of >= 30 px), and per threshold of the invalid-pixel share: the share of
 seeds that pass, and the share of seeds that pass with a median depth over 2 mm from the true
-depth. Ratios are against the first setting (the canes' SGBM checks), run in the same process.
+depth; and the depth bias, the median over the seeds passing the widest share of (the seed's
+median stereo depth - its median true depth): positive reads deeper than the surface is. Ratios are against the first setting (the canes' SGBM checks), run in the same process.
 
 ``pipeline``: each scan through the whole reconstruction once per variant of
 :data:`PIPELINE_VARIANTS` (stereo checks, seed filters), the seed network run once per scan and
@@ -88,8 +89,8 @@ def views(data: Path, per_panicle: int) -> None:
                 seconds[name] += time.process_time() - start
                 depth = np.where(valid, frame.rig.disparity_to_depth(np.where(valid, disparity, 1.0)), np.nan)
                 share = 1.0 - np.bincount(labels[valid], minlength=labels.max() + 1)[seeds] / np.bincount(labels.ravel())[seeds]
-                error = np.abs(_median_per_seed(labels, depth, seeds) - true_depth)
-                passed[name].append(np.stack([share, np.nan_to_num(error, nan=np.inf)], 1))
+                signed = _median_per_seed(labels, depth, seeds) - true_depth
+                passed[name].append(np.stack([share, np.nan_to_num(np.abs(signed), nan=np.inf), signed], 1))
     base = None
     print(f"{len(scans)} panicles x {per_panicle} views")
     for name, rows in passed.items():
@@ -99,7 +100,9 @@ def views(data: Path, per_panicle: int) -> None:
             ok = rows[:, 0] <= t
             cells.append(f"<= {t:.0%}: pass {ok.mean():.3f}, over 2 mm {np.mean(ok & (rows[:, 1] > 0.002)):.3f}")
         base = base or seconds[name]
-        print(f"{name:36s} {len(rows)} seeds | " + " | ".join(cells) + f" | SGBM {seconds[name] / base:.2f}x")
+        bias = 1000 * np.nanmedian(rows[rows[:, 0] <= THRESHOLDS[-1], 2])
+        print(f"{name:36s} {len(rows)} seeds | " + " | ".join(cells) + f" | depth bias {bias:+.2f} mm"
+              f" | SGBM {seconds[name] / base:.2f}x")
 
 
 def _median_per_seed(labels: np.ndarray, depth: np.ndarray, seeds: np.ndarray) -> np.ndarray:

@@ -68,6 +68,9 @@ def main() -> None:
             for name, group in ok.groupby("species")
         },
     }
+    if "truth.pose_error_mm_median_less_offset" in ok:  # tables of runs that record the common offset
+        summary["pose_error_mm_median_less_offset"] = _spread(ok["truth.pose_error_mm_median_less_offset"])
+        summary["pose_offset_camera_mm_z"] = _spread(ok["truth.pose_offset_camera_mm.z"])
     if "timings.total" in ok:
         summary["wall_s_per_panicle"] = _spread(ok["timings.total"])
     print(f"\n{len(ok)} of {len(table)} panicles ran; {within} within 5 % of the visible seeds; "

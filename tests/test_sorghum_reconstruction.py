@@ -391,6 +391,18 @@ def test_pose_errors_ignore_one_rigid_motion_of_the_whole_set():
     assert pose_errors(one_off, truth)["translation_mm_max"] == pytest.approx(1.0, abs=0.15)
 
 
+def test_pose_errors_separate_an_offset_shared_in_every_camera_frame():
+    _, truth = _ring_poses(10)
+    backed = truth.copy()
+    for T in backed:  # every camera 0.4 mm back along its own axis (a depth bias of every view)
+        T[:3, 3] -= 0.0004 * T[:3, 2]
+    backed[3, :3, 3] += 0.0003 * backed[3, :3, 0]  # and one view 0.3 mm to its right
+    errors = pose_errors(backed, truth)
+    assert errors["translation_mm_median"] == pytest.approx(0.4, abs=0.01)
+    np.testing.assert_allclose(errors["camera_offset_mm"], [0.3 / len(truth), 0, -0.4], atol=2e-3)
+    assert errors["translation_mm_median_less_offset"] == pytest.approx(0.03, abs=0.01)
+
+
 def test_true_seed_ids_and_scatter():
     labels = np.zeros((20, 20), int)
     truth = np.zeros((20, 20), int)

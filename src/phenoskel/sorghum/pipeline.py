@@ -501,6 +501,8 @@ def truth_summary(views: list[PanicleView], frames, priors: np.ndarray, poses: n
             "rotation_mrad_mean": registered["rotation_mrad_mean"],
             "pose_error_mm_max": registered["translation_mm_max"],
             "rotation_mrad_max": registered["rotation_mrad_max"],
+            "pose_offset_camera_mm": dict(zip("xyz", registered["camera_offset_mm"])),
+            "pose_error_mm_median_less_offset": registered["translation_mm_median_less_offset"],
             "prior_pose_error_mm_median": prior["translation_mm_median"],
             "prior_rotation_mrad_median": prior["rotation_mrad_median"],
             "per_view": {n: {"translation_mm": registered["per_view"][n]["translation_mm"],

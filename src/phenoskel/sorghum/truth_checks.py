@@ -9,6 +9,12 @@ registration can be measured directly:
   (:func:`rigid_alignment`): registration fixes the views relative
   to each other, and nothing in the images fixes where the whole set sits in the world (the
   gauge freedom);
+- **the common offset**: the mean of the views' translation errors, each in its own true camera
+  frame (x right, y down, z along the optical axis), and the median translation error once it is
+  taken off. A stereo depth bias shared by every view (a convex seed face matched by a window
+  reads deeper than it is) moves every registered camera by the same amount along its own axis,
+  which no rigid motion of the whole set removes and no ICP between views can see; the offset
+  says how much of the pose error is that, and the rest is the registration's own scatter;
 - **seed-centre scatter**: a true seed seen in several views gets one seed centre per view; with
   perfect poses (and stereo) they coincide. Detected seed instances are mapped to true seeds
   through the scan's true instance masks (:func:`true_seed_ids`: the true id covering most of
@@ -57,12 +63,16 @@ def pose_errors(estimate: np.ndarray, truth: np.ndarray, *, names: list[str] | N
     Returns
     -------
     dict
-        ``translation_mm_median``, ``rotation_mrad_median``, ``*_mean``, ``*_max``, and
+        ``translation_mm_median``, ``rotation_mrad_median``, ``*_mean``, ``*_max``,
+        ``camera_offset_mm`` (the mean translation error in the views' own camera frames, x, y, z),
+        ``translation_mm_median_less_offset`` (the median once that offset is taken off), and
         ``per_view``: ``{name: {"translation_mm": ..., "rotation_mrad": ...}}``.
     """
     estimate, truth = np.asarray(estimate, float), np.asarray(truth, float)
     aligned = rigid_alignment(estimate, truth) @ estimate
     translation = 1000.0 * np.linalg.norm(aligned[:, :3, 3] - truth[:, :3, 3], axis=1)
+    in_camera = 1000.0 * np.einsum("nji,nj->ni", truth[:, :3, :3], aligned[:, :3, 3] - truth[:, :3, 3])
+    offset = in_camera.mean(axis=0)
     relative = np.einsum("nji,njk->nik", truth[:, :3, :3], aligned[:, :3, :3])
     rotation = 1000.0 * np.array([np.linalg.norm(axis_angle_from_rotation(r)) for r in relative])
     names = names if names is not None else [str(i) for i in range(len(estimate))]
@@ -72,6 +82,8 @@ def pose_errors(estimate: np.ndarray, truth: np.ndarray, *, names: list[str] | N
         "translation_mm_mean": float(np.mean(translation)),
         "rotation_mrad_mean": float(np.mean(rotation)),
         "translation_mm_max": float(np.max(translation)),
+        "camera_offset_mm": [round(float(v), 4) for v in offset],
+        "translation_mm_median_less_offset": float(np.median(np.linalg.norm(in_camera - offset, axis=1))),
         "rotation_mrad_max": float(np.max(rotation)),
         "per_view": {n: {"translation_mm": round(float(t), 4), "rotation_mrad": round(float(r), 4)}
                      for n, t, r in zip(names, translation, rotation)},
