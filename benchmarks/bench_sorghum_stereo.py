@@ -27,38 +27,32 @@ from pathlib import Path
 
 import numpy as np
 
-CANES = {"speckle_window_size": 100, "uniqueness_ratio": 10}  # phenoskel.stereo.SGBMConfig's defaults
-SGBM_VARIANTS = {
+CANES = {"speckle_window_size": 100, "uniqueness_ratio": 10, "block_size": 5}  # phenoskel.stereo.SGBMConfig's defaults
+SEEDS_5 = {"block_size": 5}  # the sorghum checks (speckle 20, uniqueness 5) with the canes' window
+SGBM_VARIANTS = {  # name: overrides of the sorghum StereoConfig's SGBM settings
     "canes' checks": CANES,
     "speckle 20": {**CANES, "speckle_window_size": 20},
-    "speckle 20, uniqueness 5 (default)": {"speckle_window_size": 20, "uniqueness_ratio": 5},
+    "speckle 20, uniqueness 5": SEEDS_5,
     "no speckle filter": {**CANES, "speckle_window_size": 0},
-    "no checks": {"uniqueness_ratio": 0, "speckle_window_size": 0, "disp12_max_diff": -1},
-    "block 3": {"block_size": 3},
+    "no checks": {**SEEDS_5, "uniqueness_ratio": 0, "speckle_window_size": 0, "disp12_max_diff": -1},
+    "block 3 (default)": {},
     "block 7": {"block_size": 7},
-    "8 paths (hh)": {"mode": "hh"},
-    "half the penalties": {"p1_factor": 4, "p2_factor": 16},
+    "8 paths (hh)": {**SEEDS_5, "mode": "hh"},
+    "half the penalties": {**SEEDS_5, "p1_factor": 4, "p2_factor": 16},
 }
 THRESHOLDS = (0.15, 0.25, 0.35, 0.5)
+THESIS_OUTLIERS = {"max_outlier_share": 0.15, "landmark_max_outlier_share": None}  # one 15 % share for all seeds
 PIPELINE_VARIANTS = {  # name: overrides of SorghumConfig's stages (stereo, seed_points, counting)
-    "15 %, canes' checks": {"stereo": CANES, "seed_points": {"max_invalid_share": 0.15}},
-    "35 %, canes' checks": {"stereo": CANES},
-    "50 %, canes' checks": {"stereo": CANES, "seed_points": {"max_invalid_share": 0.5}},
-    "35 %, seeds' checks (default)": {},
-    "35 %, seeds' checks, block 3": {"stereo": {"block_size": 3}},
-    "block 3, outliers 25 %": {"stereo": {"block_size": 3}, "seed_points": {"max_outlier_share": 0.25}},
-    "block 3, outliers 25 %, invalid 50 %": {"stereo": {"block_size": 3},
-                                             "seed_points": {"max_outlier_share": 0.25, "max_invalid_share": 0.5}},
-    "block 3, outlier radius 4 px": {"stereo": {"block_size": 3}, "seed_points": {"outlier_radius_px": 4.0}},
-    "block 3, outliers 25 %, landmarks 15 %": {"stereo": {"block_size": 3},
-                                               "seed_points": {"max_outlier_share": 0.25, "landmark_max_outlier_share": 0.15}},
-    "block 3, outliers 25 %, landmarks 15 % / 15 %": {
-        "stereo": {"block_size": 3},
-        "seed_points": {"max_outlier_share": 0.25, "landmark_max_outlier_share": 0.15, "landmark_max_invalid_share": 0.15}},
+    "15 %, canes' checks": {"stereo": CANES, "seed_points": {**THESIS_OUTLIERS, "max_invalid_share": 0.15}},
+    "35 %, canes' checks": {"stereo": CANES, "seed_points": THESIS_OUTLIERS},
+    "50 %, canes' checks": {"stereo": CANES, "seed_points": {**THESIS_OUTLIERS, "max_invalid_share": 0.5}},
+    "35 %, seeds' checks, block 5": {"stereo": SEEDS_5, "seed_points": THESIS_OUTLIERS},
+    "35 %, seeds' checks, block 3": {"seed_points": THESIS_OUTLIERS},
+    "block 3, outliers 25 %": {"seed_points": {"landmark_max_outlier_share": None}},
+    "block 3, outliers 25 %, landmarks 15 % (default)": {},
+    "block 3, outliers 25 %, landmarks 15 % / 15 %": {"seed_points": {"landmark_max_invalid_share": 0.15}},
     "block 3, outliers 25 %, invalid 50 %, landmarks 15 % / 35 %": {
-        "stereo": {"block_size": 3},
-        "seed_points": {"max_outlier_share": 0.25, "max_invalid_share": 0.5, "landmark_max_outlier_share": 0.15,
-                        "landmark_max_invalid_share": 0.35}},
+        "seed_points": {"max_invalid_share": 0.5, "landmark_max_invalid_share": 0.35}},
 }
 
 

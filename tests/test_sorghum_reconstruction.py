@@ -98,7 +98,7 @@ def test_seed_dropped_when_more_than_its_share_of_pixels_lack_disparity():
     assert seed_points(labels, np.ones(3), disparity, valid, rig).ids.tolist() == [1, 2, 3]
 
 
-def test_seed_dropped_when_the_radius_filter_removes_more_than_15_percent():
+def test_seed_dropped_when_the_radius_filter_removes_more_than_its_share():
     rig, disparity, valid = _flat_view()
     labels = np.zeros((60, 80), int)
     labels[10:20, 10:20] = 1
@@ -106,9 +106,15 @@ def test_seed_dropped_when_the_radius_filter_removes_more_than_15_percent():
     labels[35:45, 10:20] = 3
     disparity[10:12, 40:48] = 12.0  # seed 2: 16 of 100 points fly off the surface (a depth edge)
     disparity[35, 10:20] = 12.0  # seed 3: 10 points fly off: kept, without them
-    seeds = seed_points(labels, np.ones(3), disparity, valid, rig)
+    thesis = SeedPointConfig(max_outlier_share=0.15, landmark_max_outlier_share=None)
+    seeds = seed_points(labels, np.ones(3), disparity, valid, rig, config=thesis)
     assert seeds.ids.tolist() == [1, 3] and seeds.dropped["outliers"] == 1
     assert (seeds.point_seed == 3).sum() == 90
+    # the default counts seed 2 (16 % <= 25 %), but keeps the thesis's 15 % for the landmarks
+    seeds = seed_points(labels, np.ones(3), disparity, valid, rig)
+    assert seeds.ids.tolist() == [1, 2, 3] and seeds.landmark.tolist() == [True, False, True]
+    disparity[14:20:2, 40:50:2] = 12.0  # seed 2: 15 more stray points, 31 % off: over the default's 25 %
+    assert seed_points(labels, np.ones(3), disparity, valid, rig).ids.tolist() == [1, 3]
     off = SeedPointConfig(outlier_min_share=0.0)
     assert seed_points(labels, np.ones(3), disparity, valid, rig, config=off).ids.tolist() == [1, 2, 3]
 
@@ -121,7 +127,7 @@ def test_landmarks_can_pass_stricter_filters_than_the_counted_seeds():
     labels[35:45, 10:20] = 3
     disparity[10:12, 40:48] = 12.0  # seed 2: 16 % of its points fly off
     valid[35:37, 10:20] = False  # seed 3: 20 % without disparity
-    loose = SeedPointConfig(max_outlier_share=0.25)
+    loose = SeedPointConfig(max_outlier_share=0.25, landmark_max_outlier_share=None)
     seeds = seed_points(labels, np.ones(3), disparity, valid, rig, config=loose)
     assert seeds.ids.tolist() == [1, 2, 3] and seeds.landmark.tolist() == [True, True, True]
     strict = SeedPointConfig(max_outlier_share=0.25, landmark_max_outlier_share=0.15, landmark_max_invalid_share=0.15)

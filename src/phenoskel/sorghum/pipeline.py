@@ -75,13 +75,19 @@ class StereoConfig:
     most 15 % of their pixels without disparity from 52 % to 58 %, while those whose median
     depth is over 2 mm off go from 1.3 % to 2.0 % of the seeds
     (``benchmarks/bench_sorghum_stereo.py``, ``docs/sorghum_counting.md``).
+
+    The 3 px window (5 for canes) reads a convex seed face less deep than a wider one does: a
+    window matched on a curved face averages its sloping sides. The depth every view shares
+    as a bias moves every registered camera back along its axis, which no registration
+    between views can see; on ten generated panicles the median pose error falls from 0.67 to
+    0.49 mm (``docs/sorghum_reconstruction.md``).
     """
 
     min_depth: float = 0.2  # nearest surface searched: the ring's 0.34 m less the widest heads (ours)
     max_depth: float = 0.5  # farther points are the cloth or the far side of the head (ours)
     speckle_window_size: int = 20  # px; smaller disparity islands are removed (SGBMConfig: 100 for canes; ours)
     uniqueness_ratio: int = 5  # % the best match must beat the second (SGBMConfig: 10; ours)
-    block_size: int = 5  # px, odd: SGBM's matching window (SGBMConfig's; ours)
+    block_size: int = 3  # px, odd: SGBM's matching window (SGBMConfig: 5 for canes; ours)
     sgbm: SGBMConfig | None = None  # None: SGBM's search sized to the rig for min..max depth, with the settings above
     region_margin: int = 16  # px round the lit pixels that stereo and segmentation look at (ours)
 

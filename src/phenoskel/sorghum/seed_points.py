@@ -35,7 +35,15 @@ distance of a centre to its true seed's centre falls from 1.74 mm to 0.6 mm (sem
 2.1 x 1.7 x 1.3 mm).
 
 The landmarks of registration (Sec. 3.3.2) are the kept seeds whose segmentation confidence is
-at least ``min_confidence``.
+at least ``min_confidence`` and that pass the landmarks' own filter shares. The counted seeds
+and the landmarks want different things: a count needs every seed some view keeps, a
+registration only the seeds whose points are right. With SGBM's 3 px window
+(:class:`phenoskel.sorghum.pipeline.StereoConfig`) a seed's points are noisier and the thesis's
+15 % radius-filter share drops a third of the seeds it keeps; so a seed is counted up to
+``max_outlier_share`` = 25 % and used as a landmark only up to the thesis's 15 %
+(``landmark_max_outlier_share``). On ten generated tuning panicles this moved the count from 5
+to 9 of 10 within 5 % of the visible seeds at the same median pose error (0.53 mm), where 25 %
+for both raised the pose error to 0.56-0.60 mm (``docs/sorghum_counting.md``).
 
 Stereo runs on the region of the image that holds the panicle (:func:`panicle_region`): the
 black cloth of the lab carries no disparity, and SGBM's cost grows with the image area.
@@ -67,14 +75,14 @@ class SeedPointConfig:
     """Seed filters and landmarks (lengths in metres)."""
 
     max_invalid_share: float = 0.35  # a seed with more pixels of invalid disparity is removed (Sec. 3.3.1: 0.15, with RAFT-Stereo; SGBM: ours)
-    max_outlier_share: float = 0.15  # a seed losing more of its points to the radius filter is removed (Sec. 3.3.1)
+    max_outlier_share: float = 0.25  # a seed losing more of its points to the radius filter is not counted (Sec. 3.3.1: 0.15; ours)
     outlier_radius_px: float = 3.0  # radius of the outlier filter, in pixel footprints (ours)
     outlier_min_share: float = 0.2  # neighbours needed, as a share of a facing surface's (ours)
     min_points: int = 8  # a seed with fewer points left has no reliable centre (ours)
     min_confidence: float = 0.5  # landmarks: seeds with at least this confidence (Sec. 3.3.2; ours)
     # Landmarks may pass stricter filters than the counted seeds; None: the counted seeds' shares (ours).
     landmark_max_invalid_share: float | None = None
-    landmark_max_outlier_share: float | None = None
+    landmark_max_outlier_share: float | None = 0.15  # the thesis's radius-filter share, for registration (Sec. 3.3.1)
     centre_depth: float = 0.0016  # metres from the median of a seed's visible surface to its centre along the view ray (ours; 0 is the thesis's median)
 
     def __post_init__(self) -> None:
