@@ -98,12 +98,18 @@ def test_seed_dropped_when_more_than_its_share_of_pixels_lack_disparity():
     assert seed_points(labels, np.ones(3), disparity, valid, rig).ids.tolist() == [1, 2, 3]
 
 
-def test_seed_dropped_when_the_radius_filter_removes_more_than_its_share():
+def _three_seeds():
+    """A flat view with three 10 x 10 px seeds (ids 1-3)."""
     rig, disparity, valid = _flat_view()
     labels = np.zeros((60, 80), int)
     labels[10:20, 10:20] = 1
     labels[10:20, 40:50] = 2
     labels[35:45, 10:20] = 3
+    return rig, disparity, valid, labels
+
+
+def test_seed_dropped_when_the_radius_filter_removes_more_than_its_share():
+    rig, disparity, valid, labels = _three_seeds()
     disparity[10:12, 40:48] = 12.0  # seed 2: 16 of 100 points fly off the surface (a depth edge)
     disparity[35, 10:20] = 12.0  # seed 3: 10 points fly off: kept, without them
     thesis = SeedPointConfig(max_outlier_share=0.15, landmark_max_outlier_share=None)
@@ -120,11 +126,7 @@ def test_seed_dropped_when_the_radius_filter_removes_more_than_its_share():
 
 
 def test_landmarks_can_pass_stricter_filters_than_the_counted_seeds():
-    rig, disparity, valid = _flat_view()
-    labels = np.zeros((60, 80), int)
-    labels[10:20, 10:20] = 1
-    labels[10:20, 40:50] = 2
-    labels[35:45, 10:20] = 3
+    rig, disparity, valid, labels = _three_seeds()
     disparity[10:12, 40:48] = 12.0  # seed 2: 16 % of its points fly off
     valid[35:37, 10:20] = False  # seed 3: 20 % without disparity
     loose = SeedPointConfig(max_outlier_share=0.25, landmark_max_outlier_share=None)
