@@ -151,7 +151,7 @@ def pipeline(scans: list[Path], variants: list[str]) -> None:
     print(f"{len(scans)} panicles")
     for name in variants:
         error = np.array([r["error_pct"] for r in rows if r["variant"] == name])
-        print(f"{name:32s} within 5 %: {(np.abs(error) <= 5).sum()} | median {np.median(error):+.1f} % | "
+        print(f"{name:62s} within 5 %: {(np.abs(error) <= 5).sum()} | median {np.median(error):+.1f} % | "
               f"mean absolute {np.abs(error).mean():.1f} %")
 
 

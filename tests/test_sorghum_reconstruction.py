@@ -138,6 +138,8 @@ def test_landmarks_can_pass_stricter_filters_than_the_counted_seeds():
     assert len(seeds.landmark_points) == 100
     with pytest.raises(ValueError, match="landmark_max_outlier_share"):
         SeedPointConfig(landmark_max_outlier_share=1.5)
+    with pytest.raises(ValueError, match="landmarks are counted seeds"):
+        SeedPointConfig(max_invalid_share=0.2, landmark_max_invalid_share=0.3)
 
 
 def test_seed_centre_is_the_median_of_its_points():
@@ -514,8 +516,10 @@ def test_result_holds_what_the_metrics_and_counting_need(ablation_results, tiny_
     assert len(result.cloud) > 1000 and result.cloud.colors is not None
     assert len(result.seed_cloud) > 100 and {"view", "seed"} <= set(result.seed_cloud.attributes)
     truth = result.result["truth"]
-    for key in ("pose_error_mm_median", "rotation_mrad_median", "per_view", "seed_scatter_mm_median"):
+    for key in ("pose_error_mm_median", "rotation_mrad_median", "per_view", "seed_scatter_mm_median",
+                "pose_error_mm_median_less_offset"):
         assert key in truth
+    assert set(truth["pose_offset_camera_mm"]) == {"x", "y", "z"}
     assert set(truth["per_view"]) == set(result.view_names)
     assert truth["seeds_matched_to_truth"] > 0.9 * truth["seeds_kept"]  # truth masks map to themselves
     for stage in ("selection", "segmentation", "stereo", "seed_points", "shift_prior", "registration", "fusion", "total"):
@@ -634,8 +638,9 @@ def test_panicle_stereo_settings_reach_sgbm_and_bad_ones_are_refused():
     from phenoskel.sorghum.pipeline import StereoConfig, _sgbm
 
     rig = StereoRig(PinholeCamera.from_fov(width=320, height=240, hfov_deg=40), baseline=0.05)
-    sgbm = _sgbm(rig, StereoConfig(block_size=3))
-    assert (sgbm.block_size, sgbm.speckle_window_size, sgbm.uniqueness_ratio) == (3, 20, 5)
+    assert _sgbm(rig, StereoConfig()).block_size == 3
+    sgbm = _sgbm(rig, StereoConfig(block_size=7))
+    assert (sgbm.block_size, sgbm.speckle_window_size, sgbm.uniqueness_ratio) == (7, 20, 5)
     assert sgbm.min_disparity == int(np.floor(rig.depth_to_disparity(0.5)))  # the search spans 0.2-0.5 m
     for bad in ({"block_size": 4}, {"uniqueness_ratio": 101}, {"speckle_window_size": -1}):
         with pytest.raises(ValueError, match="StereoConfig"):

@@ -23,7 +23,7 @@ One flat module per step:
 The reconstruction (Sec. 3.3, 3.5; docs/sorghum_reconstruction.md), one module per step:
 
 - ``view_selection``     the double ring thinned to views about 5 cm apart
-- ``seed_points``        seed masks on the stereo points, the 15 % filters, seed centres, landmarks
+- ``seed_points``        seed masks on the stereo points, the disparity and radius filters, seed centres, landmarks
 - ``shift_prior``        pose priors refined by the mask-IoU shift (Fig. 3.6)
 - ``seed_registration``  pairwise ICP on seed landmarks, Open3D pose graph (Levenberg-Marquardt)
 - ``truth_checks``       pose error per view and seed-centre scatter on generated scans

@@ -125,7 +125,7 @@ def whole_ring_counts_2d(labels: dict, *, border: int = 2, min_pixels: int = 1) 
         counts = panicle_counts_2d([labels[n] for n in quarter], quarter, border=border, min_pixels=min_pixels)
         if counts.whole_in_four:
             return counts
-        first = first or counts
+        first = counts if first is None else first
     return first
 
 

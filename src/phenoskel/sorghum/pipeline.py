@@ -4,7 +4,7 @@ panicle -> registered views -> a colour panicle cloud, a seed cloud and seed cen
     selection:     the double ring thinned to views about 5 cm apart (Sec. 3.3)
     per view:      seed instances (the seed model, the classical baseline or the scan's truth),
                    SGBM disparity of the panicle region -> points, seed masks projected onto
-                   them, the 15 % filters, seed centres, landmarks (Sec. 3.3.1)
+                   them, the invalid-disparity and radius filters, seed centres, landmarks (Sec. 3.3.1)
     shift prior:   neighbouring views' seed masks overlapped at their average pose (Fig. 3.6)
     registration:  pairwise ICP on the landmark points, pose graph by Levenberg-Marquardt
                    (Sec. 3.3.2)
@@ -77,10 +77,11 @@ class StereoConfig:
     (``benchmarks/bench_sorghum_stereo.py``, ``docs/sorghum_counting.md``).
 
     The 3 px window (5 for canes) reads a convex seed face less deep than a wider one does: a
-    window matched on a curved face averages its sloping sides. The depth every view shares
-    as a bias moves every registered camera back along its axis, which no registration
-    between views can see; on ten generated panicles the median pose error falls from 0.67 to
-    0.49 mm (``docs/sorghum_reconstruction.md``).
+    window matched on a curved face averages its sloping sides. The depth bias every view
+    shares moves every registered camera back along its axis, which no registration between
+    views can see. With the default seed filters the median pose error of ten generated
+    tuning panicles is 0.53 mm at block 3 against 0.71 mm at block 5
+    (``docs/sorghum_counting.md``, ``docs/sorghum_reconstruction.md``).
     """
 
     min_depth: float = 0.2  # nearest surface searched: the ring's 0.34 m less the widest heads (ours)
@@ -280,7 +281,11 @@ def prepare_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None
             cloud = _view_cloud(frame, disparity, valid, config)
         views.append(PanicleView(frame.name, labels.astype(np.uint16), confidence, seeds, cloud))
     if not any(v.seeds.landmark.sum() > 0 for v in views):
-        raise ValueError(f"scan {scan.name!r}: no seeds found in any of the {len(views)} kept views (seeds: {source})")
+        kept = sum(len(v.seeds.ids) for v in views)
+        why = (f"{kept} seeds kept, none with confidence >= {config.seed_points.min_confidence} within the landmark "
+               "filter shares" if kept else "no seeds found")
+        raise ValueError(f"scan {scan.name!r}: no landmark seeds in any of the {len(views)} kept views "
+                         f"(seeds: {source}): {why}")
     return PreparedPanicle(scan, config, source, names_all, selection, frames, priors, views,
                            dict(timer.seconds), dict(timer.cpu_seconds), seed_scale)
 
@@ -739,12 +744,11 @@ def _view_cloud(frame, disparity: np.ndarray, valid: np.ndarray, config: Sorghum
 
 
 def _seed_cloud(views: list[PanicleView], poses: np.ndarray, config: SorghumConfig) -> PointCloud:
-    clouds = []
-    for k, (view, T) in enumerate(zip(views, poses)):
-        seeds = view.seeds
-        keep = np.isin(seeds.point_seed, seeds.ids[seeds.landmark])
-        clouds.append(PointCloud(transform_points(T, seeds.points[keep]), attributes={
-            "view": np.full(int(keep.sum()), k, np.int16), "seed": seeds.point_seed[keep].astype(np.int32)}))
+    """The points of every counted seed of every view in the world (the count evaluates its
+    density on them with ``density_on="cloud"``), voxel-thinned."""
+    clouds = [PointCloud(transform_points(T, v.seeds.points), attributes={
+        "view": np.full(len(v.seeds.points), k, np.int16), "seed": v.seeds.point_seed.astype(np.int32)})
+        for k, (v, T) in enumerate(zip(views, poses))]
     fused = concatenate(clouds)
     return voxel_downsample(fused, config.fusion.seed_voxel_size) if len(fused) else fused
 

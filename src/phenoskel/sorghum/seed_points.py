@@ -10,11 +10,11 @@ The thesis computed disparity with RAFT-Stereo, a learned matcher that leaves fe
 without a disparity; its weights cannot be had here, and SGBM leaves many seed pixels empty
 (the smooth face of a seed, the occluded rim beside a nearer seed). With the thesis's 15 %
 half of the seeds a view segments are dropped, and seeds that only a few views see vanish from
-the count. The default is therefore 35 % (``max_invalid_share``; ``0.15`` is the thesis's): with the
-pipeline's SGBM checks for seeds (:class:`phenoskel.sorghum.pipeline.StereoConfig`) it moves
-the count of ten generated tuning panicles from 5 to 7 of 10 within 5 % of the visible seeds
-(``docs/sorghum_counting.md``). The seed's centre stays the median of the points it has, and
-the radius filter below still removes a seed whose points fly off.
+the count. The default is therefore 35 % (``max_invalid_share``; ``0.15`` is the thesis's): on
+ten generated tuning panicles (SGBM block 5, the thesis's 15 % radius share) it gives 7 of 10
+counts within 5 % of the visible seeds against 5 of 10 at 15 % (``docs/sorghum_counting.md``).
+The seed's centre stays the median of the points it has, and the radius filter below still
+removes a seed whose points fly off.
 
 The radius outlier filter runs on the seed points of the whole view (a seed's own points and
 its neighbours'), so a seed whose disparity jumped off the panicle surface, a flying patch at
@@ -41,9 +41,11 @@ registration only the seeds whose points are right. With SGBM's 3 px window
 (:class:`phenoskel.sorghum.pipeline.StereoConfig`) a seed's points are noisier and the thesis's
 15 % radius-filter share drops a third of the seeds it keeps; so a seed is counted up to
 ``max_outlier_share`` = 25 % and used as a landmark only up to the thesis's 15 %
-(``landmark_max_outlier_share``). On ten generated tuning panicles this moved the count from 5
-to 9 of 10 within 5 % of the visible seeds at the same median pose error (0.53 mm), where 25 %
-for both raised the pose error to 0.56-0.60 mm (``docs/sorghum_counting.md``).
+(``landmark_max_outlier_share``). On ten generated tuning panicles at block 3 the count is
+within 5 % of the visible seeds on 9 of 10 with these shares and on 5 of 10 with 15 % for
+both, at the same median pose error (0.53 mm); 25 % for both gives 0.55-0.60 mm on the three
+panicles it was run on, against 0.52-0.55 mm (``docs/sorghum_counting.md``). A landmark share
+looser than the counted seeds' is refused: landmarks are counted seeds.
 
 Stereo runs on the region of the image that holds the panicle (:func:`panicle_region`): the
 black cloth of the lab carries no disparity, and SGBM's cost grows with the image area.
@@ -92,6 +94,11 @@ class SeedPointConfig:
                 raise ValueError(f"SeedPointConfig.{name} must lie in [0, 1], got {getattr(self, name)}")
         if not self.centre_depth >= 0:
             raise ValueError(f"SeedPointConfig.centre_depth must be >= 0 (metres), got {self.centre_depth}")
+        for landmark, counted in (("landmark_max_invalid_share", "max_invalid_share"),
+                                  ("landmark_max_outlier_share", "max_outlier_share")):
+            if getattr(self, landmark) is not None and getattr(self, landmark) > getattr(self, counted):
+                raise ValueError(f"SeedPointConfig.{landmark} ({getattr(self, landmark)}) must not exceed {counted} "
+                                 f"({getattr(self, counted)}): landmarks are counted seeds")
         if not self.outlier_radius_px > 0 or not 0 <= self.outlier_min_share <= 1 or self.min_points < 1:
             raise ValueError(f"SeedPointConfig needs outlier_radius_px > 0, outlier_min_share in [0, 1], min_points >= 1, got {self}")
 
@@ -114,7 +121,8 @@ class SeedPoints:
     centres : (S, 3) array
         Median of each kept seed's points (the seed centre).
     landmark : (S,) bool array
-        Kept seeds with at least ``min_confidence``: the registration's landmarks.
+        Kept seeds with at least ``min_confidence`` that pass the landmark shares
+        (``landmark_max_invalid_share``, ``landmark_max_outlier_share``): the registration's landmarks.
     diameters : (S,) array
         Diameter of the circle of each kept seed's mask area, in metres at the depth of its
         median point (the seed's size as this view sees it; :mod:`phenoskel.sorghum.seed_size`).

@@ -82,9 +82,9 @@ def pose_errors(estimate: np.ndarray, truth: np.ndarray, *, names: list[str] | N
         "translation_mm_mean": float(np.mean(translation)),
         "rotation_mrad_mean": float(np.mean(rotation)),
         "translation_mm_max": float(np.max(translation)),
+        "rotation_mrad_max": float(np.max(rotation)),
         "camera_offset_mm": [round(float(v), 4) for v in offset],
         "translation_mm_median_less_offset": float(np.median(np.linalg.norm(in_camera - offset, axis=1))),
-        "rotation_mrad_max": float(np.max(rotation)),
         "per_view": {n: {"translation_mm": round(float(t), 4), "rotation_mrad": round(float(r), 4)}
                      for n, t, r in zip(names, translation, rotation)},
     }
