@@ -7,8 +7,9 @@
 panicles`` folder), SGBM with each setting of :data:`SGBM_VARIANTS` on the panicle region, the
 true seed masks (seeds of >= 30 px), and per threshold of the invalid-pixel share: the share of
 seeds that pass, and the share of seeds that pass with a median depth over 2 mm from the true
-depth; and the depth bias, the median over the seeds passing the widest share of (the seed's
-median stereo depth - its median true depth): positive reads deeper than the surface is. Ratios are against the first setting (the canes' SGBM checks), run in the same process.
+depth; and the depth bias, the median of (stereo depth - true depth) over the seed pixels away
+from a seed's rim (5 x 5 px of one seed round them; errors of 5 mm and more left out):
+positive reads deeper than the surface is. Ratios are against the first setting (the canes' SGBM checks), run in the same process.
 
 ``pipeline``: each scan through the whole reconstruction once per variant of
 :data:`PIPELINE_VARIANTS` (stereo checks, seed filters), the seed network run once per scan and
@@ -36,6 +37,7 @@ SGBM_VARIANTS = {  # name: overrides of the sorghum StereoConfig's SGBM settings
     "no speckle filter": {**CANES, "speckle_window_size": 0},
     "no checks": {**SEEDS_5, "uniqueness_ratio": 0, "speckle_window_size": 0, "disp12_max_diff": -1},
     "block 3 (default)": {},
+    "block 1": {"block_size": 1},
     "block 7": {"block_size": 7},
     "8 paths (hh)": {**SEEDS_5, "mode": "hh"},
     "half the penalties": {**SEEDS_5, "p1_factor": 4, "p2_factor": 16},
@@ -66,6 +68,7 @@ def views(data: Path, per_panicle: int) -> None:
     if not scans:
         raise SystemExit(f"{data}: no panicle scans")
     passed = {name: [] for name in SGBM_VARIANTS}
+    interior_error = {name: [] for name in SGBM_VARIANTS}
     seconds = {name: 0.0 for name in SGBM_VARIANTS}
     for path in scans:
         names = read_scan_index(path).frames[:per_panicle]
@@ -76,6 +79,7 @@ def views(data: Path, per_panicle: int) -> None:
             ids, area = np.unique(labels[labels > 0], return_counts=True)
             seeds = ids[area >= 30]
             true_depth = _median_per_seed(labels, frame.depth, seeds)
+            interior = _interior(labels)
             for name, overrides in SGBM_VARIANTS.items():
                 config = dataclasses.replace(_sgbm(frame.rig, StereoConfig()), **overrides)
                 start = time.process_time()
@@ -83,8 +87,10 @@ def views(data: Path, per_panicle: int) -> None:
                 seconds[name] += time.process_time() - start
                 depth = np.where(valid, frame.rig.disparity_to_depth(np.where(valid, disparity, 1.0)), np.nan)
                 share = 1.0 - np.bincount(labels[valid], minlength=labels.max() + 1)[seeds] / np.bincount(labels.ravel())[seeds]
-                signed = _median_per_seed(labels, depth, seeds) - true_depth
-                passed[name].append(np.stack([share, np.nan_to_num(np.abs(signed), nan=np.inf), signed], 1))
+                error = np.abs(_median_per_seed(labels, depth, seeds) - true_depth)
+                passed[name].append(np.stack([share, np.nan_to_num(error, nan=np.inf)], 1))
+                pixel_error = (depth - frame.depth)[interior & valid]
+                interior_error[name].append(pixel_error[np.abs(pixel_error) < 0.005])  # gross mismatches aside
     base = None
     print(f"{len(scans)} panicles x {per_panicle} views")
     for name, rows in passed.items():
@@ -94,9 +100,16 @@ def views(data: Path, per_panicle: int) -> None:
             ok = rows[:, 0] <= t
             cells.append(f"<= {t:.0%}: pass {ok.mean():.3f}, over 2 mm {np.mean(ok & (rows[:, 1] > 0.002)):.3f}")
         base = base or seconds[name]
-        bias = 1000 * np.nanmedian(rows[rows[:, 0] <= THRESHOLDS[-1], 2])
+        bias = 1000 * np.median(np.concatenate(interior_error[name]))
         print(f"{name:36s} {len(rows)} seeds | " + " | ".join(cells) + f" | depth bias {bias:+.2f} mm"
               f" | SGBM {seconds[name] / base:.2f}x")
+
+
+def _interior(labels: np.ndarray) -> np.ndarray:
+    """Seed pixels whose 5 x 5 neighbourhood is all the same seed (away from its rim)."""
+    from scipy import ndimage
+
+    return (labels > 0) & (ndimage.maximum_filter(labels, 5) == labels) & (ndimage.minimum_filter(labels, 5) == labels)
 
 
 def _median_per_seed(labels: np.ndarray, depth: np.ndarray, seeds: np.ndarray) -> np.ndarray:
