@@ -282,22 +282,24 @@ def test_view_count_and_quarter_views():
     labels = np.zeros((20, 30), np.uint16)
     labels[5:8, 5:8], labels[10:12, 20:22], labels[15, 3] = 1, 2, 3
     assert view_count_2d(labels) == (3, True) and view_count_2d(labels, min_pixels=2) == (2, True)
-    labels[0, 10] = 4  # a seed on the top edge: the head is cut by the image
-    assert view_count_2d(labels) == (4, False)
+    labels[0, 10] = 4  # one seed on the top edge: a stray detection, the head is whole
+    assert view_count_2d(labels) == (4, True) and view_count_2d(labels, max_edge_seeds=0) == (4, False)
+    labels[19, 25] = 5  # two seeds on the edges: the head is cut by the image
+    assert view_count_2d(labels) == (5, False)
     names = [f"lower_{k:03d}" for k in range(44)] + [f"upper_{k:03d}" for k in range(44)]
     assert quarter_views(names) == ["lower_000", "lower_011", "lower_022", "lower_033"]
     with pytest.raises(ValueError, match="at least 4"):
         quarter_views(["lower_000", "upper_000"])
     counts = panicle_counts_2d([labels] * 4, quarter_views(names))
     entry = result_entry(counts)
-    assert entry["count_2d_0"] == 4 and entry["count_2d_whole"] is False and entry["count_2d_views"].startswith("lower_000,")
+    assert entry["count_2d_0"] == 5 and entry["count_2d_whole"] is False and entry["count_2d_views"].startswith("lower_000,")
 
 
 def test_whole_ring_counts_take_the_ring_that_frames_the_head():
     whole = np.zeros((20, 30), np.uint16)
     whole[5:8, 5:8], whole[10:12, 20:22] = 1, 2
     cut = whole.copy()
-    cut[0, 10] = 3  # the lower ring's view cuts the top of the head
+    cut[0, 10], cut[0, 20] = 3, 4  # the lower ring's view cuts the top of the head
     lower = {f"lower_{k:03d}": cut for k in range(8)}
     upper = {f"upper_{k:03d}": whole for k in range(8)}
     counts = whole_ring_counts_2d({**lower, **upper})
@@ -306,7 +308,7 @@ def test_whole_ring_counts_take_the_ring_that_frames_the_head():
     both_whole = whole_ring_counts_2d({**{n: whole for n in lower}, **upper})
     assert both_whole.views[0] == "lower_000"  # the first ring of RINGS wins a tie
     neither = whole_ring_counts_2d({**lower, **{n: cut for n in upper}})
-    assert neither.views[0] == "lower_000" and not neither.whole_in_four and neither.counts.tolist() == [3] * 4
+    assert neither.views[0] == "lower_000" and not neither.whole_in_four and neither.counts.tolist() == [4] * 4
     assert whole_ring_counts_2d({"lower_000": whole, "upper_000": whole}) is None  # no ring has four views
     assert whole_ring_counts_2d({}) is None
 

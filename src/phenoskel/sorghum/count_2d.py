@@ -12,9 +12,12 @@ where the full panicle is visible in four 2D views" (36 of the thesis's 100 pani
 - **A 2D count** is the number of seed instances the segmenter finds in one image
   (:func:`view_count_2d`); any segmenter ``image -> SeedInstances``
   (:func:`phenoskel.sorghum.seed_eval.make_segmenter`), or the truth instance masks.
-- **The panicle is whole in a view** when no seed pixel lies within ``border`` pixels of the
-  image edge (a head cut by the image edge has seeds on it); only panicles whole in all four
-  views take part.
+- **The panicle is whole in a view** when at most ``max_edge_seeds`` seed instances (default
+  1) have a pixel within ``border`` pixels of the image edge: a head cut by the image edge has
+  several seeds on it (3-35 instances of the shipped model on the generated heads), while one
+  stray detection on the edge (on the stem below the head, in 16 of the 26 upper-ring view
+  sets of whole heads looked at) does not cut the head. Only panicles whole in all four views
+  take part.
 - **Extrapolation**: the true count is a linear function of the 2D count, fitted on the train
   part of each split, one of the four views drawn at random per panicle (Fig. 3.17); the 3D
   count is scored on the same panicles and splits. Fig. 3.18 refits on all four views of
@@ -53,16 +56,20 @@ def quarter_views(view_names: Sequence[str], *, ring: str = "lower") -> list[str
     return [stops[k * len(stops) // 4] for k in range(4)]
 
 
-def view_count_2d(labels: np.ndarray, *, border: int = 2, min_pixels: int = 1) -> tuple[int, bool]:
+def view_count_2d(labels: np.ndarray, *, border: int = 2, min_pixels: int = 1,
+                  max_edge_seeds: int = 1) -> tuple[int, bool]:
     """Seed instances in one image's instance labels (ids with at least ``min_pixels``
-    pixels) and whether the panicle is whole in it (no seed pixel within ``border`` px of
-    the edge).
+    pixels) and whether the panicle is whole in it (at most ``max_edge_seeds`` instances with
+    a pixel within ``border`` px of the edge).
 
     Examples
     --------
     >>> labels = np.zeros((10, 10), int); labels[4:6, 4:6] = 1; labels[7, 7] = 2
     >>> view_count_2d(labels)
     (2, True)
+    >>> labels[0, 3] = 3; labels[9, 5] = 4                   # two seeds on the edge: cut
+    >>> view_count_2d(labels), view_count_2d(labels, max_edge_seeds=2)
+    ((4, False), (4, True))
     """
     labels = np.asarray(labels)
     if labels.ndim != 2:
@@ -71,7 +78,7 @@ def view_count_2d(labels: np.ndarray, *, border: int = 2, min_pixels: int = 1) -
     count = int((pixels >= min_pixels).sum())
     b = max(int(border), 1)
     edge = np.concatenate([labels[:b].ravel(), labels[-b:].ravel(), labels[:, :b].ravel(), labels[:, -b:].ravel()])
-    return count, not bool((edge > 0).any())
+    return count, len(np.unique(edge[edge > 0])) <= max_edge_seeds
 
 
 @dataclass
@@ -88,7 +95,7 @@ class PanicleCounts2D:
 
 
 def panicle_counts_2d(images: Sequence, views: Sequence[str], *, segmenter: Callable | None = None,
-                      border: int = 2, min_pixels: int = 1) -> PanicleCounts2D:
+                      border: int = 2, min_pixels: int = 1, max_edge_seeds: int = 1) -> PanicleCounts2D:
     """2D counts of the four views: ``images`` are RGB images segmented by ``segmenter``
     (``image -> SeedInstances``), or, with ``segmenter=None``, instance label images already."""
     if len(images) != len(views):
@@ -96,20 +103,21 @@ def panicle_counts_2d(images: Sequence, views: Sequence[str], *, segmenter: Call
     counts, whole = [], []
     for image in images:
         labels = np.asarray(image) if segmenter is None else segmenter(image).labels
-        count, is_whole = view_count_2d(labels, border=border, min_pixels=min_pixels)
+        count, is_whole = view_count_2d(labels, border=border, min_pixels=min_pixels, max_edge_seeds=max_edge_seeds)
         counts.append(count)
         whole.append(is_whole)
     return PanicleCounts2D(list(views), np.array(counts, np.int64), np.array(whole, bool))
 
 
-def whole_ring_counts_2d(labels: dict, *, border: int = 2, min_pixels: int = 1) -> PanicleCounts2D | None:
+def whole_ring_counts_2d(labels: dict, *, border: int = 2, min_pixels: int = 1,
+                         max_edge_seeds: int = 1) -> PanicleCounts2D | None:
     """The 2D counts of the first ring of ``RINGS`` in which the panicle is whole in all four
     quarter views, else those of the first ring that has four views (not whole); ``None``
     when no ring has four views. ``labels`` maps view names to instance label images.
 
     Examples
     --------
-    >>> cut = np.zeros((8, 8), int); cut[0, 3] = 1          # a seed on the top edge
+    >>> cut = np.zeros((8, 8), int); cut[0, 3] = 1; cut[0, 6] = 2   # seeds on the top edge
     >>> whole = np.zeros((8, 8), int); whole[3:5, 3:5] = 1
     >>> views = {f"lower_{k}": cut for k in range(4)} | {f"upper_{k}": whole for k in range(4)}
     >>> counts = whole_ring_counts_2d(views)
@@ -122,7 +130,8 @@ def whole_ring_counts_2d(labels: dict, *, border: int = 2, min_pixels: int = 1) 
             quarter = quarter_views(list(labels), ring=ring)
         except ValueError:
             continue
-        counts = panicle_counts_2d([labels[n] for n in quarter], quarter, border=border, min_pixels=min_pixels)
+        counts = panicle_counts_2d([labels[n] for n in quarter], quarter, border=border, min_pixels=min_pixels,
+                                   max_edge_seeds=max_edge_seeds)
         if counts.whole_in_four:
             return counts
         first = counts if first is None else first
