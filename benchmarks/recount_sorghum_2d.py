@@ -43,7 +43,8 @@ def main() -> None:
         raise SystemExit(f"{args.out}: exists or is the input table; give a new file")
     table = recount(args.results, pd.read_csv(args.table))
     table.to_csv(args.out, index=False)
-    print(f"{args.out}: {int(table['count_2d_whole'].astype(bool).sum())} of {len(table)} panicles whole in four views")
+    whole = table["count_2d_whole"].astype(str).str.lower().eq("true")
+    print(f"{args.out}: {int(whole.sum())} of {len(table)} panicles whole in four views")
 
 
 if __name__ == "__main__":
