@@ -14,9 +14,10 @@ where the full panicle is visible in four 2D views" (36 of the thesis's 100 pani
   (:func:`phenoskel.sorghum.seed_eval.make_segmenter`), or the truth instance masks.
 - **The panicle is whole in a view** when at most ``max_edge_seeds`` seed instances (default
   1) have a pixel within ``border`` pixels of the image edge: a head cut by the image edge has
-  several seeds on it (3-35 instances of the shipped model on the generated heads), while one
-  stray detection on the edge (on the stem below the head, in 16 of the 26 upper-ring view
-  sets of whole heads looked at) does not cut the head. Only panicles whole in all four views
+  several seeds on it, while one stray detection on the edge (on the stem below the head) does
+  not cut it. On 50 generated panicles the shipped model put one stray instance on the edge of
+  38 of the 112 quarter views that show a head whole, never two, and two or more on 270 of the
+  280 views that cut one (``docs/sorghum_counting.md``). Only panicles whole in all four views
   take part.
 - **Extrapolation**: the true count is a linear function of the 2D count, fitted on the train
   part of each split, one of the four views drawn at random per panicle (Fig. 3.17); the 3D
