@@ -201,7 +201,7 @@ def seed_points(
     present = area > 0
     present[0] = False
     detected = int(present.sum())
-    passed = present & (area - valid_area <= config.max_invalid_share * area + 1e-9)  # "more than" the share goes
+    passed = present & _within(area - valid_area, area, config.max_invalid_share)
     dropped["invalid_disparity"] = int((present & ~passed).sum())
     rows, cols = np.nonzero(valid & passed[labels])
     point_seed = labels[rows, cols].astype(np.int64)
@@ -214,7 +214,7 @@ def seed_points(
                   if needed > 0 else np.ones(len(points), bool))
         total = np.bincount(point_seed, minlength=n + 1)
         removed = total - np.bincount(point_seed[inlier], minlength=n + 1)
-        survived = passed & (removed <= config.max_outlier_share * total + 1e-9)
+        survived = passed & _within(removed, total, config.max_outlier_share)
         strict = _landmark_filters(config, area - valid_area, area, removed, total)
         dropped["outliers"] = int((passed & ~survived).sum())
         keep_point = inlier & survived[point_seed]
@@ -240,11 +240,16 @@ def seed_points(
                       (seed_confidence >= config.min_confidence) & strict[ids], diameters, detected, dropped)
 
 
+def _within(lost: np.ndarray, total: np.ndarray, share: float) -> np.ndarray:
+    """Per seed id: lost at most ``share`` of its total (the thesis drops "more than" the share)."""
+    return lost <= share * total + 1e-9
+
+
 def _landmark_filters(config: SeedPointConfig, invalid, area, removed, total) -> np.ndarray:
     """Per seed id: whether it passes the landmarks' own shares (the counted seeds' where unset)."""
     invalid_share = config.max_invalid_share if config.landmark_max_invalid_share is None else config.landmark_max_invalid_share
     outlier_share = config.max_outlier_share if config.landmark_max_outlier_share is None else config.landmark_max_outlier_share
-    return (invalid <= invalid_share * area + 1e-9) & (removed <= outlier_share * total + 1e-9)
+    return _within(invalid, area, invalid_share) & _within(removed, total, outlier_share)
 
 
 def _behind_surface(centres: np.ndarray, depth: float) -> np.ndarray:
