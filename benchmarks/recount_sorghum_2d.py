@@ -4,7 +4,7 @@
 
 ``RESULTS`` is the batch's ``--out`` folder (one ``<scan>/masks/<view>.png`` of uint16 seed
 instances per kept view), ``TABLE`` its ``counts.csv``. The ``count_2d_*`` columns of every row
-are recomputed by :func:`phenoskel.sorghum.count_2d.whole_ring_counts_2d` on those masks, as
+are recomputed by :func:`phenoskel.sorghum.count_2d.ring_result_entry` on those masks, as
 ``phenoskel sorghum run`` computes them, and the table is written to ``NEW_TABLE`` (never over
 ``TABLE``). It lets a change of the 2D rule be measured on a batch without running it again.
 """
@@ -18,17 +18,14 @@ import numpy as np
 import pandas as pd
 from PIL import Image
 
-from phenoskel.sorghum.count_2d import result_entry, whole_ring_counts_2d
+from phenoskel.sorghum.count_2d import ring_result_entry
 
 
 def recount(results: Path, table: pd.DataFrame) -> pd.DataFrame:
     table = table.copy()
     for i, scan in table["scan"].items():
         masks = sorted((results / str(scan) / "masks").glob("*.png"))
-        counts = whole_ring_counts_2d({m.stem: np.asarray(Image.open(m)) for m in masks}) if masks else None
-        if counts is None:
-            continue
-        for key, value in result_entry(counts).items():
+        for key, value in ring_result_entry({m.stem: np.asarray(Image.open(m)) for m in masks}).items():
             table.loc[i, key] = value
     return table
 

@@ -139,6 +139,14 @@ def whole_ring_counts_2d(labels: dict, *, border: int = 2, min_pixels: int = 1,
     return first
 
 
+def ring_result_entry(labels: dict) -> dict:
+    """A panicle's result-row 2D columns from its kept views' instance labels (view name ->
+    labels): :func:`whole_ring_counts_2d`, then :func:`result_entry`; empty when no ring has
+    four views."""
+    counts = whole_ring_counts_2d(labels)
+    return {} if counts is None else result_entry(counts)
+
+
 def result_entry(counts: PanicleCounts2D) -> dict:
     """The panicle's result-row columns: ``count_2d_0..3``, ``count_2d_whole``, ``count_2d_views``."""
     if len(counts.counts) != 4:

@@ -462,10 +462,9 @@ def _counts_2d(views: list[PanicleView], names: list[str]) -> dict:
     """Seed instances in four kept views of one ring 90 degrees apart (Sec. 3.6.1), for 2D vs
     3D: the first ring in which the panicle is whole in all four; nothing when no ring has four
     kept views."""
-    from phenoskel.sorghum.count_2d import result_entry, whole_ring_counts_2d
+    from phenoskel.sorghum.count_2d import ring_result_entry
 
-    counts = whole_ring_counts_2d({n: v.labels for n, v in zip(names, views)})
-    return {} if counts is None else result_entry(counts)
+    return ring_result_entry({n: v.labels for n, v in zip(names, views)})
 
 
 def _sites_truth(count: SeedCount, centres: np.ndarray, views: list[PanicleView], names: list[str], truth,
