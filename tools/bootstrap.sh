@@ -22,6 +22,16 @@ STAMP="$VENV/.phenoskel-installed"
 # What was installed: a change of pyproject.toml or of the torch asked for installs again.
 WANTED="torch: ${TORCH_SPEC:-none} from ${TORCH_INDEX_URL:-the index of the pip configuration}"
 
+# Run a command up to three times: a download cut off mid-way is the usual failure of a fresh set-up.
+with_retries() {
+  local attempt
+  for attempt in 1 2 3; do
+    "$@" && return 0
+    [ "$attempt" = 3 ] || { echo "phenoskel setup: '$*' failed, trying again in 10 s ($attempt/3)" >&2; sleep 10; }
+  done
+  return 1
+}
+
 # Open3D's wheel links against these system libraries.
 SYSTEM_PKGS="libusb-1.0-0 libgl1 libegl1 libgomp1"
 missing=""
@@ -48,13 +58,18 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ] || [ "$(cat "$STAMP")" != "$WANTED" ]; then
   echo "phenoskel setup: installing Python packages into $VENV (first run takes a few minutes)"
-  "$VENV/bin/python" -m pip install -q --upgrade pip
+  with_retries "$VENV/bin/python" -m pip install -q --upgrade pip
+  # Large wheels (torch, Open3D) break off on a flaky connection: resume them rather than fail.
+  PIP_FLAGS=""
+  if "$VENV/bin/python" -m pip install --help | grep -q -- --resume-retries; then
+    PIP_FLAGS="--resume-retries 20"
+  fi
   if [ -n "$TORCH_SPEC" ]; then
     # torch first and on its own, so its build (CPU or CUDA) is the one asked for; the torch
     # range of pyproject.toml then adds nothing.
     echo "phenoskel setup: $WANTED (set TORCH_SPEC / TORCH_INDEX_URL to change it, see README)"
-    "$VENV/bin/python" -m pip install -q "$TORCH_SPEC" ${TORCH_INDEX_URL:+--index-url "$TORCH_INDEX_URL"}
+    with_retries "$VENV/bin/python" -m pip install -q $PIP_FLAGS "$TORCH_SPEC" ${TORCH_INDEX_URL:+--index-url "$TORCH_INDEX_URL"}
   fi
-  "$VENV/bin/python" -m pip install -q -e ".[dev]"
+  with_retries "$VENV/bin/python" -m pip install -q $PIP_FLAGS -e ".[dev]"
   echo "$WANTED" > "$STAMP"
 fi
