@@ -17,9 +17,10 @@ from phenoskel.sorghum.count_2d import (
     whole_ring_counts_2d,
 )
 from phenoskel.sorghum.counting import CountConfig, count_seeds, dbscan_labels, local_maxima, plot_counting, seed_density
-from phenoskel.sorghum.regression import RegressionConfig, count_regression, cross_validate, fit_line, r2_score, write_report
+from phenoskel.sorghum.regression import (RegressionConfig, count_regression, cross_validate, fit_line, fit_linear, r2_score,
+                                          write_report)
 from phenoskel.sorghum.site_truth import match_sites, site_truth
-from phenoskel.sorghum.seed_size import SeedSizeConfig, seed_size, seed_volume_cm3
+from phenoskel.sorghum.seed_size import SeedSizeConfig, seed_packing, seed_size, seed_volume_cm3
 
 D = 0.0033  # seed diameter
 
@@ -264,6 +265,46 @@ def test_seed_volume_explains_the_weight_of_lines_with_other_seed_sizes(tmp_path
     table["seed_volume_cm3"] = np.nan  # a table of runs that predate the seed size: the other fits stand
     report = count_regression(table)
     assert report.weight_volume is None and report.weight is not None
+
+
+def test_fit_linear_by_hand_and_refuses_what_does_not_determine_it():
+    x = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [2.0, 1.0], [1.0, 2.0]])
+    coefficients, intercept, r2 = fit_linear(x, x @ [3.0, -2.0] + 1.0)
+    assert np.allclose(coefficients, [3.0, -2.0]) and intercept == pytest.approx(1.0) and r2 == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="do not determine 2 coefficient"):
+        fit_linear(np.column_stack([x[:, 0], 2 * x[:, 0]]), x[:, 1])  # one predictor twice
+    with pytest.raises(ValueError, match="do not determine"):
+        fit_linear(x[:2], [1.0, 2.0])  # 2 rows, 3 unknowns
+    with pytest.raises(ValueError, match="5 predictor rows but 4 targets"):
+        fit_linear(x, [1.0, 2.0, 3.0, 4.0])
+
+
+def test_packing_corrects_the_count_for_hidden_seeds(tmp_path):
+    rng = np.random.default_rng(4)
+    table = _table(30, rng)
+    packing = rng.uniform(0.01, 0.2, 30)  # denser heads hide more of their seeds
+    table["seed_packing"] = packing
+    table["seed_count"] = np.round(table["truth.seed_count"] / (1.0 + 2.0 * packing))
+    report = count_regression(table)
+    assert report.count_packing.x.shape == (30, 2) and len(report.count_packing.coefficients) == 2
+    assert report.count_packing.r2_fit > 0.99 > report.count.r2_fit
+    assert report.count_packing.r2.mean() > report.count.r2.mean()
+    assert np.allclose(report.count_packing.predict(report.count_packing.x), table["truth.seed_count"], rtol=0.02)
+    assert report.weight_volume_packing is None  # no seed volume in the table
+    summary = write_report(table, tmp_path)
+    assert summary["count_packing"]["name"] == "count and packing vs true count"
+    assert (tmp_path / "count_packing_fit.png").is_file()
+    table.loc[:20, "seed_packing"] = np.nan  # 9 rows with a packing: too few for that fit, the others stand
+    assert count_regression(table).count_packing is None
+
+
+def test_seed_packing_of_sites():
+    cube = np.array([[x, y, z] for x in (0, 0.01) for y in (0, 0.01) for z in (0, 0.01)])
+    assert seed_packing(cube, diameter=0.002, count=8) == pytest.approx(8 * np.pi / 6 * 0.002 ** 3 / 1e-6)
+    assert np.isnan(seed_packing(cube[:3], diameter=0.002, count=3))  # no volume from 3 sites
+    assert np.isnan(seed_packing(cube[cube[:, 2] == 0], diameter=0.002, count=4))  # all in one plane
+    assert np.isnan(seed_packing(np.zeros((0, 3)), diameter=0.002, count=0))
+    assert np.isnan(seed_packing(cube, diameter=float("nan"), count=8))
 
 
 def test_seed_size_takes_an_upper_quantile_and_refuses_a_bad_one():

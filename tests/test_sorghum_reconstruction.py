@@ -549,6 +549,7 @@ def test_cli_run_end_to_end(tiny_panicle, tmp_path):
     assert json.loads((out / "timings.json").read_text()) == pytest.approx(data["timings"], abs=1e-3)
     assert data["seed_count"] > 0 and data["counting"]["centres"] >= data["seed_count"]
     assert np.isfinite(data["ab_mse"]) and np.isfinite(data["ab_ssim"]) and data["metric"]["seeds_used"] > 0
+    assert 0.005 < data["seed_packing"] < 0.5  # share of the sites' hull the seeds fill
     truth = data["truth"]
     assert 0 < truth["visible_seeds"] <= truth["total_seeds"]
     assert 0.0 <= truth["site_precision"] <= 1.0 and 0.0 <= truth["site_recall"] <= 1.0

@@ -314,7 +314,7 @@ def batch_command(
 
 @app.command("regress")
 def regress_command(
-    table: Path = typer.Argument(..., help="Counts table of 'sorghum batch' (CSV or Parquet): seed_count, truth.seed_count, truth.seed_weight_g, [seed_volume_cm3, count_2d_0..3, count_2d_whole]."),
+    table: Path = typer.Argument(..., help="Counts table of 'sorghum batch' (CSV or Parquet): seed_count, truth.seed_count, truth.seed_weight_g, [seed_volume_cm3, seed_packing, count_2d_0..3, count_2d_whole]."),
     out: Path = typer.Option(..., "--out", "-o", help="Folder for regression.json/.csv and the figures (new, empty or an earlier 'sorghum regress' result; replaced atomically)."),
     repeats: int = typer.Option(10, "--repeats", help="Random 75/25 train/test splits (Sec. 3.6: 10)."),
     truth: TruthCount = typer.Option("truth.seed_count", "--truth", help="Column of the true count: truth.seed_count (the true total) or truth.counted_seeds (the hand count)."),
@@ -322,8 +322,9 @@ def regress_command(
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Count vs true count and vs seed weight (Fig. 3.15, 3.16), seed volume (count and measured
-    seed size) vs seed weight, and 2D vs 3D counts (Fig. 3.17, 3.18) when the table has 2D
-    counts: R^2 of the line and R^2 / RMSE over random 75/25 splits."""
+    seed size) vs seed weight, both corrected for hidden seeds by the seed packing, and 2D vs 3D
+    counts (Fig. 3.17, 3.18) when the table has 2D counts: R^2 of the fit and R^2 / RMSE over
+    random 75/25 splits."""
     with user_errors():
         from phenoskel.outputs import check_out, result_folder
         from phenoskel.sorghum.regression import RegressionConfig, write_report
@@ -335,7 +336,7 @@ def regress_command(
         config = RegressionConfig(repeats=repeats, seed=seed, truth_count=truth)
         with result_folder(out, command=command, inputs=[table], force=force) as folder:
             summary = write_report(data, folder, config=config, where=str(table))
-        for key in ("count", "weight", "weight_volume"):
+        for key in ("count", "count_packing", "weight", "weight_volume", "weight_volume_packing"):
             fit = summary.get(key)
             if fit:
                 typer.echo(f"{fit['name']}: {fit['panicles']} panicles, R^2 {fit['r2_fit']:.3f} (test {fit['r2_mean']:.3f} "
@@ -348,7 +349,7 @@ def regress_command(
                        f"2D {two['two_d']['r2_mean']:.3f}; median spread of the four 2D estimates {100 * two['spread_median']:.0f} %")
         if summary["rows_dropped"]:
             typer.echo(f"left out (not ok or missing values): {', '.join(summary['rows_dropped'][:10])}")
-        figures = ["count_fit.png", "weight_fit.png"] + (["weight_volume_fit.png"] if summary.get("weight_volume") else [])
+        figures = sorted(p.name for p in out.glob("*.png"))
         typer.echo(f"report: {out}/regression.json, regression.csv, {', '.join(figures)}")
 
 

@@ -45,7 +45,7 @@ from phenoskel.pointcloud import PointCloud, concatenate, voxel_downsample, writ
 from phenoskel.sorghum.ab_metrics import ABConfig, ABScores, alpha_beta_scores
 from phenoskel.sorghum.counting import CountConfig, SeedCount, count_seeds
 from phenoskel.sorghum.seed_points import SeedPointConfig, SeedPoints, disparity_in_region, panicle_region, seed_points
-from phenoskel.sorghum.seed_size import SeedSize, SeedSizeConfig, seed_size, seed_volume_cm3
+from phenoskel.sorghum.seed_size import SeedSize, SeedSizeConfig, seed_packing, seed_size, seed_volume_cm3
 from phenoskel.sorghum.seed_registration import (SeedRegistration, SeedRegistrationConfig, pose_graph_edges,
                                                  register_views)
 from phenoskel.sorghum.shift_prior import ShiftConfig, ShiftPrior, shift_prior
@@ -441,6 +441,10 @@ def _reusable_pairwise(reuse: PanicleResult | None, config: SorghumConfig, edges
     return reuse.registration.edges
 
 
+def _finite_or_none(value: float, digits: int) -> float | None:
+    return round(float(value), digits) if np.isfinite(value) else None
+
+
 def _count_summary(count: SeedCount, size: SeedSize, scores: ABScores) -> dict:
     """The count, the seed size and the unsupervised metric as result.json reports them (NaN
     metric: its reason)."""
@@ -449,6 +453,7 @@ def _count_summary(count: SeedCount, size: SeedSize, scores: ABScores) -> dict:
         "counting": {**count.summary(), "settings": count.config},
         "seed_size": size.summary(),
         "seed_volume_cm3": round(seed_volume_cm3(count.count, size.diameter), 4) if size.seeds else None,
+        "seed_packing": _finite_or_none(seed_packing(count.sites, diameter=size.diameter, count=count.count), 5),
         "ab_mse": float(scores.ab_mse),
         "ab_ssim": float(scores.ab_ssim),
         "metric": {"seeds_used": int(scores.seeds_used), "images": int(len(scores.image_mse))},

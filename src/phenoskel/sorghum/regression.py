@@ -9,9 +9,16 @@ prediction error of 295 seeds"; against seed weight R^2 0.819 and 8.5 g. Here, p
 - ``repeats`` random 75/25 splits: the line fitted on the 75 %, R^2 and RMSE of its predictions
   on the 25 % (mean and standard deviation over the splits).
 
-Beyond the thesis, when the table has it, the seed weight is also fitted on the total seed
-volume (``seed_volume_cm3``: the count times the volume of a seed of the panicle's measured
-diameter, :mod:`phenoskel.sorghum.seed_size`), since the lines' seeds differ in mass.
+Beyond the thesis, when the table has them:
+
+- the seed weight is also fitted on the total seed volume (``seed_volume_cm3``: the count times
+  the volume of a seed of the panicle's measured diameter, :mod:`phenoskel.sorghum.seed_size`),
+  since the lines' seeds differ in mass;
+- the true count on the count and the count times the seed packing (``seed_packing``, the
+  share of the sites' hull the counted seeds fill), ``target = a x count + b x count x packing
+  + c``: the cameras see the outer seeds of a head, and the denser a head the more seeds hide
+  behind them, so the hidden share is taken to grow linearly with the packing; the seed weight
+  likewise on the seed volume and the volume times the packing.
 
 Tables are pandas DataFrames, one row per panicle (the ``counts`` table of ``phenoskel sorghum
 batch``): the 3D count in ``seed_count``, the truth in ``truth.seed_count`` and
@@ -42,6 +49,7 @@ class RegressionConfig:
     truth_count: str = "truth.seed_count"  # the true total (the hand count: truth.counted_seeds)
     truth_weight: str = "truth.seed_weight_g"  # seed weight, g (Fig. 3.16)
     volume: str = "seed_volume_cm3"  # total seed volume from count and seed size, the second weight predictor (ours)
+    packing: str = "seed_packing"  # share of the sites' hull the counted seeds fill: the hidden-seed correction (ours)
     min_test_rows: int = 4  # ours: an R^2 from 3 test rows means little
     min_train_rows: int = 3  # a line and a residual
 
@@ -61,14 +69,15 @@ class RegressionConfig:
 
 @dataclass
 class FitScores:
-    """A line ``y = slope x + intercept`` and its cross-validated scores.
+    """A linear fit ``y = coefficients . x + intercept`` and its cross-validated scores.
 
     Attributes
     ----------
     name : str
-    x, y : (n,) float, the predictor and the target
-    slope, intercept, r2_fit : the line fitted on all rows and its R^2
+    x : (n,) or (n, p) float, the predictor(s); y : (n,) float, the target
+    slope, intercept, r2_fit : the fit on all rows (``slope``: the first coefficient) and its R^2
     r2, rmse : (repeats,) float, on the test part of each split (RMSE in the target's unit)
+    coefficients : (p,) float, every predictor's coefficient
     """
 
     name: str
@@ -79,26 +88,68 @@ class FitScores:
     r2_fit: float
     r2: np.ndarray
     rmse: np.ndarray
+    coefficients: tuple[float, ...] = ()
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        """The fit on all rows applied to ``x`` (shaped as :attr:`x`)."""
+        return _design(x) @ np.asarray(self.coefficients or (self.slope,)) + self.intercept
 
     def summary(self) -> dict:
         return {"name": self.name, "panicles": int(len(self.x)), "slope": self.slope, "intercept": self.intercept,
+                "coefficients": list(self.coefficients or (self.slope,)),
                 "r2_fit": self.r2_fit, "r2_mean": float(self.r2.mean()), "r2_std": float(self.r2.std()),
                 "rmse_mean": float(self.rmse.mean()), "rmse_std": float(self.rmse.std()), "splits": int(len(self.r2))}
 
 
+def _design(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, float)
+    return x.reshape(len(x), -1)
+
+
+def fit_linear(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least-squares ``y = coefficients . x + intercept`` and its R^2 (1 - SS_res / SS_tot).
+
+    Parameters
+    ----------
+    x : (n,) or (n, p) float
+    y : (n,) float
+
+    Returns
+    -------
+    coefficients : (p,) float
+    intercept, r2 : float
+
+    Examples
+    --------
+    >>> c, b, r2 = fit_linear(np.array([[1.0, 0], [0, 1], [1, 1], [2, 1]]), np.array([3.0, 1, 4, 7]))
+    >>> np.round(c, 6).tolist(), round(b, 6), round(r2, 6)
+    ([3.0, 1.0], 0.0, 1.0)
+    """
+    X, y = _design(x), np.asarray(y, float).reshape(-1)
+    if len(X) != len(y):
+        raise ValueError(f"fit_linear: {len(X)} predictor rows but {len(y)} targets")
+    A = np.column_stack([X, np.ones(len(X))])
+    if len(X) < A.shape[1] or np.linalg.matrix_rank(A) < A.shape[1]:
+        raise ValueError(f"fit_linear: {len(X)} rows do not determine {X.shape[1]} coefficient(s) and an intercept "
+                         "(too few rows, or a predictor that is constant or a combination of the others)")
+    solution = np.linalg.lstsq(A, y, rcond=None)[0]
+    coefficients, intercept = solution[:-1], float(solution[-1])
+    return coefficients, intercept, r2_score(y, X @ coefficients + intercept)
+
+
 def fit_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
-    """Least-squares ``y = slope x + intercept`` and its R^2 (1 - SS_res / SS_tot).
+    """Least-squares ``y = slope x + intercept`` and its R^2 (:func:`fit_linear` of one predictor).
 
     Examples
     --------
     >>> [round(v, 6) for v in fit_line(np.array([1.0, 2, 3]), np.array([2.0, 4, 6]))]
     [2.0, 0.0, 1.0]
     """
-    x, y = np.asarray(x, float), np.asarray(y, float)
+    x = np.asarray(x, float).reshape(-1)
     if len(x) < 2 or np.ptp(x) == 0:
         raise ValueError(f"fit_line: need at least 2 distinct predictor values, got {len(x)} rows")
-    slope, intercept = np.polyfit(x, y, 1)
-    return float(slope), float(intercept), r2_score(y, slope * x + intercept)
+    coefficients, intercept, r2 = fit_linear(x, y)
+    return float(coefficients[0]), intercept, r2
 
 
 def r2_score(y: np.ndarray, predicted: np.ndarray) -> float:
@@ -111,12 +162,14 @@ def r2_score(y: np.ndarray, predicted: np.ndarray) -> float:
 
 def cross_validate(x: np.ndarray, y: np.ndarray, *, name: str = "", config: RegressionConfig = RegressionConfig(),
                    groups: np.ndarray | None = None) -> FitScores:
-    """The line on all rows, and R^2 / RMSE on the test part of ``config.repeats`` random splits.
+    """The fit on all rows, and R^2 / RMSE on the test part of ``config.repeats`` random splits.
 
-    With ``groups`` (one label per row, e.g. the panicle of each 2D view), the splits keep
-    each group's rows together and the row thresholds count groups.
+    ``x`` is one predictor (n,) or several (n, p). With ``groups`` (one label per row, e.g. the
+    panicle of each 2D view), the splits keep each group's rows together and the row thresholds
+    count groups.
     """
-    x, y = np.asarray(x, float).reshape(-1), np.asarray(y, float).reshape(-1)
+    x, y = np.asarray(x, float), np.asarray(y, float).reshape(-1)
+    x = x.reshape(-1) if x.ndim <= 1 or x.shape[1] == 1 else x
     if len(x) != len(y):
         raise ValueError(f"cross_validate: {len(x)} predictor values but {len(y)} targets")
     keys = np.arange(len(x)) if groups is None else np.asarray(groups)
@@ -127,33 +180,43 @@ def cross_validate(x: np.ndarray, y: np.ndarray, *, name: str = "", config: Regr
         raise ValueError(f"{name or 'regression'}: {n} panicles are too few for a {round(100 * (1 - config.test_fraction))}/"
                          f"{round(100 * config.test_fraction)} split (at least {config.min_rows()} needed: "
                          f"{config.min_test_rows} to test on, {config.min_train_rows} to fit)")
-    slope, intercept, r2_all = fit_line(x, y)
+    fit = fit_line if x.ndim == 1 else fit_linear
+    coefficients, intercept, r2_all = fit(x, y)
     rng = np.random.default_rng(config.seed)
     r2, rmse = [], []
     for _ in range(config.repeats):
         test_units = rng.permutation(units)[:test_n]
         test = np.isin(keys, test_units)
-        s, b, _ = fit_line(x[~test], y[~test])
-        predicted = s * x[test] + b
+        c, b, _ = fit(x[~test], y[~test])
+        predicted = _design(x[test]) @ np.atleast_1d(c) + b
         r2.append(r2_score(y[test], predicted))
         rmse.append(float(np.sqrt(np.mean((y[test] - predicted) ** 2))))
-    return FitScores(name, x, y, slope, intercept, r2_all, np.array(r2), np.array(rmse))
+    coefficients = tuple(float(v) for v in np.atleast_1d(coefficients))
+    return FitScores(name, x, y, coefficients[0], intercept, r2_all, np.array(r2), np.array(rmse), coefficients)
 
 
 @dataclass
 class RegressionReport:
-    """Fig. 3.15 (count vs true count), Fig. 3.16 (count vs seed weight) and the seed volume vs
-    seed weight (ours)."""
+    """Fig. 3.15 (count vs true count), Fig. 3.16 (count vs seed weight) and, ours, the seed
+    volume vs seed weight and both corrected for hidden seeds by the packing."""
 
     count: FitScores
     weight: FitScores | None
     rows_used: list[str]
     rows_dropped: list[str]
     weight_volume: FitScores | None = None
+    count_packing: FitScores | None = None
+    weight_volume_packing: FitScores | None = None
+
+    def fits(self) -> list[FitScores]:
+        return [f for f in (self.count, self.count_packing, self.weight, self.weight_volume, self.weight_volume_packing)
+                if f is not None]
 
     def to_dict(self) -> dict:
-        return {"count": self.count.summary(), "weight": None if self.weight is None else self.weight.summary(),
-                "weight_volume": None if self.weight_volume is None else self.weight_volume.summary(),
+        def summary(f): return None if f is None else f.summary()
+        return {"count": self.count.summary(), "weight": summary(self.weight),
+                "weight_volume": summary(self.weight_volume), "count_packing": summary(self.count_packing),
+                "weight_volume_packing": summary(self.weight_volume_packing),
                 "rows_used": len(self.rows_used), "rows_dropped": self.rows_dropped}
 
 
@@ -179,7 +242,7 @@ def usable_rows(table, columns, *, where: str = "table"):
 
 def count_regression(table, *, config: RegressionConfig = RegressionConfig(), where: str = "table") -> RegressionReport:
     """Count vs true count (Fig. 3.15) and, when the table has the columns, count vs seed weight
-    (Fig. 3.16) and seed volume vs seed weight."""
+    (Fig. 3.16), seed volume vs seed weight, and both with the packing correction."""
     used, dropped = usable_rows(table, [config.count, config.truth_count], where=where)
     names = used["scan"].astype(str).tolist() if "scan" in used.columns else used.index.astype(str).tolist()
     count = used[config.count].astype(float).to_numpy()
@@ -188,21 +251,45 @@ def count_regression(table, *, config: RegressionConfig = RegressionConfig(), wh
         raise ValueError(f"{where}: {len(zero)} panicle(s) with no seed found ({', '.join(zero[:5])}): the count "
                          "failed there; fix or drop those rows before the regression")
     fit = cross_validate(count, used[config.truth_count].astype(float).to_numpy(), name="count vs true count", config=config)
-    weight = volume = None
+    count_packing = _packing_fit(used, config.count, config.truth_count, "count and packing vs true count", config, where)
+    weight = volume = volume_packing = None
     if config.truth_weight in table.columns:
         wused, _ = usable_rows(used, [config.truth_weight], where=where)
         weight = cross_validate(wused[config.count].astype(float).to_numpy(), wused[config.truth_weight].astype(float).to_numpy(),
                                 name="count vs seed weight", config=config)
-        vused = usable_rows(wused, [config.volume], where=where)[0] if config.volume in table.columns else wused[:0]
-        if len(vused) >= config.min_rows():  # fewer rows with a seed volume (runs that predate it): no such fit
+        vused = _optional_rows(wused, [config.volume], config, where)
+        if vused is not None:  # fewer rows with a seed volume (runs that predate it): no such fit
             volume = cross_validate(vused[config.volume].astype(float).to_numpy(), vused[config.truth_weight].astype(float).to_numpy(),
                                     name="seed volume vs seed weight", config=config)
-    return RegressionReport(fit, weight, names, dropped, volume)
+            volume_packing = _packing_fit(vused, config.volume, config.truth_weight,
+                                          "seed volume and packing vs seed weight", config, where)
+    return RegressionReport(fit, weight, names, dropped, volume, count_packing, volume_packing)
+
+
+def _optional_rows(table, columns, config: RegressionConfig, where: str):
+    """The usable rows for a fit on columns a table may lack (tables of older runs), or None
+    when fewer than ``config.min_rows()`` have them."""
+    if not all(c in table.columns for c in columns):
+        return None
+    rows = usable_rows(table, columns, where=where)[0]
+    return rows if len(rows) >= config.min_rows() else None
+
+
+def _packing_fit(table, predictor: str, target: str, name: str, config: RegressionConfig, where: str) -> FitScores | None:
+    """``target`` on ``predictor`` and ``predictor x packing`` (the hidden-seed correction), or
+    None without enough rows that have the packing."""
+    rows = _optional_rows(table, [config.packing], config, where)
+    if rows is None:
+        return None
+    x = rows[predictor].astype(float).to_numpy()
+    predictors = np.column_stack([x, x * rows[config.packing].astype(float).to_numpy()])
+    return cross_validate(predictors, rows[target].astype(float).to_numpy(), name=name, config=config)
 
 
 def plot_fit(scores: FitScores, path: str | os.PathLike, *, xlabel: str, ylabel: str, title: str = "",
              others: list[FitScores] | None = None) -> os.PathLike:
-    """Scatter of target vs predictor with the fitted line(s) (Fig. 3.15-3.17)."""
+    """Scatter of target vs predictor with the fitted line(s) (Fig. 3.15-3.17); a fit of several
+    predictors is drawn against its own prediction, with the diagonal."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -213,10 +300,11 @@ def plot_fit(scores: FitScores, path: str | os.PathLike, *, xlabel: str, ylabel:
     fig, ax = plt.subplots(figsize=(5.5, 5))
     for k, s in enumerate([scores, *(others or [])]):
         colour = f"C{k}"
-        ax.scatter(s.x, s.y, s=14, c=colour, alpha=0.8,
+        x = s.x if s.x.ndim == 1 else s.predict(s.x)
+        ax.scatter(x, s.y, s=14, c=colour, alpha=0.8,
                    label=f"{s.name}: R^2 {s.r2_fit:.3f} (test {s.r2.mean():.3f}), RMSE {s.rmse.mean():.3g}")
-        line = np.linspace(s.x.min(), s.x.max(), 2)
-        ax.plot(line, s.slope * line + s.intercept, c=colour, lw=1)
+        line = np.linspace(x.min(), x.max(), 2)
+        ax.plot(line, line if s.x.ndim > 1 else s.slope * line + s.intercept, c=colour, lw=1)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.legend(fontsize=7, loc="upper left")
@@ -229,7 +317,8 @@ def write_report(table, out: str | os.PathLike, *, config: RegressionConfig = Re
                  where: str = "table") -> dict:
     """Write the Sec. 3.6 report into the folder ``out``: ``regression.json``, ``regression.csv``
     (one line per fit), ``count_fit.png`` (Fig. 3.15), ``weight_fit.png`` (Fig. 3.16),
-    ``weight_volume_fit.png`` when the table has the seed volume and, when
+    ``weight_volume_fit.png`` when the table has the seed volume, ``count_packing_fit.png`` and
+    ``weight_volume_packing_fit.png`` when it has the seed packing and, when
     the table has 2D counts (:mod:`phenoskel.sorghum.count_2d`), ``count_2d_vs_3d.png``
     (Fig. 3.17) and ``count_2d_spread.png`` (Fig. 3.18). Returns the JSON summary."""
     from pathlib import Path
@@ -242,13 +331,19 @@ def write_report(table, out: str | os.PathLike, *, config: RegressionConfig = Re
     out = Path(out)
     report = count_regression(table, config=config, where=where)
     summary = {"config": {k: getattr(config, k) for k in config.__dataclass_fields__}, **report.to_dict()}
-    fits = [f for f in (report.count, report.weight, report.weight_volume) if f is not None]
+    fits = report.fits()
     plot_fit(report.count, out / "count_fit.png", xlabel="3D count (CV count)", ylabel="true seed count")
     if report.weight is not None:
         plot_fit(report.weight, out / "weight_fit.png", xlabel="3D count (CV count)", ylabel="seed weight (g)")
     if report.weight_volume is not None:
         plot_fit(report.weight_volume, out / "weight_volume_fit.png", xlabel="seed volume from count and seed size (cm^3)",
                  ylabel="seed weight (g)")
+    if report.count_packing is not None:
+        plot_fit(report.count_packing, out / "count_packing_fit.png",
+                 xlabel="predicted from the count and the count x seed packing", ylabel="true seed count")
+    if report.weight_volume_packing is not None:
+        plot_fit(report.weight_volume_packing, out / "weight_volume_packing_fit.png",
+                 xlabel="predicted from the seed volume and the volume x seed packing (g)", ylabel="seed weight (g)")
     if all(c in table.columns for c in (*count_2d.COLUMNS, count_2d.WHOLE)):
         try:
             comparison = count_2d.compare_2d_3d(table, config=config, where=where)

@@ -13,6 +13,13 @@ upper ``quantile`` of the diameters of all its views rather than their median. T
 volume is then ``count x pi / 6 x diameter^3`` (spheres of that diameter): a predictor of the
 weight that scales with the seeds' size as the weight does.
 
+The cameras see a compact head's outer seeds only; the seeds behind them are hidden, and the
+share hidden grows with how densely the seeds fill the head. The seed packing is the share of
+the convex hull of the seed sites that the counted seeds' volume fills: about 0.01-0.03 for
+open heads whose branches hang apart, 0.1-0.2 for compact ones (50 generated panicles,
+``docs/sorghum_counting.md``). The regression uses it to correct the count for hidden seeds
+(:mod:`phenoskel.sorghum.regression`).
+
 Examples
 --------
 >>> size = seed_size([np.array([0.003, 0.0032]), np.array([0.0028, 0.0034])])
@@ -20,6 +27,9 @@ Examples
 (3.25, 4)
 >>> round(seed_volume_cm3(1000, size.diameter), 2)
 17.97
+>>> cube = np.array([[x, y, z] for x in (0, 0.01) for y in (0, 0.01) for z in (0, 0.01)])
+>>> round(seed_packing(cube, diameter=0.003, count=8), 4)  # 8 seeds of 3 mm in a 1 cm cube
+0.1131
 """
 
 from __future__ import annotations
@@ -77,3 +87,33 @@ def seed_size(diameters, *, config: SeedSizeConfig | None = None) -> SeedSize:
 def seed_volume_cm3(count: float, diameter: float) -> float:
     """Total volume of ``count`` spheres of ``diameter`` metres, in cm^3."""
     return float(count) * np.pi / 6.0 * (1e2 * float(diameter)) ** 3
+
+
+def seed_packing(sites: np.ndarray, *, diameter: float, count: int) -> float:
+    """Share of the convex hull of the seed ``sites`` that ``count`` seeds of ``diameter`` fill.
+
+    Parameters
+    ----------
+    sites : (N, 3) float
+        Seed sites of the panicle, metres.
+    diameter : float
+        Seed diameter, metres (:func:`seed_size`).
+    count : int
+        Seeds counted (usually ``N``).
+
+    Returns
+    -------
+    float
+        Seed volume over hull volume; NaN when the sites span no volume (fewer than four, or
+        all in one plane) or the diameter is unknown.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    sites = np.asarray(sites, float).reshape(-1, 3)
+    if len(sites) < 4 or not np.isfinite(diameter) or diameter <= 0:
+        return float("nan")
+    try:
+        hull = ConvexHull(sites).volume
+    except QhullError:  # coplanar or collinear sites
+        return float("nan")
+    return float(count) * np.pi / 6.0 * float(diameter) ** 3 / hull if hull > 0 else float("nan")
