@@ -8,6 +8,7 @@
 #   PYTHON           the Python that creates it (default python3, >= 3.11)
 #   TORCH_SPEC       the torch to install before phenoskel (default torch==2.13.0); empty: none,
 #                    pip then takes whatever torch satisfies pyproject.toml, or keeps one it finds
+#   PHENOSKEL_RETRY_DELAY  seconds between the tries of a failed pip install (default 10)
 #   TORCH_INDEX_URL  where that torch comes from (default: pip's own configuration: plain PyPI,
 #                    whose Linux torch is a CUDA build of a few GB). PyTorch's CPU wheels:
 #                    TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu
@@ -23,11 +24,12 @@ STAMP="$VENV/.phenoskel-installed"
 WANTED="torch: ${TORCH_SPEC:-none} from ${TORCH_INDEX_URL:-the index of the pip configuration}"
 
 # Run a command up to three times: a download cut off mid-way is the usual failure of a fresh set-up.
+RETRY_DELAY=${PHENOSKEL_RETRY_DELAY:-10}
 with_retries() {
   local attempt
   for attempt in 1 2 3; do
     "$@" && return 0
-    [ "$attempt" = 3 ] || { echo "phenoskel setup: '$*' failed, trying again in 10 s ($attempt/3)" >&2; sleep 10; }
+    [ "$attempt" = 3 ] || { echo "phenoskel setup: '$*' failed, trying again in $RETRY_DELAY s ($attempt/3)" >&2; sleep "$RETRY_DELAY"; }
   done
   return 1
 }
