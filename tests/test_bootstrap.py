@@ -24,7 +24,7 @@ def _bootstrap(venv: Path, *, fail_first: str = "", resumes: bool = False, **env
     (venv / "bin" / "python").write_text(
         f'#!/bin/sh\necho "$*" >> "{log}"\n'
         f'case "$*" in *"{fail_first or "@never@"}"*) [ -f "{failed}" ] || {{ touch "{failed}"; exit 1; }};; esac\n'
-        + ('[ "$*" = "-m pip install --help" ] && echo "  --resume-retries <n>"\n' if resumes else ""))
+        + ('if [ "$*" = "-m pip install --help" ]; then echo "  --resume-retries <n>"; fi\n' if resumes else ""))
     (venv / "bin" / "python").chmod(0o755)
     log.write_text("")
     subprocess.run(["bash", str(ROOT / "tools" / "bootstrap.sh")], cwd=ROOT, capture_output=True, text=True,

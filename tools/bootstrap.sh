@@ -63,9 +63,9 @@ if [ ! -f "$STAMP" ] || [ pyproject.toml -nt "$STAMP" ] || [ "$(cat "$STAMP")" !
   with_retries "$VENV/bin/python" -m pip install -q --upgrade pip
   # Large wheels (torch, Open3D) break off on a flaky connection: resume them rather than fail.
   PIP_FLAGS=""
-  if "$VENV/bin/python" -m pip install --help | grep -q -- --resume-retries; then
-    PIP_FLAGS="--resume-retries 20"
-  fi
+  case "$("$VENV/bin/python" -m pip install --help 2>/dev/null || true)" in
+    *--resume-retries*) PIP_FLAGS="--resume-retries 20" ;;
+  esac
   if [ -n "$TORCH_SPEC" ]; then
     # torch first and on its own, so its build (CPU or CUDA) is the one asked for; the torch
     # range of pyproject.toml then adds nothing.
