@@ -281,9 +281,15 @@ def _packing_fit(table, predictor: str, target: str, name: str, config: Regressi
     rows = _optional_rows(table, [config.packing], config, where)
     if rows is None:
         return None
-    x = rows[predictor].astype(float).to_numpy()
-    predictors = np.column_stack([x, x * rows[config.packing].astype(float).to_numpy()])
-    return cross_validate(predictors, rows[target].astype(float).to_numpy(), name=name, config=config)
+    return cross_validate(packing_predictors(rows, predictor, config=config), rows[target].astype(float).to_numpy(),
+                          name=name, config=config)
+
+
+def packing_predictors(table, predictor: str, *, config: RegressionConfig = RegressionConfig()) -> np.ndarray:
+    """(n, 2) predictors of a fit with the packing correction: ``predictor`` and ``predictor x
+    seed packing``, from the columns of ``table``."""
+    x = table[predictor].astype(float).to_numpy()
+    return np.column_stack([x, x * table[config.packing].astype(float).to_numpy()])
 
 
 def plot_fit(scores: FitScores, path: str | os.PathLike, *, xlabel: str, ylabel: str, title: str = "",
