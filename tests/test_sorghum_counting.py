@@ -54,6 +54,30 @@ def test_touching_seeds_are_counted_apart():
     assert result.clusters == 1 and result.sites_per_cluster().tolist() == [4]
 
 
+def test_a_site_with_two_centres_in_its_views_is_split_in_two():
+    rng = np.random.default_rng(5)
+    seeds = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.4 * D]])  # nearer than the NMS radius: one site
+    n = 16
+    centres = np.vstack([_views_of(s, n, rng, spread=0.0001) for s in seeds])
+    views = np.tile(np.arange(n), 2)  # every view sees both: two centres of one view at one site
+    assert count_seeds(centres).count == 1  # without the views, the NMS merges them
+    split = count_seeds(centres, views=views)
+    assert split.count == 2 and split.split == 1 and split.summary()["split_sites"] == 1
+    distance = np.linalg.norm(split.sites[:, None] - seeds[None], axis=2)
+    assert sorted(distance.argmin(axis=1).tolist()) == [0, 1] and distance.min(axis=1).max() < 0.4 * D
+    assert set(split.centre_site[:n]) != set(split.centre_site[n:])  # each seed's centres on its own site
+    assert np.all(split.site_density > 0)
+    assert count_seeds(centres, views=views, config=CountConfig(split_share=None)).count == 1
+    # the same centres from disjoint views (each view sees one of the two): one seed seen from two sides
+    assert count_seeds(centres, views=np.arange(2 * n)).count == 1
+    with pytest.raises(ValueError, match="32 centres but 3 view labels"):
+        count_seeds(centres, views=np.arange(3))
+    with pytest.raises(ValueError, match="split_share"):
+        CountConfig(split_share=0.0)
+    with pytest.raises(ValueError, match="split_min_views"):
+        CountConfig(split_min_views=1)
+
+
 def test_density_on_the_cloud_gives_the_same_count():
     rng = np.random.default_rng(2)
     seeds = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, D], [0.02, 0.0, 0.0]])

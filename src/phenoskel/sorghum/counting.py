@@ -22,6 +22,13 @@ seen from twenty views gives twenty centres scattered round its middle. The coun
 4. **Non-maximum suppression** within ``nms_radius``: an evaluation point whose density is the
    largest of all points of its cluster within that radius (ties go to the lower index) is a
    seed site, kept when its density reaches ``min_density``. The count is the number of sites.
+5. **Merged sites split by their views** (ours, when the view of each centre is given): a view
+   sees a seed once, so two centres of one view at one site are two seeds. A site where at
+   least ``split_share`` of its views (and at least ``split_min_views`` of them) give two or
+   more centres is two seeds. The two centres of such a view lie one on each seed, so their
+   differences give the axis from one seed to the other, and 2-means of the site's centres
+   along it splits them. Compact heads, whose seeds lie 2.5-3 mm apart, are where the NMS
+   radius merges neighbours.
 
 Every length is in metres, derived from the mean seed diameter (3.3 mm, Sec. 3.1 / the
 sorghum facts) unless set; the thesis gives no values of its own for them.
@@ -61,6 +68,8 @@ class CountConfig:
     cloud_voxel: float | None = None  # thinning of the cloud before evaluation; default 0.2 x seed diameter
     cloud_reach: float | None = None  # cloud points farther from every clustered centre are left out; default eps
     density_on: str = "centres"  # where the density is evaluated: "centres" (ours) or "cloud", the fused seed cloud (Sec. 3.3.3)
+    split_share: float | None = 0.3  # a site with two centres in this share of its views is two seeds (ours); None: no split
+    split_min_views: int = 3  # views a site needs before its views can split it (ours)
 
     def __post_init__(self) -> None:
         if not self.seed_diameter > 0:
@@ -75,6 +84,10 @@ class CountConfig:
             raise ValueError(f"CountConfig: density_on must be one of {DENSITY_ON}, got {self.density_on!r}")
         if self.min_density < 0:
             raise ValueError(f"CountConfig: min_density must be >= 0, got {self.min_density}")
+        if self.split_share is not None and not 0 < self.split_share <= 1:
+            raise ValueError(f"CountConfig: split_share must lie in (0, 1] or be None, got {self.split_share}")
+        if self.split_min_views < 2:
+            raise ValueError(f"CountConfig: split_min_views must be >= 2, got {self.split_min_views}")
 
     @property
     def eps_m(self) -> float:
@@ -131,6 +144,7 @@ class SeedCount:
     point_cluster : (P,) int, cluster of each evaluation point.
     clusters : int, number of DBSCAN clusters.
     config : dict, the settings with derived lengths (:meth:`CountConfig.resolved`).
+    split : int, sites split in two by their views (step 5).
     """
 
     sites: np.ndarray
@@ -144,6 +158,7 @@ class SeedCount:
     point_cluster: np.ndarray
     clusters: int
     config: dict = field(default_factory=dict)
+    split: int = 0
 
     @property
     def noise(self) -> int:
@@ -157,10 +172,11 @@ class SeedCount:
     def summary(self) -> dict:
         """Plain JSON numbers for a result file."""
         return {"seed_count": int(self.count), "centres": int(len(self.labels)), "noise_centres": self.noise,
-                "clusters": int(self.clusters), "evaluation_points": int(len(self.points))}
+                "clusters": int(self.clusters), "evaluation_points": int(len(self.points)), "split_sites": int(self.split)}
 
 
-def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, config: CountConfig = CountConfig()) -> SeedCount:
+def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, views: np.ndarray | None = None,
+                config: CountConfig = CountConfig()) -> SeedCount:
     """Count seeds from the world-frame seed centres of all views (Sec. 3.3.3).
 
     Parameters
@@ -172,6 +188,9 @@ def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, config:
         The fused cloud's seed points (or the whole panicle cloud) on which the density is
         evaluated with ``config.density_on="cloud"``, as in the thesis; needed then, not used
         with ``"centres"``.
+    views : (M,) array, optional
+        The view of each centre (any labels). With it, sites that hold two centres of one view
+        in ``config.split_share`` of their views are split in two (step 5); without, no split.
     config : CountConfig
 
     Returns
@@ -191,6 +210,8 @@ def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, config:
         raise ValueError('count_seeds: density_on="cloud" needs the cloud (cloud=...)')
     if config.density_on == "centres":
         cloud = None
+    if views is not None and len(np.asarray(views).reshape(-1)) != len(centres):
+        raise ValueError(f"count_seeds: {len(centres)} centres but {len(np.asarray(views).reshape(-1))} view labels")
     labels = dbscan_labels(centres, eps=config.eps_m, min_samples=config.min_samples)
     clustered = labels >= 0
     kept, kept_labels = centres[clustered], labels[clustered]
@@ -205,15 +226,83 @@ def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, config:
     density = seed_density(points, kept, point_labels=point_cluster, centre_labels=kept_labels, sigma=config.sigma_m)
     maxima = local_maxima(points, density, radius=config.nms_radius_m, labels=point_cluster)
     maxima = maxima[density[maxima] >= config.min_density]
-    sites, site_cluster = points[maxima], point_cluster[maxima]
+    sites, site_cluster, site_density = points[maxima], point_cluster[maxima], density[maxima]
+    kept_site = _nearest_site(kept, kept_labels, sites, site_cluster, config.seed_diameter)
+    split = 0
+    if views is not None and config.split_share is not None:
+        sites, site_cluster, site_density, kept_site, split = _split_by_views(
+            kept, kept_labels, np.asarray(views).reshape(-1)[clustered], sites, site_cluster, site_density, kept_site, config)
     centre_site = np.full(len(centres), -1, np.int64)
-    centre_site[clustered] = _nearest_site(kept, kept_labels, sites, site_cluster, config.seed_diameter)
+    centre_site[clustered] = kept_site
     return SeedCount(
-        sites=sites, count=int(len(sites)), site_density=density[maxima], site_cluster=site_cluster.astype(np.int64),
+        sites=sites, count=int(len(sites)), site_density=site_density, site_cluster=site_cluster.astype(np.int64),
         labels=labels, centre_site=centre_site, points=points, density=density,
         point_cluster=point_cluster.astype(np.int64), clusters=int(labels.max() + 1) if len(labels) else 0,
-        config=config.resolved(),
+        config=config.resolved(), split=split,
     )
+
+
+def _split_by_views(centres, labels, views, sites, site_cluster, site_density, centre_site, config: CountConfig):
+    """Step 5: split each site that holds two centres of one view in ``split_share`` of its
+    views into the 2-means of its centres; the sites, clusters, densities, each centre's site
+    and the number split."""
+    assigned = np.flatnonzero(centre_site >= 0)
+    if not len(assigned):
+        return sites, site_cluster, site_density, centre_site, 0
+    _, view_id = np.unique(views[assigned], return_inverse=True)
+    pair, per_view = np.unique(np.stack([centre_site[assigned], view_id], axis=1), axis=0, return_counts=True)
+    views_seen = np.bincount(pair[:, 0], minlength=len(sites))
+    views_twice = np.bincount(pair[:, 0], weights=per_view >= 2, minlength=len(sites))
+    to_split = np.flatnonzero((views_seen >= config.split_min_views) & (views_twice >= config.split_share * views_seen))
+    new_sites, centre_site = [], centre_site.copy()
+    for site in to_split:
+        members = np.flatnonzero(centre_site == site)
+        first, second, in_second = _two_means(centres[members], _seed_to_seed_axis(centres[members], views[members]))
+        sites[site] = first
+        centre_site[members[in_second]] = len(sites) + len(new_sites)
+        new_sites.append(second)
+    if not new_sites:
+        return sites, site_cluster, site_density, centre_site, 0
+    added = np.asarray(new_sites)
+    sites = np.concatenate([sites, added])
+    site_cluster = np.concatenate([site_cluster, site_cluster[to_split]])
+    site_density = site_density.copy()
+    changed = np.concatenate([to_split, np.arange(len(sites) - len(added), len(sites))])
+    site_density = np.concatenate([site_density, np.zeros(len(added))])
+    site_density[changed] = seed_density(sites[changed], centres, sigma=config.sigma_m, point_labels=site_cluster[changed],
+                                         centre_labels=labels)
+    return sites, site_cluster, site_density, centre_site, int(len(added))
+
+
+def _seed_to_seed_axis(points: np.ndarray, views: np.ndarray) -> np.ndarray:
+    """Unit axis between two merged seeds: the main direction of the differences between the
+    centres that one view gives (each such pair lies one on each seed)."""
+    scatter = np.zeros((3, 3))
+    for view in np.unique(views):
+        own = points[views == view]
+        for k in range(1, len(own)):
+            difference = own[k] - own[0]
+            scatter += np.outer(difference, difference)
+    return np.linalg.eigh(scatter)[1][:, -1]
+
+
+def _two_means(points: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Two groups of ``points`` split along ``axis`` (Lloyd's 2-means in 1D, started at the
+    quartiles: deterministic); their means and which points form the second."""
+    t = (points - points.mean(axis=0)) @ axis
+    low, high = np.quantile(t, [0.25, 0.75])
+    second = t > 0.5 * (low + high)
+    for _ in range(20):
+        if second.all() or not second.any():
+            break
+        low, high = t[~second].mean(), t[second].mean()
+        update = t > 0.5 * (low + high)
+        if np.array_equal(update, second):
+            break
+        second = update
+    if second.all() or not second.any():  # every point at one place: halves in input order
+        second = np.arange(len(points)) >= len(points) // 2
+    return points[~second].mean(axis=0), points[second].mean(axis=0), second
 
 
 def dbscan_labels(points: np.ndarray, *, eps: float, min_samples: int) -> np.ndarray:

@@ -375,7 +375,8 @@ def reconstruct_panicle(prepared: PreparedPanicle, config: SorghumConfig | None 
         seed_cloud = _seed_cloud(views, poses, config)
     with timer("counting"):
         all_centres = np.concatenate([c.reshape(-1, 3) for c in centres])
-        count = count_seeds(all_centres, cloud=seed_cloud.points, config=config.counting)
+        centre_views = np.repeat(np.arange(len(centres)), [len(c.reshape(-1, 3)) for c in centres])
+        count = count_seeds(all_centres, cloud=seed_cloud.points, views=centre_views, config=config.counting)
         size = seed_size([v.seeds.diameters for v in views], config=config.size)
     with timer("metric"):
         scores = alpha_beta_scores(points=cloud.points, colours=cloud.colors, images=[f.left for f in frames],
