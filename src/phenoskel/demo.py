@@ -225,6 +225,10 @@ def reconstruct_demo(scan: Path, out: Path, *, seeds: str) -> None:
     if r.get("seed_volume_cm3") is not None:
         log.info(f"  seed diameter {r['seed_size']['diameter_mm']:.2f} mm from {r['seed_size']['seeds']} seed masks, "
                  f"total seed volume {r['seed_volume_cm3']:.1f} cm^3 (the predictor of seed weight)")
+    if r.get("seed_packing") is not None:
+        log.info(f"  seed packing {r['seed_packing']:.3f}: the share of the sites' hull the counted seeds fill; the "
+                 f"regression corrects the count for the seeds hidden inside dense heads by it "
+                 f"({r['counting']['split_sites']} sites split in two by their views)")
     log.info(f"  alpha-beta-MSE {r['ab_mse']:.4f}, alpha-beta-SSIM {r['ab_ssim']:.4f} (no truth needed)")
 
 
