@@ -29,18 +29,32 @@ from phenoskel.sorghum.site_truth import site_truth
 from phenoskel.sorghum.truth_checks import rigid_alignment
 
 
-def recount(folder: Path, truth, configs: dict[str, CountConfig]) -> list[dict]:
+def count_folder(folder: Path, config: CountConfig):
+    """The count of a scan's results folder from its ``seed_centres.csv``, with the seed size
+    the run counted with; the count, the centres and their table."""
     table = pd.read_csv(folder / "seed_centres.csv")
+    diameter = json.loads((folder / "result.json").read_text())["counting"]["settings"]["seed_diameter"]
+    config = CountConfig.from_dict({**config.to_dict(), "seed_diameter": diameter})
+    centres = table[["x", "y", "z"]].to_numpy(float)
+    return count_seeds(centres, views=table["view"].to_numpy(), config=config), centres, table
+
+
+def site_scores(folder: Path, truth, count, centres: np.ndarray, table: pd.DataFrame):
+    """The sites of ``count`` matched to the true seeds, as the pipeline does (in the frame of
+    the true poses, each centre's true seed from the truth masks)."""
     registration = json.loads((folder / "registration.json").read_text())
-    names = registration["views"]
     gauge = rigid_alignment(np.asarray(registration["poses_registered"]), np.asarray(registration["poses_true"]))
     rows = {n: i for i, n in enumerate(truth.view_names)}
-    centres = table[["x", "y", "z"]].to_numpy(float)
     detection = table["true_seed"].to_numpy(np.int64) - 1  # true id 0: no true seed under the mask
+    return site_truth(count, truth, centres, detection_seed=detection, views=[rows[n] for n in registration["views"]],
+                      gauge=gauge)
+
+
+def recount(folder: Path, truth, configs: dict[str, CountConfig]) -> list[dict]:
     out = []
     for name, config in configs.items():
-        count = count_seeds(centres, views=table["view"].to_numpy(), config=config)
-        sites = site_truth(count, truth, centres, detection_seed=detection, views=[rows[n] for n in names], gauge=gauge)
+        count, centres, table = count_folder(folder, config)
+        sites = site_scores(folder, truth, count, centres, table)
         out.append({"scan": folder.name, "setting": name, "count": count.count, "split": count.split,
                     "visible": int(sites.visible_seeds), "error": (count.count - sites.visible_seeds) / sites.visible_seeds,
                     "precision": sites.precision, "visible_recall": sites.visible_recall,
@@ -64,9 +78,7 @@ def main() -> None:
     folders = sorted(f for f in args.results.glob("*") if (f / "seed_centres.csv").is_file() and (args.data / f.name).is_dir())
     for folder in folders:
         truth = read_panicle_truth(args.data / folder.name / "panicle_truth.npz")
-        diameter = json.loads((folder / "result.json").read_text())["counting"]["settings"]["seed_diameter"]  # the run's
-        configs_here = {n: CountConfig.from_dict({**c.to_dict(), "seed_diameter": diameter}) for n, c in configs.items()}
-        rows += recount(folder, truth, configs_here)
+        rows += recount(folder, truth, configs)
         print(folder.name, " ".join(f"{100 * r['error']:+.1f}%" for r in rows[-len(configs):]), flush=True)
     table = pd.DataFrame(rows)
     if args.out is not None:

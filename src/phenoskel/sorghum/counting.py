@@ -27,8 +27,8 @@ seen from twenty views gives twenty centres scattered round its middle. The coun
    least ``split_share`` of its views (and at least ``split_min_views`` of them) give two or
    more centres is two seeds. The two centres of such a view lie one on each seed, so their
    differences give the axis from one seed to the other, and 2-means of the site's centres
-   along it splits them. Compact heads, whose seeds lie 2.5-3 mm apart, are where the NMS
-   radius merges neighbours.
+   along it splits them (the two sites are means of centres, also with ``density_on="cloud"``).
+   Compact heads, whose seeds lie 2.5-3 mm apart, are where the NMS radius merges neighbours.
 
 Every length is in metres, derived from the mean seed diameter (3.3 mm, Sec. 3.1 / the
 sorghum facts) unless set; the thesis gives no values of its own for them.
@@ -266,7 +266,6 @@ def _split_by_views(centres, labels, views, sites, site_cluster, site_density, c
     added = np.asarray(new_sites)
     sites = np.concatenate([sites, added])
     site_cluster = np.concatenate([site_cluster, site_cluster[to_split]])
-    site_density = site_density.copy()
     changed = np.concatenate([to_split, np.arange(len(sites) - len(added), len(sites))])
     site_density = np.concatenate([site_density, np.zeros(len(added))])
     site_density[changed] = seed_density(sites[changed], centres, sigma=config.sigma_m, point_labels=site_cluster[changed],
