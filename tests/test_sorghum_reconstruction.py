@@ -327,6 +327,20 @@ def test_pairwise_results_are_reused_and_only_the_graph_runs():
         register_views(views, priors, edges[:-1], config=config, pairwise=first.edges)
 
 
+def test_edges_on_two_threads_give_the_poses_of_one(monkeypatch):
+    import phenoskel.threads
+
+    views, priors, _, edges = _small_ring()
+    config = SeedRegistrationConfig(ring_neighbours=1, between_neighbours=1)
+    runs = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(phenoskel.threads, "threads_in_use", lambda threads=threads: threads)
+        runs[threads] = register_views(views, priors, edges, config=config)
+    assert [e.edge for e in runs[2].edges] == [e.edge for e in runs[1].edges]  # in the edges' order
+    np.testing.assert_allclose([e.transformation for e in runs[2].edges], [e.transformation for e in runs[1].edges], atol=1e-12)
+    np.testing.assert_allclose(runs[2].poses, runs[1].poses, atol=1e-9)
+
+
 def test_an_edge_counts_by_its_share_of_partnered_points_or_by_their_number():
     views, priors, _, edges = _small_ring()
     common = dict(ring_neighbours=1, between_neighbours=1, min_fitness=1.0)  # only edges whose every point has a partner

@@ -45,3 +45,11 @@ def share_cores(workers: int) -> int:
     threads = max(1, (os.cpu_count() or 1) // max(1, int(workers)))
     set_threads(threads)
     return threads
+
+
+def threads_in_use() -> int:
+    """The threads this process's parallel work may use: torch's count, which
+    :func:`set_threads` and :func:`share_cores` set (by default one per core)."""
+    import torch
+
+    return max(1, int(torch.get_num_threads()))

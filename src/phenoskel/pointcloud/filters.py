@@ -78,14 +78,15 @@ def _nearest_to_centroid(points: np.ndarray, centroids: np.ndarray, inverse: np.
     return order[first]
 
 
-def radius_outlier_mask(points: np.ndarray, *, radius: float, min_neighbors: int) -> np.ndarray:
-    """True for points with at least ``min_neighbors`` other points within ``radius`` metres."""
+def radius_outlier_mask(points: np.ndarray, *, radius: float, min_neighbors: int, workers: int = 1) -> np.ndarray:
+    """True for points with at least ``min_neighbors`` other points within ``radius`` metres;
+    the neighbours counted on ``workers`` threads (scipy's ``query_ball_point``)."""
     points = np.asarray(points, dtype=float)
     if radius <= 0 or min_neighbors < 0:
         raise ValueError(f"radius must be > 0 and min_neighbors >= 0, got {radius}, {min_neighbors}")
     if len(points) == 0:
         return np.zeros(0, dtype=bool)
-    counts = cKDTree(points).query_ball_point(points, r=radius, return_length=True)
+    counts = cKDTree(points).query_ball_point(points, r=radius, return_length=True, workers=int(workers))
     return (counts - 1) >= min_neighbors
 
 

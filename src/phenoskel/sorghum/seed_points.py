@@ -70,6 +70,7 @@ import numpy as np
 
 from phenoskel.geometry import StereoRig
 from phenoskel.pointcloud import radius_outlier_mask
+from phenoskel.threads import threads_in_use
 
 
 @dataclass(frozen=True)
@@ -210,7 +211,8 @@ def seed_points(
     if len(points):
         pixel = float(np.median(depth)) / rig.camera.fx  # metres per pixel on a facing surface
         needed = int(round(config.outlier_min_share * np.pi * config.outlier_radius_px**2))  # 0: no filter
-        inlier = (radius_outlier_mask(points, radius=config.outlier_radius_px * pixel, min_neighbors=needed)
+        inlier = (radius_outlier_mask(points, radius=config.outlier_radius_px * pixel, min_neighbors=needed,
+                                      workers=threads_in_use())
                   if needed > 0 else np.ones(len(points), bool))
         total = np.bincount(point_seed, minlength=n + 1)
         removed = total - np.bincount(point_seed[inlier], minlength=n + 1)

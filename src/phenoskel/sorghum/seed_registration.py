@@ -220,8 +220,7 @@ def register_views(
             raise ValueError("register_views: pairwise results are not for the given edges")
         results = [dataclasses.replace(r, pruned=False) for r in pairwise]
     else:
-        prepared = _Prepared(points, config)
-        results = [_pairwise(prepared, priors, edge, init, config) for edge in edges]
+        results = _pairwise_all(_Prepared(points, config), priors, edges, init, config)
     seconds = {"pairwise_icp": (time.perf_counter() - clock[0], time.process_time() - clock[1])}
     clock = time.perf_counter(), time.process_time()
     graph_nodes = _component(len(points), [r for r in results if r.accepted], reference)
@@ -265,12 +264,30 @@ class _Prepared:
         return self.clouds[view]
 
 
-def _pairwise(prepared: _Prepared, priors, edge: Edge, init, config: SeedRegistrationConfig) -> EdgeResult:
-    """ICP of one edge, coarse to fine as :func:`phenoskel.registration.align_icp` does, on the
-    views' prepared clouds."""
-    import open3d as o3d
+def _pairwise_all(prepared: _Prepared, priors, edges: list[Edge], init, config: SeedRegistrationConfig) -> list[EdgeResult]:
+    """ICP of every edge, the edges side by side on the process's threads.
+
+    Each ICP runs on one Open3D thread, so its sum, and hence its pose, is the same on every
+    run (:func:`phenoskel.registration.icp._open3d_threads`); Open3D releases the GIL, so
+    edges on two threads take half the time with the same results. The views' clouds and
+    normals are made first, on all threads.
+    """
+    from concurrent.futures import ThreadPoolExecutor
 
     from phenoskel.registration.icp import _open3d_threads
+    from phenoskel.threads import threads_in_use
+
+    for view in sorted({v for e in edges for v in (e.source, e.target)}):
+        if prepared.count(view) >= config.min_points:
+            prepared.scales(view)
+    with _open3d_threads(1), ThreadPoolExecutor(max_workers=min(threads_in_use(), max(1, len(edges)))) as pool:
+        return list(pool.map(lambda edge: _pairwise(prepared, priors, edge, init, config), edges))
+
+
+def _pairwise(prepared: _Prepared, priors, edge: Edge, init, config: SeedRegistrationConfig) -> EdgeResult:
+    """ICP of one edge, coarse to fine as :func:`phenoskel.registration.align_icp` does, on the
+    views' prepared clouds (made before: :func:`_pairwise_all`), under a one-thread Open3D."""
+    import open3d as o3d
 
     s, t = edge.source, edge.target
     start = (init or {}).get((s, t))
@@ -285,12 +302,11 @@ def _pairwise(prepared: _Prepared, priors, edge: Edge, init, config: SeedRegistr
     estimation = (reg.TransformationEstimationPointToPlane() if icp.method == "point_to_plane"
                   else reg.TransformationEstimationPointToPoint())
     transformation = np.asarray(start, float)
-    levels = list(zip(icp.scales, prepared.scales(s), prepared.scales(t)))  # normals made outside the one-thread block
-    with _open3d_threads(1):  # a reproducible sum (see phenoskel.registration.icp); set once per edge, not per scale
-        for scale, source, target in levels:
-            result = reg.registration_icp(source, target, icp.max_correspondence_distance * scale, transformation,
-                                          estimation, criteria)
-            transformation = np.asarray(result.transformation, float).copy()
+    levels = list(zip(icp.scales, prepared.scales(s), prepared.scales(t)))
+    for scale, source, target in levels:
+        result = reg.registration_icp(source, target, icp.max_correspondence_distance * scale, transformation,
+                                      estimation, criteria)
+        transformation = np.asarray(result.transformation, float).copy()
     inliers = round(result.fitness * len(levels[-1][1].points))
     accepted = result.fitness >= config.min_fitness or inliers >= config.min_inliers
     information = None
