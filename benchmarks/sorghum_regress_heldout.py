@@ -16,14 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from phenoskel.sorghum.regression import RegressionConfig, count_regression, packing_predictors, r2_score, usable_rows
+from phenoskel.sorghum.regression import RegressionConfig, count_regression, fit_columns, fit_predictors, r2_score, usable_rows
 from phenoskel.vine.pruning import read_table
-
-
-def _predictors(key: str, rows, config: RegressionConfig) -> np.ndarray:
-    if key.endswith("_packing"):
-        return packing_predictors(rows, config.volume if key.startswith("weight_volume") else config.count, config=config)
-    return rows[config.volume if key == "weight_volume" else config.count].astype(float).to_numpy()
 
 
 def main() -> None:
@@ -41,9 +35,8 @@ def main() -> None:
         if fit is None:
             continue
         target = config.truth_weight if key.startswith("weight") else config.truth_count
-        needed = [config.count, target] + ([config.volume] if "volume" in key else []) + ([config.packing] if "packing" in key else [])
-        rows = usable_rows(test, needed, where=str(args.test))[0]
-        predicted = fit.predict(_predictors(key, rows, config))
+        rows = usable_rows(test, [config.count, target, *fit_columns(key, config)], where=str(args.test))[0]
+        predicted = fit.predict(fit_predictors(key, rows, config=config))
         truth = rows[target].astype(float).to_numpy()
         rmse = float(np.sqrt(np.mean((truth - predicted) ** 2)))
         print(f"{fit.name:<42}{fit.r2_fit:>10.3f}{fit.r2.mean():>10.3f}{len(rows):>10}{r2_score(truth, predicted):>10.3f}{rmse:>11.4g}")

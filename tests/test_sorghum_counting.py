@@ -17,8 +17,8 @@ from phenoskel.sorghum.count_2d import (
     whole_ring_counts_2d,
 )
 from phenoskel.sorghum.counting import CountConfig, count_seeds, dbscan_labels, local_maxima, plot_counting, seed_density
-from phenoskel.sorghum.regression import (RegressionConfig, count_regression, cross_validate, fit_line, fit_linear, r2_score,
-                                          write_report)
+from phenoskel.sorghum.regression import (RegressionConfig, count_regression, cross_validate, fit_line, fit_linear, predict,
+                                          r2_score, write_report)
 from phenoskel.sorghum.site_truth import match_sites, site_truth
 from phenoskel.sorghum.seed_size import SeedSizeConfig, seed_packing, seed_size, seed_volume_cm3
 
@@ -322,6 +322,28 @@ def test_packing_corrects_the_count_for_hidden_seeds(tmp_path):
     assert count_regression(table).count_packing is None
 
 
+def test_predict_takes_the_corrected_fit_where_a_row_has_its_columns():
+    rng = np.random.default_rng(6)
+    table = _table(30, rng)
+    table["seed_packing"] = rng.uniform(0.01, 0.2, 30)
+    table["seed_count"] = np.round(table["truth.seed_count"] / (1.0 + 2.0 * table["seed_packing"]))
+    report = count_regression(table)
+    other = _table(6, np.random.default_rng(7)).drop(columns=["truth.seed_count", "truth.seed_weight_g"])
+    other["seed_packing"] = [0.05, 0.1, np.nan, 0.15, 0.1, 0.1]  # row 2: no packing (sites in a plane)
+    other.loc[4, "status"] = "failed"
+    other.loc[5, "seed_count"] = np.nan
+    predicted = predict(report, other)
+    assert predicted["scan"].tolist() == other["scan"].tolist()
+    expected = other["seed_count"] * (1.0 + 2.0 * other["seed_packing"])
+    np.testing.assert_allclose(predicted["predicted_seed_count"][[0, 1, 3]], expected[[0, 1, 3]], rtol=0.02)
+    assert predicted["count_fit"].tolist()[:4] == ["count and packing vs true count"] * 2 + ["count vs true count",
+                                                                                             "count and packing vs true count"]
+    assert predicted["predicted_seed_count"][[4, 5]].isna().all() and predicted["count_fit"][4] == ""
+    assert predicted["weight_fit"][0] == "count vs seed weight"  # no seed volume in the tables
+    with pytest.raises(ValueError, match="other.csv: no column seed_count"):
+        predict(report, other.drop(columns=["seed_count"]), where="other.csv")
+
+
 def test_seed_packing_of_sites():
     cube = np.array([[x, y, z] for x in (0, 0.01) for y in (0, 0.01) for z in (0, 0.01)])
     assert seed_packing(cube, diameter=0.002, count=8) == pytest.approx(8 * np.pi / 6 * 0.002 ** 3 / 1e-6)
@@ -406,6 +428,12 @@ def test_cli_regress(tmp_path):
     assert result.exit_code == 0, result.output
     assert "count vs true count: 20 panicles" in result.output and "2D vs 3D: skipped" in result.output
     assert (tmp_path / "report" / "regression.json").is_file()
+    other = tmp_path / "other.csv"
+    _table(5).drop(columns=["truth.seed_count"]).to_csv(other, index=False)
+    predicted = CliRunner().invoke(app, ["sorghum", "regress", str(path), "--out", str(tmp_path / "report2"), "--predict", str(other)])
+    assert predicted.exit_code == 0, predicted.output
+    assert "predictions for 5 panicles" in predicted.output
+    assert len(pd.read_csv(tmp_path / "report2" / "predictions.csv")) == 5
     _table(3).to_csv(path, index=False)
     refused = CliRunner().invoke(app, ["sorghum", "regress", str(path), "--out", str(tmp_path / "report")])
     assert refused.exit_code == 2 and "too few" in refused.output and "Traceback" not in refused.output

@@ -319,23 +319,28 @@ def regress_command(
     repeats: int = typer.Option(10, "--repeats", help="Random 75/25 train/test splits (Sec. 3.6: 10)."),
     truth: TruthCount = typer.Option("truth.seed_count", "--truth", help="Column of the true count: truth.seed_count (the true total) or truth.counted_seeds (the hand count)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the splits."),
+    predict: Path = typer.Option(None, "--predict", help="A counts table of other panicles (no truth needed): their seed count and seed weight by these fits, into DIR/predictions.csv."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
 ) -> None:
     """Count vs true count and vs seed weight (Fig. 3.15, 3.16), seed volume (count and measured
     seed size) vs seed weight, both corrected for hidden seeds by the seed packing, and 2D vs 3D
     counts (Fig. 3.17, 3.18) when the table has 2D counts: R^2 of the fit and R^2 / RMSE over
-    random 75/25 splits."""
+    random 75/25 splits. With --predict, the fits of TABLE (hand-counted panicles) give the
+    seed count and weight of the panicles of another table."""
     with user_errors():
         from phenoskel.outputs import check_out, result_folder
         from phenoskel.sorghum.regression import RegressionConfig, write_report
         from phenoskel.vine.pruning import read_table
 
         command = "sorghum regress"
-        check_out(out, command=command, inputs=[table], force=force)
+        inputs = [table] + ([predict] if predict is not None else [])
+        check_out(out, command=command, inputs=inputs, force=force)
         data = read_table(table)
+        others = read_table(predict) if predict is not None else None
         config = RegressionConfig(repeats=repeats, seed=seed, truth_count=truth)
-        with result_folder(out, command=command, inputs=[table], force=force) as folder:
-            summary = write_report(data, folder, config=config, where=str(table))
+        with result_folder(out, command=command, inputs=inputs, force=force) as folder:
+            summary = write_report(data, folder, config=config, where=str(table), to_predict=others,
+                                   to_predict_where=str(predict))
         for key in ("count", "count_packing", "weight", "weight_volume", "weight_volume_packing"):
             fit = summary.get(key)
             if fit:
@@ -351,6 +356,10 @@ def regress_command(
             typer.echo(f"left out (not ok or missing values): {', '.join(summary['rows_dropped'][:10])}")
         figures = sorted(p.name for p in out.glob("*.png"))
         typer.echo(f"report: {out}/regression.json, regression.csv, {', '.join(figures)}")
+        if predict is not None:
+            p = summary["predictions"]
+            typer.echo(f"predictions for {p['panicles']} panicles of {predict} ({p['with_count']} with a count, "
+                       f"{p['with_weight']} with a weight): {out}/predictions.csv")
 
 
 def _config(config_file: Path | None, *, seeds: str | None = None, ablation: str | None = None,

@@ -285,6 +285,64 @@ def _packing_fit(table, predictor: str, target: str, name: str, config: Regressi
                           name=name, config=config)
 
 
+# the fits of a report in the order a prediction prefers them, per target: corrected first
+COUNT_FITS = ("count_packing", "count")
+WEIGHT_FITS = ("weight_volume_packing", "weight_volume", "weight")
+
+
+def fit_columns(key: str, config: RegressionConfig = RegressionConfig()) -> list[str]:
+    """The table columns the fit ``key`` of a :class:`RegressionReport` reads its predictors from."""
+    base = [config.volume] if key.startswith("weight_volume") else [config.count]
+    return base + ([config.packing] if key.endswith("_packing") else [])
+
+
+def fit_predictors(key: str, table, *, config: RegressionConfig = RegressionConfig()) -> np.ndarray:
+    """The predictors of the fit ``key`` (``count``, ``count_packing``, ``weight``,
+    ``weight_volume``, ``weight_volume_packing``) from the columns of ``table``."""
+    column = fit_columns(key, config)[0]
+    if key.endswith("_packing"):
+        return packing_predictors(table, column, config=config)
+    return table[column].astype(float).to_numpy()
+
+
+def predict(report: RegressionReport, table, *, config: RegressionConfig = RegressionConfig(), where: str = "table"):
+    """Seed count and seed weight of every panicle of ``table`` by the fits of ``report``.
+
+    The report comes from panicles with a hand count (the calibration); ``table`` is a
+    ``sorghum batch`` table of other panicles, which need no truth. Each row takes the first
+    fit of :data:`COUNT_FITS` / :data:`WEIGHT_FITS` the report has and the row has the columns
+    for (the packing-corrected fits first); a row that has none gets no value.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``scan``, ``seed_count_3d`` (the count), ``predicted_seed_count``, ``count_fit``,
+        ``predicted_seed_weight_g``, ``weight_fit`` (the fit's name, or empty).
+    """
+    import pandas as pd
+
+    if config.count not in table.columns:
+        raise ValueError(f"{where}: no column {config.count}; expected a 'phenoskel sorghum batch' counts table")
+    names = table["scan"].astype(str) if "scan" in table.columns else pd.Series(table.index.astype(str), index=table.index)
+    out = pd.DataFrame({"scan": names.to_numpy(), "seed_count_3d": pd.to_numeric(table[config.count], errors="coerce").to_numpy()})
+    ok = table["status"].astype(str).eq("ok").to_numpy() if "status" in table.columns else np.ones(len(table), bool)
+    fits = {"count": report.count, "count_packing": report.count_packing, "weight": report.weight,
+            "weight_volume": report.weight_volume, "weight_volume_packing": report.weight_volume_packing}
+    for target, fit_column, keys in (("seed_count", "count_fit", COUNT_FITS), ("seed_weight_g", "weight_fit", WEIGHT_FITS)):
+        value, used = np.full(len(table), np.nan), np.full(len(table), "", dtype=object)
+        for key in keys:
+            fit = fits[key]
+            if fit is None or not all(c in table.columns for c in fit_columns(key, config)):
+                continue
+            numbers = table[fit_columns(key, config)].apply(pd.to_numeric, errors="coerce")
+            rows = ok & np.isnan(value) & numbers.notna().all(axis=1).to_numpy()
+            if rows.any():
+                value[rows] = fit.predict(fit_predictors(key, numbers[rows], config=config))
+                used[rows] = fit.name
+        out[f"predicted_{target}"], out[fit_column] = value, used
+    return out
+
+
 def packing_predictors(table, predictor: str, *, config: RegressionConfig = RegressionConfig()) -> np.ndarray:
     """(n, 2) predictors of a fit with the packing correction: ``predictor`` and ``predictor x
     seed packing``, from the columns of ``table``."""
@@ -320,13 +378,14 @@ def plot_fit(scores: FitScores, path: str | os.PathLike, *, xlabel: str, ylabel:
 
 
 def write_report(table, out: str | os.PathLike, *, config: RegressionConfig = RegressionConfig(),
-                 where: str = "table") -> dict:
+                 where: str = "table", to_predict=None, to_predict_where: str = "table to predict") -> dict:
     """Write the Sec. 3.6 report into the folder ``out``: ``regression.json``, ``regression.csv``
     (one line per fit), ``count_fit.png`` (Fig. 3.15), ``weight_fit.png`` (Fig. 3.16),
     ``weight_volume_fit.png`` when the table has the seed volume, ``count_packing_fit.png`` and
     ``weight_volume_packing_fit.png`` when it has the seed packing and, when
     the table has 2D counts (:mod:`phenoskel.sorghum.count_2d`), ``count_2d_vs_3d.png``
-    (Fig. 3.17) and ``count_2d_spread.png`` (Fig. 3.18). Returns the JSON summary."""
+    (Fig. 3.17) and ``count_2d_spread.png`` (Fig. 3.18); with ``to_predict`` (a table of other
+    panicles), ``predictions.csv`` (:func:`predict`). Returns the JSON summary."""
     from pathlib import Path
 
     import pandas as pd
@@ -366,5 +425,12 @@ def write_report(table, out: str | os.PathLike, *, config: RegressionConfig = Re
         summary["count_2d"] = {"skipped": "the table has no 2D counts (count_2d_0..3, count_2d_whole)"}
     with atomic.atomic_path(out / "regression.csv") as tmp:
         pd.DataFrame([f.summary() for f in fits]).to_csv(tmp, index=False)
+    if to_predict is not None:
+        predictions = predict(report, to_predict, config=config, where=to_predict_where)
+        with atomic.atomic_path(out / "predictions.csv") as tmp:
+            predictions.to_csv(tmp, index=False)
+        summary["predictions"] = {"panicles": len(predictions),
+                                  "with_count": int(predictions["predicted_seed_count"].notna().sum()),
+                                  "with_weight": int(predictions["predicted_seed_weight_g"].notna().sum())}
     atomic.write_json(out / "regression.json", summary)
     return summary
