@@ -64,7 +64,7 @@ def main() -> None:
             truth = read_panicle_truth(folder / "panicle_truth.npz")
             sim = simulate_centres(truth, noise=noise, rng=np.random.default_rng([index, int(scale * 100)]))
             start, cpu = time.perf_counter(), time.process_time()
-            result = count_seeds(sim.centres, config=config)
+            result = count_seeds(sim.centres, views=sim.view, config=config)
             walls.append(time.perf_counter() - start)
             cpus.append(time.process_time() - cpu)
             scores = site_truth(result, truth, sim.centres, detection_seed=sim.seed)
