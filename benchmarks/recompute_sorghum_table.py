@@ -46,7 +46,7 @@ def recompute(results: Path, table: pd.DataFrame, *, recount_data: Path | None =
         masks = sorted((folder / "masks").glob("*.png"))
         for key, value in ring_result_entry({m.stem: np.asarray(Image.open(m)) for m in masks}).items():
             table.loc[i, key] = value
-        diameter = 1e-3 * float(table.loc[i, "seed_size.diameter_mm"])
+        diameter = 1e-3 * float(table.loc[i, "seed_size.diameter_mm"]) if "seed_size.diameter_mm" in table else np.nan
         sites = read_cloud(folder / "seed_sites.ply").points if (folder / "seed_sites.ply").exists() else None
         if recount_data is not None and (folder / "seed_centres.csv").exists():
             count, centres, centre_table = count_folder(folder, CountConfig())
@@ -77,7 +77,7 @@ def main() -> None:
     table.to_csv(args.out, index=False)
     whole = table["count_2d_whole"].astype(str).str.lower().eq("true")
     print(f"{args.out}: {int(whole.sum())} of {len(table)} panicles whole in four views, "
-          f"{int(table['seed_packing'].notna().sum())} with a seed packing")
+          f"{int(table['seed_packing'].notna().sum()) if 'seed_packing' in table else 0} with a seed packing")
 
 
 if __name__ == "__main__":

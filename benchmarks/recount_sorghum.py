@@ -56,7 +56,8 @@ def recount(folder: Path, truth, configs: dict[str, CountConfig]) -> list[dict]:
         count, centres, table = count_folder(folder, config)
         sites = site_scores(folder, truth, count, centres, table)
         out.append({"scan": folder.name, "setting": name, "count": count.count, "split": count.split,
-                    "visible": int(sites.visible_seeds), "error": (count.count - sites.visible_seeds) / sites.visible_seeds,
+                    "visible": int(sites.visible_seeds),
+                    "error": (count.count - sites.visible_seeds) / max(1, sites.visible_seeds),
                     "precision": sites.precision, "visible_recall": sites.visible_recall,
                     **{f"miss_{k}": v for k, v in sites.misses.items()}, **{f"false_{k}": v for k, v in sites.false_sites.items()}})
     return out

@@ -28,14 +28,18 @@ def main() -> None:
     config = RegressionConfig()
     report = count_regression(read_table(args.train), config=config, where=str(args.train))
     test = read_table(args.test)
-    fits = {"count": report.count, "count_packing": report.count_packing, "weight": report.weight,
-            "weight_volume": report.weight_volume, "weight_volume_packing": report.weight_volume_packing}
+    fits = report.by_key()
     print(f"{'fit':<42}{'train R^2':>10}{'split R^2':>10}{'test rows':>10}{'test R^2':>10}{'test RMSE':>11}")
     for key, fit in fits.items():
         if fit is None:
             continue
         target = config.truth_weight if key.startswith("weight") else config.truth_count
-        rows = usable_rows(test, [config.count, target, *fit_columns(key, config)], where=str(args.test))[0]
+        needed = [config.count, target, *fit_columns(key, config)]
+        if not all(c in test.columns for c in needed):
+            print(f"{fit.name:<42}{fit.r2_fit:>10.3f}{fit.r2.mean():>10.3f}  (the test table lacks a column it needs)")
+            continue
+        rows = usable_rows(test, needed, where=str(args.test))[0]
+        rows = rows[rows[config.count].astype(float) > 0]  # a count of no seed failed
         predicted = fit.predict(fit_predictors(key, rows, config=config))
         truth = rows[target].astype(float).to_numpy()
         rmse = float(np.sqrt(np.mean((truth - predicted) ** 2)))

@@ -70,12 +70,17 @@ def test_a_site_with_two_centres_in_its_views_is_split_in_two():
     assert count_seeds(centres, views=views, config=CountConfig(split_share=None)).count == 1
     # the same centres from disjoint views (each view sees one of the two): one seed seen from two sides
     assert count_seeds(centres, views=np.arange(2 * n)).count == 1
+    # one seed segmented twice by every view: two centres of one view, but at one place
+    twice = np.repeat(_views_of(np.zeros(3), n, rng, spread=0.00001), 2, axis=0)
+    assert count_seeds(twice, views=np.repeat(np.arange(n), 2)).count == 1
     with pytest.raises(ValueError, match="32 centres but 3 view labels"):
         count_seeds(centres, views=np.arange(3))
     with pytest.raises(ValueError, match="split_share"):
         CountConfig(split_share=0.0)
     with pytest.raises(ValueError, match="split_min_views"):
         CountConfig(split_min_views=1)
+    with pytest.raises(ValueError, match="split_min_gap"):
+        CountConfig(split_min_gap=0.0)
 
 
 def test_density_on_the_cloud_gives_the_same_count():
@@ -332,13 +337,13 @@ def test_predict_takes_the_corrected_fit_where_a_row_has_its_columns():
     other["seed_packing"] = [0.05, 0.1, np.nan, 0.15, 0.1, 0.1]  # row 2: no packing (sites in a plane)
     other.loc[4, "status"] = "failed"
     other.loc[5, "seed_count"] = np.nan
+    other.loc[3, "seed_count"] = np.inf  # not a count: no prediction
     predicted = predict(report, other)
     assert predicted["scan"].tolist() == other["scan"].tolist()
     expected = other["seed_count"] * (1.0 + 2.0 * other["seed_packing"])
-    np.testing.assert_allclose(predicted["predicted_seed_count"][[0, 1, 3]], expected[[0, 1, 3]], rtol=0.02)
-    assert predicted["count_fit"].tolist()[:4] == ["count and packing vs true count"] * 2 + ["count vs true count",
-                                                                                             "count and packing vs true count"]
-    assert predicted["predicted_seed_count"][[4, 5]].isna().all() and predicted["count_fit"][4] == ""
+    np.testing.assert_allclose(predicted["predicted_seed_count"][[0, 1]], expected[[0, 1]], rtol=0.02)
+    assert predicted["count_fit"].tolist()[:3] == ["count and packing vs true count"] * 2 + ["count vs true count"]
+    assert predicted["predicted_seed_count"][[3, 4, 5]].isna().all() and predicted["count_fit"][4] == ""
     assert predicted["weight_fit"][0] == "count vs seed weight"  # no seed volume in the tables
     with pytest.raises(ValueError, match="other.csv: no column seed_count"):
         predict(report, other.drop(columns=["seed_count"]), where="other.csv")
@@ -350,6 +355,8 @@ def test_seed_packing_of_sites():
     assert np.isnan(seed_packing(cube[:3], diameter=0.002, count=3))  # no volume from 3 sites
     assert np.isnan(seed_packing(cube[cube[:, 2] == 0], diameter=0.002, count=4))  # all in one plane
     assert np.isnan(seed_packing(np.zeros((0, 3)), diameter=0.002, count=0))
+    flat = cube * [1.0, 1.0, 0.002]  # 20 micrometres thick: a volume to Qhull, none to seeds
+    assert np.isnan(seed_packing(flat, diameter=0.002, count=8))
     assert np.isnan(seed_packing(cube, diameter=float("nan"), count=8))
 
 

@@ -23,9 +23,10 @@ seen from twenty views gives twenty centres scattered round its middle. The coun
    largest of all points of its cluster within that radius (ties go to the lower index) is a
    seed site, kept when its density reaches ``min_density``. The count is the number of sites.
 5. **Merged sites split by their views** (ours, when the view of each centre is given): a view
-   sees a seed once, so two centres of one view at one site are two seeds. A site where at
-   least ``split_share`` of its views (and at least ``split_min_views`` of them) give two or
-   more centres is two seeds. The two centres of such a view lie one on each seed, so their
+   sees a seed once, so two centres of one view at one site are two seeds. A site seen by at
+   least ``split_min_views`` views, in at least ``split_share`` of which it holds two or more
+   centres, is two seeds, unless the two halves lie closer than ``split_min_gap`` (a view that
+   segments one seed twice). The two centres of such a view lie one on each seed, so their
    differences give the axis from one seed to the other, and 2-means of the site's centres
    along it splits them (the two sites are means of centres, also with ``density_on="cloud"``).
    Compact heads, whose seeds lie 2.5-3 mm apart, are where the NMS radius merges neighbours.
@@ -70,6 +71,7 @@ class CountConfig:
     density_on: str = "centres"  # where the density is evaluated: "centres" (ours) or "cloud", the fused seed cloud (Sec. 3.3.3)
     split_share: float | None = 0.3  # a site with two centres in this share of its views is two seeds (ours); None: no split
     split_min_views: int = 3  # views a site needs before its views can split it (ours)
+    split_min_gap: float | None = None  # the two halves of a split lie this far apart at least; default 0.25 x seed diameter
 
     def __post_init__(self) -> None:
         if not self.seed_diameter > 0:
@@ -88,6 +90,8 @@ class CountConfig:
             raise ValueError(f"CountConfig: split_share must lie in (0, 1] or be None, got {self.split_share}")
         if self.split_min_views < 2:
             raise ValueError(f"CountConfig: split_min_views must be >= 2, got {self.split_min_views}")
+        if self.split_min_gap is not None and not self.split_min_gap > 0:
+            raise ValueError(f"CountConfig: split_min_gap must be positive (metres) or None, got {self.split_min_gap}")
 
     @property
     def eps_m(self) -> float:
@@ -102,6 +106,10 @@ class CountConfig:
         return self.nms_radius if self.nms_radius is not None else 0.5 * self.seed_diameter
 
     @property
+    def split_min_gap_m(self) -> float:
+        return self.split_min_gap if self.split_min_gap is not None else 0.25 * self.seed_diameter
+
+    @property
     def cloud_voxel_m(self) -> float:
         return self.cloud_voxel if self.cloud_voxel is not None else 0.2 * self.seed_diameter
 
@@ -112,7 +120,7 @@ class CountConfig:
     def resolved(self) -> dict:
         """Every setting with the derived lengths filled in (what a result records)."""
         return {**asdict(self), "eps": self.eps_m, "sigma": self.sigma_m, "nms_radius": self.nms_radius_m,
-                "cloud_voxel": self.cloud_voxel_m, "cloud_reach": self.cloud_reach_m}
+                "cloud_voxel": self.cloud_voxel_m, "cloud_reach": self.cloud_reach_m, "split_min_gap": self.split_min_gap_m}
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -254,19 +262,22 @@ def _split_by_views(centres, labels, views, sites, site_cluster, site_density, c
     views_seen = np.bincount(pair[:, 0], minlength=len(sites))
     views_twice = np.bincount(pair[:, 0], weights=per_view >= 2, minlength=len(sites))
     to_split = np.flatnonzero((views_seen >= config.split_min_views) & (views_twice >= config.split_share * views_seen))
-    new_sites, centre_site = [], centre_site.copy()
+    new_sites, split_sites, centre_site = [], [], centre_site.copy()
     for site in to_split:
         members = np.flatnonzero(centre_site == site)
         first, second, in_second = _two_means(centres[members], _seed_to_seed_axis(centres[members], views[members]))
+        if np.linalg.norm(second - first) < config.split_min_gap_m:
+            continue
         sites[site] = first
         centre_site[members[in_second]] = len(sites) + len(new_sites)
         new_sites.append(second)
+        split_sites.append(site)
     if not new_sites:
         return sites, site_cluster, site_density, centre_site, 0
-    added = np.asarray(new_sites)
+    added, split_sites = np.asarray(new_sites), np.asarray(split_sites)
     sites = np.concatenate([sites, added])
-    site_cluster = np.concatenate([site_cluster, site_cluster[to_split]])
-    changed = np.concatenate([to_split, np.arange(len(sites) - len(added), len(sites))])
+    site_cluster = np.concatenate([site_cluster, site_cluster[split_sites]])
+    changed = np.concatenate([split_sites, np.arange(len(sites) - len(added), len(sites))])
     site_density = np.concatenate([site_density, np.zeros(len(added))])
     site_density[changed] = seed_density(sites[changed], centres, sigma=config.sigma_m, point_labels=site_cluster[changed],
                                          centre_labels=labels)
@@ -287,10 +298,9 @@ def _seed_to_seed_axis(points: np.ndarray, views: np.ndarray) -> np.ndarray:
 
 def _two_means(points: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Two groups of ``points`` split along ``axis`` (Lloyd's 2-means in 1D, started at the
-    quartiles: deterministic); their means and which points form the second."""
+    middle of their range: deterministic); their means and which points form the second."""
     t = (points - points.mean(axis=0)) @ axis
-    low, high = np.quantile(t, [0.25, 0.75])
-    second = t > 0.5 * (low + high)
+    second = t > 0.5 * (t.min() + t.max())
     for _ in range(20):
         if second.all() or not second.any():
             break

@@ -208,9 +208,13 @@ class RegressionReport:
     count_packing: FitScores | None = None
     weight_volume_packing: FitScores | None = None
 
+    def by_key(self) -> dict[str, FitScores | None]:
+        """Every fit by its key (:func:`fit_columns`), None where the table had no columns for it."""
+        return {"count": self.count, "count_packing": self.count_packing, "weight": self.weight,
+                "weight_volume": self.weight_volume, "weight_volume_packing": self.weight_volume_packing}
+
     def fits(self) -> list[FitScores]:
-        return [f for f in (self.count, self.count_packing, self.weight, self.weight_volume, self.weight_volume_packing)
-                if f is not None]
+        return [f for f in self.by_key().values() if f is not None]
 
     def to_dict(self) -> dict:
         def summary(f): return None if f is None else f.summary()
@@ -325,19 +329,21 @@ def predict(report: RegressionReport, table, *, config: RegressionConfig = Regre
         raise ValueError(f"{where}: no column {config.count}; expected a 'phenoskel sorghum batch' counts table")
     names = table["scan"].astype(str) if "scan" in table.columns else pd.Series(table.index.astype(str), index=table.index)
     out = pd.DataFrame({"scan": names.to_numpy(), "seed_count_3d": pd.to_numeric(table[config.count], errors="coerce").to_numpy()})
-    ok = table["status"].astype(str).eq("ok").to_numpy() if "status" in table.columns else np.ones(len(table), bool)
-    fits = {"count": report.count, "count_packing": report.count_packing, "weight": report.weight,
-            "weight_volume": report.weight_volume, "weight_volume_packing": report.weight_volume_packing}
+    table = table.reset_index(drop=True)
+    counted = pd.to_numeric(table[config.count], errors="coerce").fillna(0).to_numpy() > 0  # no seed: a failed count
+    fits = report.by_key()
     for target, fit_column, keys in (("seed_count", "count_fit", COUNT_FITS), ("seed_weight_g", "weight_fit", WEIGHT_FITS)):
         value, used = np.full(len(table), np.nan), np.full(len(table), "", dtype=object)
         for key in keys:
             fit = fits[key]
             if fit is None or not all(c in table.columns for c in fit_columns(key, config)):
                 continue
-            numbers = table[fit_columns(key, config)].apply(pd.to_numeric, errors="coerce")
-            rows = ok & np.isnan(value) & numbers.notna().all(axis=1).to_numpy()
+            usable = usable_rows(table, fit_columns(key, config), where=where)[0]
+            rows = np.zeros(len(table), bool)
+            rows[usable.index] = True
+            rows &= counted & np.isnan(value)
             if rows.any():
-                value[rows] = fit.predict(fit_predictors(key, numbers[rows], config=config))
+                value[rows] = fit.predict(fit_predictors(key, table[rows], config=config))
                 used[rows] = fit.name
         out[f"predicted_{target}"], out[fit_column] = value, used
     return out

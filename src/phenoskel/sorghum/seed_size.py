@@ -105,12 +105,16 @@ def seed_packing(sites: np.ndarray, *, diameter: float, count: int) -> float:
     -------
     float
         Seed volume over hull volume; NaN when the sites span no volume (fewer than four, or
-        all in one plane) or the diameter is unknown.
+        a layer thinner than one seed: in one plane, as far as seeds go) or the diameter is
+        unknown.
     """
     from scipy.spatial import ConvexHull, QhullError
 
     sites = np.asarray(sites, float).reshape(-1, 3)
     if len(sites) < 4 or not np.isfinite(diameter) or diameter <= 0:
+        return float("nan")
+    centred = sites - sites.mean(axis=0)
+    if np.ptp(centred @ np.linalg.svd(centred, full_matrices=False)[2][-1]) < diameter:  # thinnest extent
         return float("nan")
     try:
         hull = ConvexHull(sites).volume
