@@ -252,8 +252,8 @@ def count_seeds(centres: np.ndarray, *, cloud: np.ndarray | None = None, views: 
 
 def _split_by_views(centres, labels, views, sites, site_cluster, site_density, centre_site, config: CountConfig):
     """Step 5: split each site that holds two centres of one view in ``split_share`` of its
-    views into the 2-means of its centres; the sites, clusters, densities, each centre's site
-    and the number split."""
+    views into the 2-means of its centres (halves nearer than ``split_min_gap`` stay one site);
+    the sites, clusters, densities, each centre's site and the number split."""
     assigned = np.flatnonzero(centre_site >= 0)
     if not len(assigned):
         return sites, site_cluster, site_density, centre_site, 0
