@@ -120,4 +120,4 @@ def seed_packing(sites: np.ndarray, *, diameter: float, count: int) -> float:
         hull = ConvexHull(sites).volume
     except QhullError:  # coplanar or collinear sites
         return float("nan")
-    return float(count) * np.pi / 6.0 * float(diameter) ** 3 / hull if hull > 0 else float("nan")
+    return 1e-6 * seed_volume_cm3(count, diameter) / hull if hull > 0 else float("nan")  # hull in m^3
