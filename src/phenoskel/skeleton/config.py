@@ -35,7 +35,7 @@ LENGTH_FIELDS = (
     "voxel_size", "contraction_min_spread", "contraction_radius", "radius_search",
     "loop_min_graph_distance", "barb_length", "segment_length", "cylinder_min_radius",
     "robust_scale", "max_endpoint_shift", "radius_prior", "min_radius", "max_radius",
-    "bridge_max_gap", "mask_bridge_max_gap", "min_cluster_length",
+    "bridge_max_gap", "mask_bridge_max_gap", "min_cluster_length", "crotch_max_slide", "tip_max_extension",
 )
 
 
@@ -84,6 +84,8 @@ class SkeletonConfig:
     # Bending term on chains (ours): stops a chain zigzagging across a leaf blade wider than its
     # segments are long. 0 for vines (their figures); scale.auto_config sets it on smaller plants.
     line_bending: float = 0.0
+    crotch_max_slide: float = 0.05  # farthest a junction slides along its parent to the crotch; 0 = off (ours)
+    tip_max_extension: float = 0.04  # farthest a tip moves out to the last points ahead of it; 0 = off (ours)
     max_endpoint_shift: float = 0.025  # L-BFGS-B box around each start position (ours, = r_s)
     max_batch_endpoints: int = 3000  # states per L-BFGS-B batch, Sec. 5.3.2 (value ours)
     max_iterations: int = 40  # L-BFGS-B iterations per batch and round (ours; thesis(): 50, one round)
@@ -119,7 +121,7 @@ class SkeletonConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"SkeletonConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("min_cluster_length", "robust_scale", "robust_per_spread", "line_bending", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
+        for name in ("crotch_max_slide", "tip_max_extension", "min_cluster_length", "robust_scale", "robust_per_spread", "line_bending", "contraction_min_spread", "cylinder_min_radius", "line_tension", "contraction_iterations", "loop_min_graph_distance", "prior_weight", "smoothing_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"SkeletonConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.line_objective not in ("point_to_line", "cylinder"):
@@ -156,7 +158,7 @@ class SkeletonConfig:
         thesis = {
             "line_objective": "point_to_line", "bridge_gaps": False, "prior_weight": 1.0,
             "close_leaf_to_any": False, "contraction_iterations": 10, "contraction_min_spread": 0.0,
-            "fit_rounds": 1, "max_iterations": 50, "robust_scale": 0.0,
+            "fit_rounds": 1, "max_iterations": 50, "robust_scale": 0.0, "crotch_max_slide": 0.0, "tip_max_extension": 0.0,
         }
         return cls(**{**thesis, **overrides})
 

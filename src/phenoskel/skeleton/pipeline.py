@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from phenoskel.progress import StageTimer
-from phenoskel.skeleton import barbs, bridge, cycles, graph, lines, radius, topology, view
+from phenoskel.skeleton import barbs, bridge, crotch, cycles, graph, lines, radius, tips, topology, view
 from phenoskel.skeleton.config import SkeletonConfig
 from phenoskel.skeleton.skeleton import Skeleton, skeleton_from_segments
 
@@ -79,6 +79,12 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None, *, mas
         paths = topology.get_topology(smooth, len(nodes))
     with timer("get_lines_along_topology"):
         fitted = _fit_lines(points, nodes, paths, node_cluster, config)
+    if config.tip_max_extension > 0:
+        with timer("extend_tips"):
+            fitted = tips.extend_tips(
+                _subsample(points, config.max_fit_points), fitted, lateral=2 * (config.robust_scale or config.voxel_size / 2),
+                max_extension=config.tip_max_extension, max_step=config.voxel_size / 2,
+            )
     # Segments the fit left without a cylinder radius were fitted point-to-line.
     point_to_line = ~np.isfinite(fitted.radius)
     with timer("radius_estimation"):
@@ -157,12 +163,23 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
         fit_points, initial, max_distance=2 * config.radius_search, spacing=spacing
     )
     fitted = lines.get_lines_along_topology(fit_points, segment_of_point, initial, objective="point_to_line", **fit)
-    for _ in range(config.fit_rounds - 1):
-        # Re-associate the points to the fitted lines, then fit again; with the cylinder
-        # objective each round also fits the axes and radii of thick segments.
+    for round_ in range(config.fit_rounds - 1):
+        # Re-associate the points to the fitted lines, slide the junctions to the crotch, then
+        # fit again; with the cylinder objective each round also fits the axes and radii of
+        # thick segments.
         segment_of_point, _ = lines.associate_points(
             fit_points, fitted, max_distance=config.radius_search, spacing=spacing
         )
+        if config.crotch_max_slide > 0:
+            slid = crotch.slide_junctions(
+                fit_points, fitted, segment_of_point, max_slide=config.crotch_max_slide, step=spacing,
+                scale=2 * (config.robust_scale or spacing), segment_length=config.segment_length,
+            )
+            if len(slid.segments) > len(fitted.segments):
+                fitted = slid
+                segment_of_point, _ = lines.associate_points(
+                    fit_points, fitted, max_distance=config.radius_search, spacing=spacing
+                )
         fitted = lines.get_lines_along_topology(
             fit_points, segment_of_point, fitted, objective=config.line_objective,
             cylinder_min_radius=config.cylinder_min_radius, robust_scale=config.robust_scale,
