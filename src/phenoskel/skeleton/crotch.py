@@ -182,26 +182,31 @@ def _best_slide(graph: _Graph, junction, max_slide, step, scale, min_gain, min_a
         a, b = graph.segments[i]
         fixed = np.minimum(fixed, _distance(near, graph.endpoints[a], graph.endpoints[b]))
     target = graph.endpoints[ends[branch]]
-
-    def cost(start):
-        return float(np.square(np.minimum(np.minimum(fixed, _distance(near, start, target)), scale)).sum())
-
-    def apart(position, host):
-        # A line nearly along its parent runs over the parent's own surface points and
-        # seems to explain them: no crotch is that narrow.
-        a, b = graph.segments[host]
-        axis, line = graph.endpoints[b] - graph.endpoints[a], target - position
-        cos = abs(axis @ line) / max(np.linalg.norm(axis) * np.linalg.norm(line), 1e-12)
-        return cos < np.cos(np.radians(min_angle_deg))
-
-    candidates = [(p, h) for p, h in candidates if apart(p, h)]
-    if not candidates:
+    positions = np.array([c[0] for c in candidates])
+    hosts = np.array([c[1] for c in candidates])
+    # A line nearly along its parent runs over the parent's own surface points and seems to
+    # explain them: no crotch is that narrow.
+    axis = np.array([graph.endpoints[graph.segments[h][1]] - graph.endpoints[graph.segments[h][0]] for h in hosts])
+    line = target - positions
+    cos = np.abs(np.einsum("ij,ij->i", axis, line)) / np.maximum(
+        np.linalg.norm(axis, axis=1) * np.linalg.norm(line, axis=1), 1e-12)
+    apart = cos < np.cos(np.radians(min_angle_deg))
+    if not apart.any():
         return None
-    now = cost(here)
-    best_cost, best_position, host = min(((cost(p), p, h) for p, h in candidates), key=lambda c: c[0])
-    if not best_cost < (1 - min_gain) * now:
+    positions, hosts = positions[apart], hosts[apart]
+    cost = np.square(np.minimum(np.minimum(fixed, _distances(near, np.vstack([here, positions]), target)), scale)).sum(axis=1)
+    best = int(np.argmin(cost[1:]))
+    if not cost[1 + best] < (1 - min_gain) * cost[0]:
         return None
-    return junction, incident[branch], best_position, host
+    return junction, incident[branch], positions[best], int(hosts[best])
+
+
+def _distances(points, starts, end):
+    """(K, N) distances of ``points`` to the segments from each of ``starts`` to ``end``."""
+    ab = end - starts
+    t = np.einsum("knj,kj->kn", points[None] - starts[:, None], ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-24)[:, None]
+    closest = starts[:, None] + np.clip(t, 0, 1)[..., None] * ab[:, None]
+    return np.linalg.norm(points[None] - closest, axis=2)
 
 
 def _distance(points, a, b):
