@@ -96,7 +96,9 @@ def read_config(path: str | Path, cls: type) -> Any:
     return config_from_dict(cls, values, source=str(path))
 
 
-def _build(cls: type, values: Any, source: str, prefix: str) -> Any:
+def _build(cls: type, values: Any, source: str, prefix: str, base: Any = None) -> Any:
+    """``cls`` from ``values``; keys it lacks come from ``base`` (a nested field's own default,
+    which may differ from the nested class's defaults), else from the class."""
     where = prefix.rstrip(".") or "the top level"
     if not isinstance(values, dict):
         raise ConfigError(f"{source}: {where} must be a mapping of {cls.__name__} options, got {type(values).__name__}")
@@ -106,17 +108,24 @@ def _build(cls: type, values: Any, source: str, prefix: str) -> Any:
         raise ConfigError(f"{source}: unknown key(s) {', '.join(prefix + str(k) for k in unknown)} "
                           f"(known at {where}: {', '.join(fields)})")
     hints = _hints(cls)
-    kwargs = {name: _value(hints[name], value, source, prefix + name) for name, value in values.items()}
+    kwargs = {name: _value(hints[name], value, source, prefix + name, _default(fields[name]))
+              for name, value in values.items()}
     try:
-        return cls(**kwargs)
+        return dataclasses.replace(base, **kwargs) if isinstance(base, cls) else cls(**kwargs)
     except (TypeError, ValueError) as error:
         raise ConfigError(f"{source}: {where}: {error}") from None
 
 
-def _value(annotation: Any, value: Any, source: str, key: str) -> Any:
+def _default(field: dataclasses.Field) -> Any:
+    if field.default_factory is not dataclasses.MISSING:
+        return field.default_factory()
+    return None if field.default is dataclasses.MISSING else field.default
+
+
+def _value(annotation: Any, value: Any, source: str, key: str, default: Any = None) -> Any:
     nested = _dataclass_of(annotation)
     if nested is not None and isinstance(value, dict):
-        return _build(nested, value, source, key + ".")
+        return _build(nested, value, source, key + ".", default)
     from pydantic import TypeAdapter, ValidationError
 
     try:
