@@ -80,6 +80,9 @@ def run_method(name: str, points: np.ndarray, trace_memory: bool):
 
 def scaling_table(args) -> list[dict]:
     rows = []
+    # One small run first, so the first size's time does not include one-time start-up (imports
+    # inside scipy and threadpoolctl, first calls): the table is the steady state.
+    skeletonize(vine_cloud(args.seeds[0], 5000, one_sided=True, noise=args.noise, gap_fraction=args.gaps)[0])
     for n in args.sizes:
         points, lines, radii = vine_cloud(args.seeds[0], n, one_sided=not args.all_around, noise=args.noise, gap_fraction=args.gaps)
         for name in ("phenoskel", "phenoskel-thesis"):

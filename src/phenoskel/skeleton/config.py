@@ -9,6 +9,9 @@ Improvements over the thesis are on by default and switched off by
   instead of point-to-line MSE, which a one-sided stereo view pulls toward the seen surface;
 - ``fit_rounds=3``: points are re-associated to the fitted lines and fitted twice more, with
   a Cauchy loss (``robust_scale`` 3 mm) so points of a crossing cane barely pull;
+- ``crotch_max_slide=0.05``: before each later round a three-way junction slides along its
+  parent to where its branch leaves (a narrow crotch sits a voxel too far out otherwise);
+- ``tip_max_extension=0.04``: tips move out to the last points ahead of them;
 - ``bridge_gaps=True``: join cluster ends that line up across a gap longer than r_s;
 - ``close_leaf_to_any=True``: a broken loop is re-closed even when only one side of the
   MST's break is a leaf (two canes that merge where they touch);

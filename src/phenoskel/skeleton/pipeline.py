@@ -2,6 +2,7 @@
 
     points -> downsample -> locally connected graph -> MST per cluster -> close MST cycles
            -> detect loop points -> remove barbs -> get topology -> get lines along topology
+              (with junctions slid to the crotch between rounds) -> extend tips
            -> radius estimation -> [one-sided view offset] -> [bridge along masks]
            -> [bridge gaps] -> [drop short clusters] -> Skeleton
 """
