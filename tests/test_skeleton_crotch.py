@@ -69,6 +69,15 @@ def test_slide_edge_cases():
     star = _lines([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], [[0, 1], [0, 2], [0, 3]])
     no_points = slide_junctions(np.ones((5, 3)), star, np.full(5, -1), max_slide=0.03, step=0.001, scale=0.003)
     np.testing.assert_array_equal(no_points.segments, star.segments)
+    # A loop hanging from a stem (the walk along the loop comes back to the junction) and a
+    # zero-length segment on the parent.
+    lollipop = _lines([[0, 0, 0], [0, 0, 0.05], [0.02, 0, 0.07], [-0.02, 0, 0.07], [0, 0, 0.05]],
+                      [[0, 1], [1, 2], [2, 3], [3, 1], [4, 0]])
+    rng = np.random.default_rng(2)
+    pts = rng.normal(0, 0.01, (300, 3)) + [0, 0, 0.05]
+    owner, _ = associate_points(pts, lollipop, max_distance=0.05, spacing=0.001)
+    out = slide_junctions(pts, lollipop, owner, max_slide=0.03, step=0.001, scale=0.003)
+    assert len(out.segments) >= len(lollipop.segments) and np.isfinite(out.endpoints).all()
     with pytest.raises(ValueError, match="must be > 0"):
         slide_junctions(points, lines, np.zeros(0, int), max_slide=0, step=0.001, scale=0.003)
 

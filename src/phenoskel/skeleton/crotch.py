@@ -217,7 +217,7 @@ def _walk(graph: _Graph, junction, first, max_slide, step):
     """Positions every ``step`` along the chain from ``junction`` through ``first``,
     up to ``max_slide``, stopping at the next junction or tip; each with its segment."""
     out, travelled, at, segment = [], 0.0, junction, first
-    while True:
+    for _ in range(len(graph.segments)):  # a closed chain of zero-length segments ends too
         nxt = graph.other(segment, at)
         a, b = graph.endpoints[at], graph.endpoints[nxt]
         length = float(np.linalg.norm(b - a))
@@ -230,3 +230,4 @@ def _walk(graph: _Graph, junction, first, max_slide, step):
         if travelled >= max_slide or len(onward) != 1:
             return out
         at, segment = nxt, onward[0]
+    return out
