@@ -83,7 +83,7 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None, *, mas
     if config.tip_max_extension > 0:
         with timer("extend_tips"):
             fitted = tips.extend_tips(
-                _subsample(points, config.max_fit_points), fitted, lateral=2 * (config.robust_scale or config.voxel_size / 2),
+                _subsample(points, config.max_fit_points), fitted, lateral=_near_line(config),
                 max_extension=config.tip_max_extension, max_step=config.voxel_size / 2,
             )
     # Segments the fit left without a cylinder radius were fitted point-to-line.
@@ -164,7 +164,7 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
         fit_points, initial, max_distance=2 * config.radius_search, spacing=spacing
     )
     fitted = lines.get_lines_along_topology(fit_points, segment_of_point, initial, objective="point_to_line", **fit)
-    for round_ in range(config.fit_rounds - 1):
+    for _ in range(config.fit_rounds - 1):
         # Re-associate the points to the fitted lines, slide the junctions to the crotch, then
         # fit again; with the cylinder objective each round also fits the axes and radii of
         # thick segments.
@@ -174,7 +174,7 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
         if config.crotch_max_slide > 0:
             slid = crotch.slide_junctions(
                 fit_points, fitted, segment_of_point, max_slide=config.crotch_max_slide, step=spacing,
-                scale=2 * (config.robust_scale or spacing), segment_length=config.segment_length,
+                scale=_near_line(config), segment_length=config.segment_length,
             )
             if len(slid.segments) > len(fitted.segments):
                 fitted = slid
@@ -187,6 +187,11 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
             robust_per_spread=config.robust_per_spread, **fit,
         )
     return fitted
+
+
+def _near_line(config: SkeletonConfig) -> float:
+    """How near a line a point must lie to count as on it, for the crotch slide and the tips."""
+    return 2 * (config.robust_scale or config.voxel_size / 2)
 
 
 def _estimate_radii(points, fitted: lines.Lines, config: SkeletonConfig) -> lines.Lines:
