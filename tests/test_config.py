@@ -37,10 +37,10 @@ def test_missing_keys_keep_defaults():
     assert config.skeleton.voxel_size == 0.004
     assert config.skeleton.barb_length == VinePipelineConfig().skeleton.barb_length
     assert config_from_dict(VinePipelineConfig, {}) == config_from_dict(VinePipelineConfig, None) == VinePipelineConfig()
-    # A nested field's own default (the vine pipeline drops clusters under 10 cm; a bare
+    # A nested field's own default (the vine pipeline drops clusters under 15 cm; a bare
     # SkeletonConfig does not) is what a partial mapping starts from.
-    assert VinePipelineConfig().skeleton.min_cluster_length == 0.1
-    assert config.skeleton.min_cluster_length == 0.1
+    assert VinePipelineConfig().skeleton.min_cluster_length == 0.15
+    assert config.skeleton.min_cluster_length == 0.15
 
 
 @pytest.mark.parametrize("values, words", [

@@ -62,7 +62,7 @@ class SkeletonConfig:
     radius_search: float = 0.025  # r_s, Sec. 5.3.2 "Connect components"
     min_cluster_nodes: int = 3  # clusters with fewer downsampled nodes are noise (ours)
     # Clusters shorter than this after bridging are dropped; 0 keeps all (ours). Stereo clouds
-    # leave many 1-5 cm fragments of stray points; the vine pipeline sets 10 cm.
+    # leave many 1-5 cm fragments of stray points; the vine pipeline sets 15 cm.
     min_cluster_length: float = 0.0
 
     # Close MST cycles
