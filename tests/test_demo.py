@@ -41,6 +41,10 @@ def test_demo_writes_stereo_results_and_runs_the_vine_pipeline(tmp_path, caplog)
     assert reconstruction["seed_count"] > 0 and "pose_error_mm_median" in reconstruction["truth"]
     assert (sorghum / "reconstruction" / "seed_sites.ply").is_file()
     assert str((sorghum / "reconstruction").resolve()) in printed and "seed count" in printed
+    seedling = tmp_path / "seedling"
+    assert (seedling / "seedling.ply").is_file() and "comment units mm" in (seedling / "skeleton" / "skeleton.ply").read_bytes()[:400].decode("ascii", "replace")
+    recall = float(printed.split("seedling skeleton against its true stem and leaf midribs: recall ")[1].split(",")[0])
+    assert recall > 0.9 and str((seedling / "skeleton").resolve()) in printed
     for part in ("vine", "sorghum"):  # each crop's part ends with its HTML report
         report = tmp_path / part / "report.html"
         assert "<table" in report.read_text() and str(report.resolve()) in printed

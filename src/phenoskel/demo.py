@@ -1,4 +1,4 @@
-"""The demo: the main job of phenoskel on generated data, in three parts.
+"""The demo: the main job of phenoskel on generated data, in four parts.
 
 1. ``stereo/``: a small synthetic vine seen by the flash stereo camera (Fig. 4.3b), SGBM
    disparity (Sec. 5.3.1), points carrying the pixel labels, and a check against true depth.
@@ -12,6 +12,10 @@
    and by the classical baseline, both scored against that truth, then the reconstruction on
    seed landmarks (Sec. 3.3.2), the 3D seed count (Sec. 3.3.3) and the alpha-beta metric
    (Sec. 3.4), checked against the truth.
+4. ``seedling/``: a generated maize seedling, its cloud in millimetres, skeletonized with the
+   scale-aware defaults (units and every length from the cloud itself, as
+   ``phenoskel skeletonize`` does) and checked against its true graph: the skeletonizer is
+   not tied to vines.
 
     phenoskel demo --out results/demo
 """
@@ -33,11 +37,13 @@ COMMAND = "demo"
 
 DEMO_PANICLE_SPECIES = "dwarf_white"  # the smallest preset: the demo stays within its few minutes
 DEMO_VIEWS_PER_RING = 16  # of the rig's 75: neighbours close enough to register, within the demo's minutes
+DEMO_SEEDLING_SEED = 10  # a 29 cm maize with five leaves rising close to its stem
 DEMO_SCORED_VIEWS = 8  # images whose seeds both segmenters score (every k-th view of both rings)
 
 
 def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False) -> Path:
-    """Run the three parts of the demo into ``out/stereo``, ``out/vine`` and ``out/sorghum``;
+    """Run the four parts of the demo into ``out/stereo``, ``out/vine``, ``out/sorghum`` and
+    ``out/seedling``;
     returns the results folder. What each part found, and where, is logged (INFO, logger
     ``phenoskel.demo``).
 
@@ -56,7 +62,40 @@ def run_demo(out: Path, *, vine_rig=None, panicle_rig=None, force: bool = False)
         sorghum_demo(folder / "sorghum", rig=panicle_rig, shown=final / "sorghum")
         report_demo(folder / "sorghum" / "reconstruction", folder / "sorghum" / "report.html",
                     shown=final / "sorghum" / "report.html")
+        seedling_demo(folder / "seedling", shown=final / "seedling")
     return final
+
+
+def seedling_demo(out: Path, *, shown: Path | None = None) -> None:
+    """A generated maize seedling in millimetres through the scale-aware skeletonizer; log its
+    scores against the true graph and where the files are."""
+    from phenoskel.pointcloud import PointCloud, write_cloud
+    from phenoskel.skeleton import skeletonize, write_skeleton
+    from phenoskel.skeleton.metrics import score_skeleton
+    from phenoskel.skeleton.scale import UNIT_TO_METRES, auto_config, detect_units
+    from phenoskel.synth.seedlings import generate_seedling
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plant = generate_seedling(DEMO_SEEDLING_SEED, kind="maize")
+    millimetres = plant.points * 1000
+    write_cloud(out / "seedling.ply", PointCloud(millimetres))
+    units = detect_units(millimetres).units
+    metres = millimetres * UNIT_TO_METRES[units]
+    config, scale = auto_config(metres)
+    skeleton = skeletonize(metres, config)
+    write_skeleton(skeleton.scaled(1 / UNIT_TO_METRES[units]), out / "skeleton", units=units)
+    tolerance = 0.002
+    scores = score_skeleton(skeleton, plant.centrelines, plant.radii, spacing=0.0005, tolerances=(tolerance,),
+                            junction_tolerance=0.005, attach_tolerance=0.001)
+    log.info(f"seedling: a {plant.height * 100:.0f} cm maize plant, {len(millimetres)} points read as {units}; "
+             f"branch thickness {scale.thickness * 1000:.1f} mm, voxel {scale.voxel_size * 1000:.1f} mm "
+             f"(vine lengths x {scale.factor:.2f})")
+    log.info(f"seedling skeleton against its true stem and leaf midribs: recall {scores.recall[tolerance]:.3f}, "
+             f"precision {scores.precision[tolerance]:.3f} within 2 mm, length {scores.length_ratio:.2f} x the truth, "
+             f"{sum(skeleton.stage_seconds.values()):.2f} s")
+    shown = Path(shown or out).resolve()
+    log.info(f"seedling cloud (mm) and skeleton (PLY, CSV, SWC, PNG; mm): {shown / 'seedling.ply'}, {shown / 'skeleton'}")
 
 
 def report_demo(results: Path, out: Path, *, shown: Path | None = None) -> None:
