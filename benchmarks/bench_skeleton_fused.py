@@ -8,7 +8,8 @@ correction (as ``vine run``'s truth checks do):
 - ``phenoskel, pipeline``: the pipeline's own skeleton (with its mask-guided bridging, mask
   radii and 15 cm cluster filter);
 - ``phenoskel``: ``skeletonize(cloud, config.skeleton)`` without the masks;
-- ``phenoskel thesis``: ``SkeletonConfig.thesis()``;
+- ``phenoskel thesis``: ``SkeletonConfig.thesis()`` (as published: no cluster filter, so its
+  component count is the thesis's own);
 - ``AdTree-style`` and ``Laplacian`` (``phenoskel.skeleton.baselines``; the Laplacian runs on
   a fixed random subset of at most ``--laplacian-points`` points, as it is cubic in memory).
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -223,3 +224,25 @@ def test_sorghum_batch_runs_every_panicle_with_the_config_file(tmp_path, monkeyp
     path.write_text("ablation: none\n")  # other settings than the finished panicles': refused, naming the change
     again = runner.invoke(app, ["sorghum", "batch", str(dataset), "-o", str(tmp_path / "out"), "--config", str(path)])
     assert again.exit_code == 2 and "other settings" in again.output and "'kinematics' -> 'none'" in again.output
+
+
+@dataclasses.dataclass(frozen=True)
+class _Inner:
+    x: int = 1
+    y: int = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class _Mid:
+    inner: _Inner = dataclasses.field(default_factory=_Inner)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Outer:
+    mid: _Mid = dataclasses.field(default_factory=lambda: _Mid(inner=_Inner(x=5)))
+    other: int | None = None
+
+
+def test_a_nested_default_two_levels_down_is_kept():
+    config = config_from_dict(_Outer, {"mid": {"inner": {"y": 3}}, "other": 4})
+    assert config.mid.inner == _Inner(x=5, y=3) and config.other == 4

@@ -128,3 +128,35 @@ def test_pipeline_puts_a_narrow_crotch_where_it_is():
         error[name] = np.linalg.norm(junctions[0] - [0, 0, 0.03])
     assert error["slide"] < 0.004
     assert error["slide"] < error["no slide"]
+
+
+def test_a_crotch_on_a_node_of_the_grid_leaves_no_zero_length_segment():
+    # The true crotch lies on a parent node at a whole number of steps from the junction: the
+    # candidate there is not used to split the segment (it would leave one of no length).
+    rng = np.random.default_rng(4)
+    points, tip = _stem_and_branch(25, rng, crotch=0.009)
+    lines = _lines([[0, 0, 0], [0, 0, 0.009], [0, 0, 0.029], [0, 0, 0.12], tip], [[0, 1], [1, 2], [2, 3], [2, 4]])
+    owner, _ = associate_points(points, lines, max_distance=0.02, spacing=0.001)
+    moved = slide_junctions(points, lines, owner, max_slide=0.04, step=0.005, scale=0.003)
+    length = np.linalg.norm(moved.endpoints[moved.segments[:, 1]] - moved.endpoints[moved.segments[:, 0]], axis=1)
+    assert length.min() > 0.001
+    assert len(moved.segments) > len(lines.segments)  # it still slid, next to the node
+
+
+def test_slide_and_tips_refuse_non_finite_endpoints_and_skip_degenerate_ones():
+    bad = _lines([[0, 0, 0], [np.nan, 0, 0]], [[0, 1]])
+    with pytest.raises(ValueError, match="finite"):
+        slide_junctions(np.zeros((1, 3)), bad, np.zeros(1, int), max_slide=0.03, step=0.001, scale=0.003)
+    with pytest.raises(ValueError, match="finite"):
+        extend_tips(np.zeros((1, 3)), bad, lateral=0.002, max_extension=0.03, max_step=0.002)
+    # A tip segment far shorter than a step has no direction to extend along.
+    y = np.linspace(-0.03, 0.03, 100)
+    crossing = np.column_stack([np.full(100, 0.05), y, np.zeros(100)])
+    stub = _lines([[0.05, 0, 0], [0.05, 1e-15, 0]], [[0, 1]])
+    np.testing.assert_array_equal(extend_tips(crossing, stub, lateral=0.002, max_extension=0.03, max_step=0.002).endpoints,
+                                  stub.endpoints)
+    # A junction with a zero-length segment is left alone.
+    star = _lines([[0, 0, 0], [0, 0, 0], [0, 0, 0.1], [0.05, 0, 0.1]], [[0, 1], [0, 2], [0, 3]])
+    pts = np.column_stack([np.zeros(50), np.zeros(50), np.linspace(0, 0.1, 50)])
+    owner, _ = associate_points(pts, star, max_distance=0.02, spacing=0.001)
+    assert len(slide_junctions(pts, star, owner, max_slide=0.03, step=0.001, scale=0.003).segments) == 3

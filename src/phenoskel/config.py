@@ -108,7 +108,7 @@ def _build(cls: type, values: Any, source: str, prefix: str, base: Any = None) -
         raise ConfigError(f"{source}: unknown key(s) {', '.join(prefix + str(k) for k in unknown)} "
                           f"(known at {where}: {', '.join(fields)})")
     hints = _hints(cls)
-    kwargs = {name: _value(hints[name], value, source, prefix + name, _default(fields[name]))
+    kwargs = {name: _value(hints[name], value, source, prefix + name, _nested_base(base, fields[name], hints[name]))
               for name, value in values.items()}
     try:
         return dataclasses.replace(base, **kwargs) if isinstance(base, cls) else cls(**kwargs)
@@ -116,7 +116,13 @@ def _build(cls: type, values: Any, source: str, prefix: str, base: Any = None) -
         raise ConfigError(f"{source}: {where}: {error}") from None
 
 
-def _default(field: dataclasses.Field) -> Any:
+def _nested_base(base: Any, field: dataclasses.Field, annotation: Any) -> Any:
+    """What a nested mapping for ``field`` starts from: the value ``base`` holds (a default two
+    levels down), else the field's own default; None for fields that are not dataclasses."""
+    if _dataclass_of(annotation) is None:
+        return None
+    if base is not None:
+        return getattr(base, field.name)
     if field.default_factory is not dataclasses.MISSING:
         return field.default_factory()
     return None if field.default is dataclasses.MISSING else field.default

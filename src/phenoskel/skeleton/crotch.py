@@ -57,7 +57,9 @@ def slide_junctions(
     -------
     Lines
         The same lines with moved junctions; a moved junction splits the parent segment it
-        lands on and the branch's first segment starts there.
+        lands on and the branch's first segment starts there. The old junction stays as an
+        endpoint of two parent segments. Junctions of more than three segments, and those with
+        a segment of zero length, are left as they are.
 
     Examples
     --------
@@ -79,6 +81,8 @@ def slide_junctions(
     """
     if not max_slide > 0 or not step > 0 or not scale > 0:
         raise ValueError("slide_junctions: max_slide, step and scale must be > 0")
+    if not np.isfinite(lines.endpoints).all():
+        raise ValueError("slide_junctions: line endpoints must be finite")
     graph = _Graph(lines, points, np.asarray(segment_of_point))
     degree = np.bincount(lines.segments.ravel(), minlength=len(lines.endpoints))
     for junction in np.flatnonzero(degree == 3):
@@ -163,7 +167,10 @@ def _best_slide(graph: _Graph, junction, max_slide, step, scale, min_gain, min_a
     ends = [graph.other(i, junction) for i in incident]
     here = graph.endpoints[junction]
     direction = np.array([graph.endpoints[e] - here for e in ends])
-    direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-12)
+    length = np.linalg.norm(direction, axis=1, keepdims=True)
+    if not (length > 1e-12).all():  # no direction to tell the parent from the branch
+        return None
+    direction /= length
     # The parent goes straight through the junction: the most opposite pair.
     through = min([(0, 1), (0, 2), (1, 2)], key=lambda p: direction[p[0]] @ direction[p[1]])
     branch = ({0, 1, 2} - set(through)).pop()
@@ -221,10 +228,14 @@ def _walk(graph: _Graph, junction, first, max_slide, step):
         nxt = graph.other(segment, at)
         a, b = graph.endpoints[at], graph.endpoints[nxt]
         length = float(np.linalg.norm(b - a))
-        for s in np.arange(step - travelled % step if travelled else step, length, step):
-            if travelled + s > max_slide:
+        # Candidates every ``step`` of arc from the junction; none within a quarter step of a
+        # node, where a split would leave a segment of (almost) no length.
+        k = np.arange(np.floor(travelled / step) + 1, np.floor((travelled + length) / step) + 1)
+        for s in k * step - travelled:
+            if travelled + s > max_slide + 1e-12:
                 return out
-            out.append((a + (b - a) * (s / length), segment))
+            if step / 4 < s < length - step / 4:
+                out.append((a + (b - a) * (s / length), segment))
         travelled += length
         onward = [i for i in graph.incident[nxt] if i != segment]
         if travelled >= max_slide or len(onward) != 1:

@@ -32,7 +32,7 @@ def extend_tips(points: np.ndarray, lines: Lines, *, lateral: float, max_extensi
     Returns
     -------
     Lines
-        The same segments; tips moved.
+        The same segments; tips moved. A tip whose segment is shorter than ``max_step`` stays.
 
     Examples
     --------
@@ -46,6 +46,8 @@ def extend_tips(points: np.ndarray, lines: Lines, *, lateral: float, max_extensi
     """
     if not lateral > 0 or not max_extension > 0 or not max_step > 0:
         raise ValueError("extend_tips: lateral, max_extension and max_step must be > 0")
+    if not np.isfinite(lines.endpoints).all():
+        raise ValueError("extend_tips: line endpoints must be finite")
     degree = np.bincount(lines.segments.ravel(), minlength=len(lines.endpoints))
     tips = np.flatnonzero(degree == 1)
     endpoints = lines.endpoints.copy()
@@ -60,7 +62,7 @@ def extend_tips(points: np.ndarray, lines: Lines, *, lateral: float, max_extensi
         inner = endpoints[b if a == tip else a]
         along = endpoints[tip] - inner
         length = np.linalg.norm(along)
-        if length == 0 or not near:
+        if length < max_step or not near:  # too short a segment to give the tip a direction
             continue
         reach = _reach(points[near] - endpoints[tip], along / length, lateral, max_step)
         endpoints[tip] += along / length * min(reach, max_extension)

@@ -80,8 +80,8 @@ class VinePipelineConfig:
     far_view: FarViewConfig = field(default_factory=FarViewConfig)
     cane_outlier_radius: float = 0.01  # isolated cane points (stereo edge errors) removed (ours)
     cane_outlier_neighbors: int = 4  # ... when fewer neighbours than this within the radius
-    # Stereo fragments shorter than 15 cm are dropped (ours; 10 cm left 20-29 clusters on two of
-    # three tuning vines, 15 cm 15-18 at the same F1, docs/vine_pipeline.md).
+    # Stereo fragments shorter than 15 cm are dropped (ours; chosen on tuning vines, see
+    # docs/vine_pipeline.md).
     skeleton: SkeletonConfig = field(default_factory=lambda: SkeletonConfig(min_cluster_length=0.15))
     mask_bridging: bool = True  # bridge skeleton gaps the cane masks show as cane (ours)
     mask_bridge_tolerance_px: int = 2  # cane masks widened by this for the bridging (pose error, ours)
