@@ -71,6 +71,20 @@ def test_seedlings_with_defaults_reach_a_recall_floor(tomato, units):
         assert 0.8 <= scores.length_ratio <= 1.3
 
 
+def test_a_tall_maize_keeps_its_leaf_bases_and_tips():
+    # Five leaves rise beside the stem at 20-35 degrees: without the crotch slide and the tip
+    # extension the skeleton cut every leaf's first 1-2 cm (recall 0.91).
+    plant = generate_seedling(10, kind="maize")  # 29 cm, 87k points
+    config, _ = auto_config(plant.points)
+    recall = {}
+    for name, cfg in (("defaults", config), ("neither", dataclasses.replace(config, crotch_max_slide=0.0, tip_max_extension=0.0))):
+        scores = _scores(skeletonize(plant.points, cfg), plant)
+        recall[name] = scores.recall[0.002]
+        if name == "defaults":
+            assert scores.precision[0.002] >= 0.95 and 0.95 <= scores.length_ratio <= 1.05
+    assert recall["defaults"] >= 0.95 and recall["defaults"] > recall["neither"] + 0.03
+
+
 def test_vine_sized_clouds_keep_the_vine_defaults():
     rng = np.random.default_rng(2)
     vine = rng.normal(0, [0.6, 0.2, 0.5], (30000, 3))  # 2.5 m across
