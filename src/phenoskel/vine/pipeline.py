@@ -80,9 +80,12 @@ class VinePipelineConfig:
     far_view: FarViewConfig = field(default_factory=FarViewConfig)
     cane_outlier_radius: float = 0.01  # isolated cane points (stereo edge errors) removed (ours)
     cane_outlier_neighbors: int = 4  # ... when fewer neighbours than this within the radius
-    # Stereo fragments shorter than 15 cm are dropped (ours; chosen on tuning vines, see
-    # docs/vine_pipeline.md).
-    skeleton: SkeletonConfig = field(default_factory=lambda: SkeletonConfig(min_cluster_length=0.15))
+    # Stereo fragments shorter than 15 cm are dropped, and contraction stops at a 6 mm spread
+    # (SkeletonConfig: 3 mm): the fused cloud's depth scatter keeps a thin cane's spread above
+    # 3 mm, and contraction went on pulling canes 1-3 cm apart together (ours; both chosen on
+    # tuning vines, docs/vine_pipeline.md).
+    skeleton: SkeletonConfig = field(
+        default_factory=lambda: SkeletonConfig(min_cluster_length=0.15, contraction_min_spread=0.006))
     mask_bridging: bool = True  # bridge skeleton gaps the cane masks show as cane (ours)
     mask_bridge_tolerance_px: int = 2  # cane masks widened by this for the bridging (pose error, ours)
     mask_radius: bool = True  # skeleton radii from the cane masks' widths, not stereo noise (ours)
