@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
-from phenoskel.skeleton import skeletonize
 from phenoskel.skeleton.metrics import score_skeleton
-from phenoskel.skeleton.scale import UNIT_TO_METRES, auto_config, detect_units
+from phenoskel.skeleton.plant import skeletonize_plant
+from phenoskel.skeleton.scale import UNIT_TO_METRES
 from phenoskel.synth.seedlings import generate_seedling
 
 TOLERANCE = 0.002  # metres
@@ -27,10 +27,8 @@ TOLERANCE = 0.002  # metres
 
 def run(points: np.ndarray):
     """What ``phenoskel skeletonize --units auto`` does: units, scale, skeleton (metres)."""
-    guess = detect_units(points)
-    metres = points * UNIT_TO_METRES[guess.units]
-    config, scale = auto_config(metres)
-    return skeletonize(metres, config), guess.units, scale
+    result = skeletonize_plant(points)
+    return result.skeleton.scaled(UNIT_TO_METRES[result.units]), result.units, result.scale
 
 
 def score_plant(kind: str, seed: int, units: str) -> dict:

@@ -12,6 +12,7 @@ from phenoskel.pointcloud import PointCloud, write_cloud
 from phenoskel.skeleton import SkeletonConfig, skeletonize
 from phenoskel.skeleton.checks import cloud_warnings
 from phenoskel.skeleton.metrics import score_skeleton
+from phenoskel.skeleton.plant import skeletonize_plant
 from phenoskel.skeleton.scale import UNIT_TO_METRES, auto_config, detect_units, estimate_scale
 from phenoskel.synth.seedlings import generate_seedling
 
@@ -27,10 +28,8 @@ def _scores(skeleton, plant):
 
 
 def _defaults_only(points):
-    guess = detect_units(points)
-    metres = points * UNIT_TO_METRES[guess.units]
-    config, _ = auto_config(metres)
-    return skeletonize(metres, config), guess.units
+    result = skeletonize_plant(points)
+    return result.skeleton.scaled(UNIT_TO_METRES[result.units]), result.units
 
 
 def test_same_plant_at_three_scales_gives_the_same_graph_up_to_scale(tomato):

@@ -70,9 +70,10 @@ def seedling_demo(out: Path, *, shown: Path | None = None) -> None:
     """A generated maize seedling in millimetres through the scale-aware skeletonizer; log its
     scores against the true graph and where the files are."""
     from phenoskel.pointcloud import PointCloud, write_cloud
-    from phenoskel.skeleton import skeletonize, write_skeleton
+    from phenoskel.skeleton import write_skeleton
     from phenoskel.skeleton.metrics import score_skeleton
-    from phenoskel.skeleton.scale import UNIT_TO_METRES, auto_config, detect_units
+    from phenoskel.skeleton.plant import skeletonize_plant
+    from phenoskel.skeleton.scale import UNIT_TO_METRES
     from phenoskel.synth.seedlings import generate_seedling
 
     out = Path(out)
@@ -80,15 +81,12 @@ def seedling_demo(out: Path, *, shown: Path | None = None) -> None:
     plant = generate_seedling(DEMO_SEEDLING_SEED, kind="maize")
     millimetres = plant.points * 1000
     write_cloud(out / "seedling.ply", PointCloud(millimetres))
-    units = detect_units(millimetres).units
-    metres = millimetres * UNIT_TO_METRES[units]
-    config, scale = auto_config(metres)
-    skeleton = skeletonize(metres, config)
-    write_skeleton(skeleton.scaled(1 / UNIT_TO_METRES[units]), out / "skeleton", units=units)
-    tolerance = 0.002
+    result = skeletonize_plant(millimetres, warn=log.warning)
+    write_skeleton(result.skeleton, out / "skeleton", units=result.units)
+    skeleton, scale, tolerance = result.skeleton.scaled(UNIT_TO_METRES[result.units]), result.scale, 0.002  # in metres
     scores = score_skeleton(skeleton, plant.centrelines, plant.radii, spacing=0.0005, tolerances=(tolerance,),
                             junction_tolerance=0.005, attach_tolerance=0.001)
-    log.info(f"seedling: a {plant.height * 100:.0f} cm maize plant, {len(millimetres)} points read as {units}; "
+    log.info(f"seedling: a {plant.height * 100:.0f} cm maize plant, {len(millimetres)} points read as {result.units}; "
              f"branch thickness {scale.thickness * 1000:.1f} mm, voxel {scale.voxel_size * 1000:.1f} mm "
              f"(vine lengths x {scale.factor:.2f})")
     log.info(f"seedling skeleton against its true stem and leaf midribs: recall {scores.recall[tolerance]:.3f}, "

@@ -36,43 +36,24 @@ def skeletonize(
         from phenoskel.atomic import write_json
         from phenoskel.outputs import check_out, result_folder
         from phenoskel.pointcloud import read_cloud
-        from phenoskel.skeleton import SkeletonConfig, skeletonize as run, write_skeleton
-        from phenoskel.skeleton.checks import cloud_warnings
+        from phenoskel.skeleton import SkeletonConfig, write_skeleton
         from phenoskel.skeleton.config import LENGTH_FIELDS
-        from phenoskel.skeleton.scale import UNIT_TO_METRES, auto_config, detect_units
+        from phenoskel.skeleton.plant import skeletonize_plant
+        from phenoskel.skeleton.scale import UNIT_TO_METRES
 
         inputs = [cloud, config]
         check_out(out, command="skeletonize", inputs=inputs, force=force)
         values = _read_config(config) if config is not None else {}
         points = read_cloud(cloud, nonfinite="drop" if drop_nonfinite else "error").points
-        guess = detect_units(points) if len(points) >= 10 else None
-        chosen = units
-        if units == "auto":
-            chosen = guess.units if guess is not None else "m"
-            if guess is not None and guess.warning:
-                warn(f"{cloud}: {guess.warning}")
-        elif guess is not None and guess.plausible and units not in guess.plausible:
-            warn(
-                f"{cloud}: units: read as {units} (--units {units}), but its extent {guess.extent:.4g} and point "
-                f"spacing {guess.spacing:.3g} look like {' or '.join(guess.plausible)}"
-            )
-        to_metres = UNIT_TO_METRES[chosen]
-        points = points * to_metres
-        # Config files hold lengths in the cloud's units; the skeletonizer works in metres.
-        in_metres = {k: (v * to_metres if k in LENGTH_FIELDS and isinstance(v, (int, float)) else v) for k, v in values.items()}
         base = SkeletonConfig.thesis() if thesis else SkeletonConfig()
-        try:
-            settings = SkeletonConfig.from_dict({**base.to_dict(), **in_metres})
+        try:  # the file's own errors first, naming it (the checks do not depend on the units)
+            SkeletonConfig.from_dict({**base.to_dict(), **values})
         except (TypeError, ValueError) as exc:  # a field of the wrong type fails a comparison
             raise ValueError(f"{config}: bad skeleton config: {exc}") from None
-        scale = None
-        if auto_scale and len(points) >= 10:
-            # thesis mode stays as published: the lengths scale, our small-plant fit terms stay off
-            plant_terms = {"line_bending", "robust_per_spread", "max_fit_points"} if thesis else set()
-            settings, scale = auto_config(points, settings, keep=frozenset(values) | plant_terms)
-        for message in cloud_warnings(points, settings):
-            warn(f"{cloud}: {message}")
-        skeleton = run(points, settings).scaled(1 / to_metres)
+        result = skeletonize_plant(points, units=units, base=base, overrides=values, auto_scale=auto_scale,
+                                   plant_terms=not thesis, warn=lambda message: warn(f"{cloud}: {message}"))
+        skeleton, chosen, scale, settings = result.skeleton, result.units, result.scale, result.config
+        to_metres = UNIT_TO_METRES[chosen]
         written_config = {k: (v / to_metres if k in LENGTH_FIELDS else v) for k, v in settings.to_dict().items()}
         report = {
             "units": chosen, "units_from": "detected" if units == "auto" else "--units",
