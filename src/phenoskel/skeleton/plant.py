@@ -102,7 +102,7 @@ def skeletonize_plant(
         if guess is not None and guess.warning:
             warnings.append(guess.warning)
     elif guess is not None and guess.plausible and units not in guess.plausible:
-        warnings.append(f"units: read as {units} (--units {units}), but its extent {guess.extent:.4g} and point "
+        warnings.append(f"units: read as {units} as given, but its extent {guess.extent:.4g} and point "
                         f"spacing {guess.spacing:.3g} look like {' or '.join(guess.plausible)}")
     to_metres = UNIT_TO_METRES[chosen]
     metres = points * to_metres
