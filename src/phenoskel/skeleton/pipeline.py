@@ -78,18 +78,20 @@ def skeletonize(points: np.ndarray, config: SkeletonConfig | None = None, *, mas
         smooth = _smooth_graph_edges(forest.parent, kept, closing)
     with timer("get_topology"):
         paths = topology.get_topology(smooth, len(nodes))
+    # The line fit, the tips and the radii all work on one fixed subset of the points.
+    fit_points = _subsample(points, config.max_fit_points)
     with timer("get_lines_along_topology"):
-        fitted = _fit_lines(points, nodes, paths, node_cluster, config)
+        fitted = _fit_lines(fit_points, nodes, paths, node_cluster, config)
     if config.tip_max_extension > 0:
         with timer("extend_tips"):
             fitted = tips.extend_tips(
-                _subsample(points, config.max_fit_points), fitted, lateral=_near_line(config),
+                fit_points, fitted, lateral=_near_line(config),
                 max_extension=config.tip_max_extension, max_step=config.voxel_size / 2,
             )
     # Segments the fit left without a cylinder radius were fitted point-to-line.
     point_to_line = ~np.isfinite(fitted.radius)
     with timer("radius_estimation"):
-        fitted = _estimate_radii(points, fitted, config)
+        fitted = _estimate_radii(fit_points, fitted, config)
     if config.view_direction is not None:
         with timer("one_sided_view"):
             fitted = view.offset_one_sided_view(fitted, point_to_line, view_direction=config.view_direction)
@@ -145,7 +147,7 @@ def _smooth_graph_edges(parent: np.ndarray, kept: np.ndarray, closing: np.ndarra
     return np.concatenate([tree_edges, closing]).astype(np.int64)
 
 
-def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> lines.Lines:
+def _fit_lines(fit_points, nodes, paths, node_cluster, config: SkeletonConfig) -> lines.Lines:
     initial = lines.initial_lines(nodes, paths, node_cluster, segment_length=config.segment_length)
     if len(initial.segments) == 0:
         raise ValueError(
@@ -153,7 +155,6 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
             f"({config.min_cluster_nodes}) downsampled nodes; the cloud may be too sparse "
             f"for voxel_size={config.voxel_size} m and radius_search={config.radius_search} m"
         )
-    fit_points = _subsample(points, config.max_fit_points)
     fit = dict(max_batch_endpoints=config.max_batch_endpoints, max_iterations=config.max_iterations,
                radius_bounds=(config.min_radius, config.max_radius), tension=config.line_tension,
                max_shift=config.max_endpoint_shift, bending=config.line_bending)
@@ -176,7 +177,7 @@ def _fit_lines(points, nodes, paths, node_cluster, config: SkeletonConfig) -> li
                 fit_points, fitted, segment_of_point, max_slide=config.crotch_max_slide, step=spacing,
                 scale=_near_line(config), segment_length=config.segment_length,
             )
-            if len(slid.segments) > len(fitted.segments):
+            if len(slid.segments) > len(fitted.segments):  # every move splits a segment
                 fitted = slid
                 segment_of_point, _ = lines.associate_points(
                     fit_points, fitted, max_distance=config.radius_search, spacing=spacing
@@ -194,8 +195,7 @@ def _near_line(config: SkeletonConfig) -> float:
     return 2 * (config.robust_scale or config.voxel_size / 2)
 
 
-def _estimate_radii(points, fitted: lines.Lines, config: SkeletonConfig) -> lines.Lines:
-    fit_points = _subsample(points, config.max_fit_points)
+def _estimate_radii(fit_points, fitted: lines.Lines, config: SkeletonConfig) -> lines.Lines:
     segment_of_point, distance = lines.associate_points(
         fit_points, fitted, max_distance=config.radius_search, spacing=config.voxel_size / 2
     )
