@@ -28,17 +28,23 @@ from pathlib import Path
 
 import numpy as np
 
-CANES = {"speckle_window_size": 100, "uniqueness_ratio": 10, "block_size": 5}  # phenoskel.stereo.SGBMConfig's defaults
-SEEDS_5 = {"block_size": 5}  # the sorghum checks (speckle 20, uniqueness 5) with the canes' window
-SGBM_VARIANTS = {  # name: overrides of the sorghum StereoConfig's SGBM settings
+SGBM_ONLY = {"seed_refine_iterations": 0}  # SGBM's own sub-pixel fit, no seed shift
+CANES = {"speckle_window_size": 100, "uniqueness_ratio": 10, "block_size": 5, **SGBM_ONLY}  # phenoskel.stereo.SGBMConfig's defaults
+SEEDS_5 = {"block_size": 5, **SGBM_ONLY}  # the sorghum checks (speckle 20, uniqueness 5) with the canes' window
+SGBM_VARIANTS = {  # name: overrides of the sorghum StereoConfig (its fields, or SGBMConfig's for the matcher itself)
     "canes' checks": CANES,
     "speckle 20": {**CANES, "speckle_window_size": 20},
     "speckle 20, uniqueness 5": SEEDS_5,
     "no speckle filter": {**CANES, "speckle_window_size": 0},
     "no checks": {**SEEDS_5, "uniqueness_ratio": 0, "speckle_window_size": 0, "disp12_max_diff": -1},
-    "block 3 (default)": {},
-    "block 1": {"block_size": 1},
-    "block 7": {"block_size": 7},
+    "block 3": SGBM_ONLY,
+    "block 3, view shift of 2 Lucas-Kanade steps in 5 px (default)": {},
+    "block 3, view shift, 3 px": {"seed_refine_window": 3},
+    "block 3, view shift, 7 px": {"seed_refine_window": 7},
+    "block 3, view shift, 4 steps": {"seed_refine_iterations": 4},
+    "block 3, 2 Lucas-Kanade steps in 5 px on every pixel": {**SGBM_ONLY, "subpixel_iterations": 2, "subpixel_window": 5},
+    "block 1": {"block_size": 1, **SGBM_ONLY},
+    "block 7": {"block_size": 7, **SGBM_ONLY},
     "8 paths (hh)": {**SEEDS_5, "mode": "hh"},
     "half the penalties": {**SEEDS_5, "p1_factor": 4, "p2_factor": 16},
 }
@@ -49,9 +55,10 @@ PIPELINE_VARIANTS = {  # name: overrides of SorghumConfig's stages (stereo, seed
     "35 %, canes' checks": {"stereo": CANES, "seed_points": THESIS_OUTLIERS},
     "50 %, canes' checks": {"stereo": CANES, "seed_points": {**THESIS_OUTLIERS, "max_invalid_share": 0.5}},
     "35 %, seeds' checks, block 5": {"stereo": SEEDS_5, "seed_points": THESIS_OUTLIERS},
-    "35 %, seeds' checks, block 3": {"seed_points": THESIS_OUTLIERS},
-    "block 3, outliers 25 %": {"seed_points": {"landmark_max_outlier_share": None}},
-    "block 3, outliers 25 %, landmarks 15 % (default)": {},
+    "35 %, seeds' checks, block 3": {"stereo": SGBM_ONLY, "seed_points": THESIS_OUTLIERS},
+    "block 3, outliers 25 %": {"stereo": SGBM_ONLY, "seed_points": {"landmark_max_outlier_share": None}},
+    "block 3, outliers 25 %, landmarks 15 %": {"stereo": SGBM_ONLY},
+    "block 3, outliers 25 %, landmarks 15 %, view shift (default)": {},
     "block 3, outliers 25 %, landmarks 15 % / 15 %": {"seed_points": {"landmark_max_invalid_share": 0.15}},
     "block 3, outliers 25 %, invalid 50 %, landmarks 15 % / 35 %": {
         "seed_points": {"max_invalid_share": 0.5, "landmark_max_invalid_share": 0.35}},
@@ -61,7 +68,7 @@ PIPELINE_VARIANTS = {  # name: overrides of SorghumConfig's stages (stereo, seed
 def views(data: Path, per_panicle: int) -> None:
     from phenoskel.datasets import read_scan
     from phenoskel.datasets.synthetic import read_scan_index
-    from phenoskel.sorghum.pipeline import StereoConfig, _sgbm
+    from phenoskel.sorghum.pipeline import StereoConfig, _seed_depth_shift, _sgbm
     from phenoskel.sorghum.seed_points import disparity_in_region, panicle_region
 
     scans = sorted(p for p in data.glob("panicle_*") if (p / "scan.json").is_file())
@@ -81,9 +88,13 @@ def views(data: Path, per_panicle: int) -> None:
             true_depth = _median_per_seed(labels, frame.depth, seeds)
             interior = _interior(labels)
             for name, overrides in SGBM_VARIANTS.items():
-                config = dataclasses.replace(_sgbm(frame.rig, StereoConfig()), **overrides)
+                stereo_fields = {f.name for f in dataclasses.fields(StereoConfig)}
+                stereo = StereoConfig(**{k: v for k, v in overrides.items() if k in stereo_fields})
+                config = dataclasses.replace(_sgbm(frame.rig, stereo), **{k: v for k, v in overrides.items() if k not in stereo_fields})
                 start = time.process_time()
                 disparity, valid = disparity_in_region(frame.left, frame.right, region, config)
+                shift = _seed_depth_shift(frame, region, labels, disparity, valid, stereo)  # from the true masks' seeds
+                disparity = np.where(valid, disparity + np.float32(shift), disparity)
                 seconds[name] += time.process_time() - start
                 depth = np.where(valid, frame.rig.disparity_to_depth(np.where(valid, disparity, 1.0)), np.nan)
                 share = 1.0 - np.bincount(labels[valid], minlength=labels.max() + 1)[seeds] / np.bincount(labels.ravel())[seeds]
@@ -157,15 +168,19 @@ def pipeline(scans: list[Path], variants: list[str]) -> None:
                    "count": result["seed_count"], "visible": truth["visible_seeds"],
                    "error_pct": round(100 * (result["seed_count"] - truth["visible_seeds"]) / truth["visible_seeds"], 2),
                    "precision": round(truth["site_precision"], 3), "visible_recall": round(truth["site_visible_recall"], 3),
-                   "pose_mm": round(truth["pose_error_mm_median"], 3), "kept_share": round(kept["kept"] / kept["detected"], 3),
+                   "pose_mm": round(truth["pose_error_mm_median"], 3),
+                   "pose_mrad": round(truth["rotation_mrad_median"], 3),
+                   "pose_mm_less_offset": round(truth["pose_error_mm_median_less_offset"], 3), "kept_share": round(kept["kept"] / kept["detected"], 3),
                    "seconds": round(time.time() - start, 1)}
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(f"{len(scans)} panicles")
     for name in variants:
         error = np.array([r["error_pct"] for r in rows if r["variant"] == name])
+        pose = np.array([[r["pose_mm"], r["pose_mrad"]] for r in rows if r["variant"] == name])
         print(f"{name:62s} within 5 %: {(np.abs(error) <= 5).sum()} | median {np.median(error):+.1f} % | "
-              f"mean absolute {np.abs(error).mean():.1f} %")
+              f"mean absolute {np.abs(error).mean():.1f} % | pose median {np.median(pose[:, 0]):.3f} mm, "
+              f"{np.median(pose[:, 1]):.3f} mrad")
 
 
 def main() -> None:

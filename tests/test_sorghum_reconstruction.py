@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from phenoskel.geometry import PinholeCamera, StereoRig, invert_pose, look_at, make_pose, perturb_pose, transform_points
-from phenoskel.sorghum.seed_points import SeedPointConfig, seed_points
+from phenoskel.sorghum.seed_points import SeedPointConfig, refine_in_region, seed_disparity_shift, seed_points
 from phenoskel.sorghum.seed_registration import SeedRegistrationConfig, chain_poses, pose_graph_edges, register_views
 from phenoskel.sorghum.shift_prior import average_pose, best_shift, project_mask, shift_prior
 from phenoskel.sorghum.truth_checks import pose_errors, rigid_alignment, seed_centre_scatter, true_seed_ids
@@ -187,6 +187,59 @@ def test_seed_points_edge_cases():
         seed_points(np.zeros((3, 3), int), np.zeros(0), disparity, valid, rig)
     with pytest.raises(ValueError, match="confidences"):
         seed_points(single, np.zeros(0), disparity, valid, rig)
+
+
+def test_view_disparity_shift_is_the_median_refinement_of_the_seeds_inner_pixels():
+    labels = np.zeros((30, 40), int)
+    labels[2:14, 2:14] = 1  # 8 x 8 inner pixels
+    labels[2:14, 14:26] = 2  # touches seed 1; 8 x 8 inner pixels
+    labels[2:8, 30:38] = 4  # 2 x 4 inner pixels
+    labels[20:23, 30:33] = 3  # too small for a 5 x 5 inner pixel
+    disparity = np.full((30, 40), 50.0, np.float32)
+    valid = np.ones((30, 40), bool)
+    refined = disparity.copy()
+    refined[labels == 1] += 0.2
+    refined[labels == 2] += 0.3
+    refined[labels == 4] -= 1.0
+    refined[2:14, 2] += 0.9  # a rim column of seed 1 strays: not an inner pixel
+    refined[labels == 3] += 5.0  # nor is any pixel of seed 3
+    refined[labels == 0] += 0.7  # nor the background
+    assert seed_disparity_shift(labels, disparity, valid, refined) == pytest.approx(0.2, abs=1e-5)  # 64 at 0.2, 64 at 0.3, 8 at -1
+    refined[4:12, 16:24] = 50.0 + 0.25  # seed 2's inner pixels now move by 0.25: the median is theirs
+    invalid = valid.copy()
+    invalid[4:12, 4:12] = False  # seed 1's inner pixels lack disparity and do not count
+    assert seed_disparity_shift(labels, disparity, invalid, refined) == pytest.approx(0.25, abs=1e-5)
+
+
+def test_view_disparity_shift_edge_cases():
+    disparity = np.full((10, 10), 20.0, np.float32)
+    valid = np.ones((10, 10), bool)
+    assert seed_disparity_shift(np.zeros((10, 10), int), disparity, valid, disparity + 1) == 0.0  # no seeds
+    tiny = np.zeros((10, 10), int)
+    tiny[4, 4] = 1  # no seed has an inner pixel
+    assert seed_disparity_shift(tiny, disparity, valid, disparity + 1) == 0.0
+    empty = np.zeros((0, 0))
+    assert seed_disparity_shift(empty.astype(int), empty, empty.astype(bool), empty) == 0.0
+    with pytest.raises(ValueError, match="one \\(H, W\\) shape"):
+        seed_disparity_shift(tiny, disparity[:5], valid, disparity)
+
+
+def test_refine_in_region_recovers_a_sub_pixel_shift_inside_the_region_only():
+    import cv2
+
+    rng = np.random.default_rng(3)
+    left = cv2.GaussianBlur(rng.integers(0, 255, (60, 120)).astype(np.uint8), (0, 0), 1.5)
+    right = cv2.warpAffine(left, np.float32([[1, 0, -10.3], [0, 1, 0]]), (120, 60))  # disparity 10.3 px
+    disparity = np.full((60, 120), 10.0, np.float32)
+    valid = np.ones((60, 120), bool)
+    region = (10, 50, 40, 100)
+    refined = refine_in_region(left, right, region, disparity, valid, iterations=2, window=5)
+    assert abs(np.median(refined[15:45, 45:95]) - 10.3) < 0.05
+    outside = np.ones((60, 120), bool)
+    outside[10:50, 40:100] = False
+    assert (refined[outside] == 10.0).all()
+    np.testing.assert_array_equal(refine_in_region(left, right, region, disparity, valid, iterations=0), disparity)
+    np.testing.assert_array_equal(refine_in_region(left, right, (0, 0, 0, 0), disparity, valid), disparity)
 
 
 # --- mask shift -------------------------------------------------------------------------------
@@ -657,6 +710,8 @@ def test_panicle_stereo_settings_reach_sgbm_and_bad_ones_are_refused():
     sgbm = _sgbm(rig, StereoConfig(block_size=7))
     assert (sgbm.block_size, sgbm.speckle_window_size, sgbm.uniqueness_ratio) == (7, 20, 5)
     assert sgbm.min_disparity == int(np.floor(rig.depth_to_disparity(0.5)))  # the search spans 0.2-0.5 m
-    for bad in ({"block_size": 4}, {"uniqueness_ratio": 101}, {"speckle_window_size": -1}):
+    assert sgbm.subpixel_iterations == 0  # SGBM's own fit; the refinement gives one shift per view (_seed_depth_shift)
+    for bad in ({"block_size": 4}, {"uniqueness_ratio": 101}, {"speckle_window_size": -1},
+                {"seed_refine_iterations": -1}, {"seed_refine_window": 0}):
         with pytest.raises(ValueError, match="StereoConfig"):
             StereoConfig(**bad)

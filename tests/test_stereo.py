@@ -33,6 +33,19 @@ def test_stereo_on_a_rendered_textured_plane_recovers_depth_within_one_percent()
     assert check_stereo_depth(refined, valid, pair.left.depth, RIG)["median_rel_error"] < 0.5 * report["median_rel_error"]
 
 
+def test_refine_disparity_bad_inputs_and_invalid_pixels():
+    from phenoskel.stereo import refine_disparity
+
+    pair = textured_plane_pair(1.0)
+    disparity = np.full((240, 320), 20.0, np.float32)
+    valid = np.zeros((240, 320), bool)
+    np.testing.assert_array_equal(refine_disparity(pair.left.rgb, pair.right.rgb, disparity, valid), disparity)
+    with pytest.raises(ValueError, match="one \\(H, W\\) shape"):
+        refine_disparity(pair.left.rgb, pair.right.rgb, disparity[:10], valid)
+    with pytest.raises(ValueError, match="iterations"):
+        refine_disparity(pair.left.rgb, pair.right.rgb, disparity, valid, window=0)
+
+
 def test_for_depth_range_covers_near_and_far():
     config = SGBMConfig.for_depth_range(RIG, near=0.5, far=2.0)
     assert config.num_disparities % 16 == 0

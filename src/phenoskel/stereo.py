@@ -175,7 +175,8 @@ def compute_disparity(
         valid &= lit
         disparity[~lit] = 0.0
     if config.subpixel_iterations:
-        disparity = _refine_subpixel(left_grey, right_grey, disparity, valid, config)
+        disparity = refine_disparity(left_grey, right_grey, disparity, valid, iterations=config.subpixel_iterations,
+                                     window=config.subpixel_window)
     return disparity.astype(np.float32), valid
 
 
@@ -343,23 +344,62 @@ def check_stereo_depth(
     }
 
 
-def _refine_subpixel(
-    left: np.ndarray, right: np.ndarray, disparity: np.ndarray, valid: np.ndarray, config: SGBMConfig
+def refine_disparity(
+    left: np.ndarray, right: np.ndarray, disparity: np.ndarray, valid: np.ndarray, *, iterations: int = 2, window: int = 7
 ) -> np.ndarray:
-    """Gauss-Newton steps on the window's sum of squared differences ``(R(x - d) - L(x))^2``."""
-    left_f = cv2.GaussianBlur(left.astype(np.float32), (0, 0), 0.8)  # steadier gradients under noise
-    right_f = cv2.GaussianBlur(right.astype(np.float32), (0, 0), 0.8)
+    """Lucas-Kanade refinement of a disparity map on the images themselves.
+
+    Each step is a Gauss-Newton step on the window's sum of squared differences
+    ``(R(x - d) - L(x))^2``, every pixel of the window warped by its own disparity. A step
+    moves a pixel by at most 0.5 px; a pixel that strays over 1 px from ``disparity`` keeps
+    its input value, as do the pixels that are not ``valid``.
+
+    Parameters
+    ----------
+    left, right : (H, W, 3) RGB or (H, W) grey uint8 arrays
+        The rectified pair ``disparity`` was matched on.
+    disparity : (H, W) float array
+        Left-image disparity, pixels (from :func:`compute_disparity`).
+    valid : (H, W) bool array
+    iterations : int
+        Gauss-Newton steps.
+    window : int
+        Side of the square window summed in each step, pixels.
+
+    Returns
+    -------
+    (H, W) float32
+        The refined disparity.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> left = cv2.GaussianBlur(rng.integers(0, 255, (40, 64)).astype(np.uint8), (0, 0), 1.5)
+    >>> right = cv2.warpAffine(left, np.float32([[1, 0, -4.3], [0, 1, 0]]), (64, 40))  # 4.3 px to the left
+    >>> refined = refine_disparity(left, right, np.full((40, 64), 4.0, np.float32), np.ones((40, 64), bool))
+    >>> bool(abs(np.median(refined[:, 10:54]) - 4.3) < 0.05)
+    True
+    """
+    left, right = _as_grey(left, "left").astype(np.float32), _as_grey(right, "right").astype(np.float32)
+    disparity = np.asarray(disparity, dtype=np.float32)
+    valid = np.asarray(valid, dtype=bool)
+    if not (left.shape == right.shape == disparity.shape == valid.shape):
+        raise ValueError(f"refine_disparity: left, right, disparity and valid must share one (H, W) shape, got "
+                         f"{left.shape}, {right.shape}, {disparity.shape}, {valid.shape}")
+    if iterations < 0 or window < 1:
+        raise ValueError(f"refine_disparity: need iterations >= 0 and window >= 1, got {iterations}, {window}")
+    left_f = cv2.GaussianBlur(left, (0, 0), 0.8)  # steadier gradients under noise
+    right_f = cv2.GaussianBlur(right, (0, 0), 0.8)
     gradient = cv2.Sobel(right_f, cv2.CV_32F, 1, 0, ksize=3) / 8.0
     h, w = left.shape
     xs, ys = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    window = (config.subpixel_window, config.subpixel_window)
     refined = disparity.copy()
-    for _ in range(config.subpixel_iterations):
+    for _ in range(iterations):
         map_x = xs - refined
         warped = cv2.remap(right_f, map_x, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         slope = cv2.remap(gradient, map_x, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        numerator = cv2.boxFilter((warped - left_f) * slope, -1, window, normalize=False)
-        denominator = cv2.boxFilter(slope * slope, -1, window, normalize=False)
+        numerator = cv2.boxFilter((warped - left_f) * slope, -1, (window, window), normalize=False)
+        denominator = cv2.boxFilter(slope * slope, -1, (window, window), normalize=False)
         step = np.where(denominator > 1e-3, numerator / np.maximum(denominator, 1e-3), 0.0)
         refined += np.clip(step, -0.5, 0.5).astype(np.float32)
     keep = valid & (np.abs(refined - disparity) <= 1.0)

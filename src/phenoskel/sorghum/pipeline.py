@@ -44,7 +44,8 @@ from phenoskel.geometry import invert_pose, transform_points
 from phenoskel.pointcloud import PointCloud, concatenate, voxel_downsample, write_cloud
 from phenoskel.sorghum.ab_metrics import ABConfig, ABScores, alpha_beta_scores
 from phenoskel.sorghum.counting import CountConfig, SeedCount, count_seeds
-from phenoskel.sorghum.seed_points import SeedPointConfig, SeedPoints, disparity_in_region, panicle_region, seed_points
+from phenoskel.sorghum.seed_points import (SeedPointConfig, SeedPoints, disparity_in_region, panicle_region, refine_in_region,
+                                           seed_disparity_shift, seed_points)
 from phenoskel.sorghum.seed_size import SeedSize, SeedSizeConfig, seed_packing, seed_size, seed_volume_cm3
 from phenoskel.sorghum.seed_registration import (SeedRegistration, SeedRegistrationConfig, pose_graph_edges,
                                                  register_views)
@@ -89,6 +90,8 @@ class StereoConfig:
     speckle_window_size: int = 20  # px; smaller disparity islands are removed (SGBMConfig: 100 for canes; ours)
     uniqueness_ratio: int = 5  # % the best match must beat the second (SGBMConfig: 10; ours)
     block_size: int = 3  # px, odd: SGBM's matching window (SGBMConfig: 5 for canes; ours)
+    seed_refine_iterations: int = 2  # Lucas-Kanade steps behind each view's disparity shift; 0: SGBM's own depth (ours)
+    seed_refine_window: int = 5  # px, their window, and the neighbourhood a seed's inner pixels fill (ours)
     sgbm: SGBMConfig | None = None  # None: SGBM's search sized to the rig for min..max depth, with the settings above
     region_margin: int = 16  # px round the lit pixels that stereo and segmentation look at (ours)
 
@@ -98,6 +101,9 @@ class StereoConfig:
         if self.speckle_window_size < 0 or not 0 <= self.uniqueness_ratio <= 100 or self.block_size < 1 or self.block_size % 2 == 0:
             raise ValueError(f"StereoConfig: need speckle_window_size >= 0, uniqueness_ratio in [0, 100] and an odd "
                              f"block_size >= 1, got {self.speckle_window_size}, {self.uniqueness_ratio}, {self.block_size}")
+        if self.seed_refine_iterations < 0 or self.seed_refine_window < 1:
+            raise ValueError(f"StereoConfig: need seed_refine_iterations >= 0 and seed_refine_window >= 1, "
+                             f"got {self.seed_refine_iterations}, {self.seed_refine_window}")
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,7 @@ class PanicleView:
     seeds: SeedPoints  # kept seeds: points, centres, landmarks
     cloud: PointCloud  # the view's full cloud (voxelised, colours), for fusion and full-cloud ICP
     true_ids: np.ndarray | None = None  # (S,) true seed id of each kept seed, generated scans only
+    disparity_shift: float = 0.0  # px added to SGBM's disparity (StereoConfig.seed_refine_iterations)
 
 
 @dataclass
@@ -276,10 +283,12 @@ def prepare_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None
     for frame, region, (labels, confidence) in zip(frames, regions, instances):
         with timer("stereo"):
             disparity, valid = disparity_in_region(frame.left, frame.right, region, _sgbm(frame.rig, config.stereo))
+            shift = _seed_depth_shift(frame, region, labels, disparity, valid, config.stereo)
+            disparity = np.where(valid, disparity + np.float32(shift), disparity)
         with timer("seed_points"):
             seeds = seed_points(labels, confidence, disparity, valid, frame.rig, config=config.seed_points)
             cloud = _view_cloud(frame, disparity, valid, config)
-        views.append(PanicleView(frame.name, labels.astype(np.uint16), confidence, seeds, cloud))
+        views.append(PanicleView(frame.name, labels.astype(np.uint16), confidence, seeds, cloud, disparity_shift=shift))
     if not any(v.seeds.landmark.sum() > 0 for v in views):
         kept = sum(len(v.seeds.ids) for v in views)
         why = (f"{kept} seeds kept, none with confidence >= {config.seed_points.min_confidence} within the landmark "
@@ -739,6 +748,17 @@ def _sgbm(rig, stereo: StereoConfig) -> SGBMConfig:
                                                      block_size=stereo.block_size)
 
 
+def _seed_depth_shift(frame, region, labels: np.ndarray, disparity: np.ndarray, valid: np.ndarray,
+                      stereo: StereoConfig) -> float:
+    """The view's disparity shift from its seeds' Lucas-Kanade refinement
+    (:func:`phenoskel.sorghum.seed_points.seed_disparity_shift`); 0 when switched off."""
+    if stereo.seed_refine_iterations == 0:
+        return 0.0
+    refined = refine_in_region(frame.left, frame.right, region, disparity, valid,
+                               iterations=stereo.seed_refine_iterations, window=stereo.seed_refine_window)
+    return seed_disparity_shift(labels, disparity, valid, refined, window=stereo.seed_refine_window)
+
+
 def _view_cloud(frame, disparity: np.ndarray, valid: np.ndarray, config: SorghumConfig) -> PointCloud:
     from phenoskel.stereo import disparity_to_points
 
@@ -778,6 +798,8 @@ def _result_dict(scan, config, source, selection, names_all, views, registration
         "seeds": source,
         "views": {**selection.to_dict(names_all), "views_in_scan": int(scan.metadata.get("views_in_scan", len(names_all)))},
         "seed_points": {"total": totals, "per_view": per_view},
+        "stereo": {"disparity_shift_px_median": float(np.median([v.disparity_shift for v in views])),
+                   "disparity_shift_px": {v.name: round(float(v.disparity_shift), 4) for v in views}},
         "warnings": warnings,
     }
     if shifts:

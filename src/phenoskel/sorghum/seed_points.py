@@ -50,6 +50,21 @@ looser than the counted seeds' is refused: landmarks are counted seeds.
 Stereo runs on the region of the image that holds the panicle (:func:`panicle_region`): the
 black cloth of the lab carries no disparity, and SGBM's cost grows with the image area.
 
+SGBM reads a seed's face too deep. Its window holds one disparity, and the shading of a convex
+seed varies most on the sloping sides, which are deeper than the face, so they win the match.
+On the seed pixels away from a rim, in 20 views of ten generated validation panicles, the
+median error is +0.32 mm (0.17 px at 0.3 m). Every view shares it, so the registered cameras
+all sit that much too far back along their axes, which no registration between views can see.
+Lucas-Kanade steps on the images themselves (:func:`phenoskel.stereo.refine_disparity`, each
+pixel of the window warped by its own disparity) take it to +0.07 mm. On a seed's rim, though,
+where their window reaches the neighbouring surfaces, they scatter the points, and the radius
+filter then drops twice the seeds. The pipeline therefore keeps SGBM's disparity and moves each
+view's by one :func:`seed_disparity_shift`: the median refinement of the inner pixels of its
+seeds, those whose window lies on one seed (ours). The seed pixels away from a rim are then
++0.08 mm off, all seed pixels -0.07 mm, and the filters keep the same seeds
+(``benchmarks/bench_sorghum_stereo.py views``). A shift per seed instead tilted the pairwise
+registrations: rotation error 0.75 -> 0.90 mrad on four tuning panicles.
+
 Examples
 --------
 >>> from phenoskel.geometry import PinholeCamera, StereoRig
@@ -290,6 +305,75 @@ def panicle_region(image: np.ndarray, *, min_brightness: int = 25, margin: int =
     rows, cols = np.flatnonzero(lit.any(axis=1)), np.flatnonzero(lit.any(axis=0))
     return (max(int(rows[0]) - margin, 0), min(int(rows[-1]) + 1 + margin, h),
             max(int(cols[0]) - margin, 0), min(int(cols[-1]) + 1 + margin, w))
+
+
+def seed_disparity_shift(labels: np.ndarray, disparity: np.ndarray, valid: np.ndarray, refined: np.ndarray, *,
+                         window: int = 5) -> float:
+    """The disparity shift of a view: the median refinement of its seeds' inner pixels.
+
+    Parameters
+    ----------
+    labels : (H, W) int array
+        Seed instance ids, 0 = no seed.
+    disparity : (H, W) float array
+        SGBM's disparity, pixels.
+    valid : (H, W) bool array
+    refined : (H, W) float array
+        The same disparity after :func:`phenoskel.stereo.refine_disparity` (window ``window``).
+    window : int
+        A seed's inner pixels are those whose ``window x window`` neighbourhood is all that seed:
+        the refinement's window sees no other surface there.
+
+    Returns
+    -------
+    float
+        The median of ``refined - disparity`` over the valid inner pixels of every seed, pixels
+        (positive: SGBM read the seeds too deep); 0 when no seed has an inner pixel.
+
+    Examples
+    --------
+    >>> labels = np.zeros((20, 20), int); labels[2:12, 2:12] = 1; labels[14:17, 14:17] = 2
+    >>> disparity = np.full((20, 20), 30.0); refined = disparity + 0.25
+    >>> refined[labels == 2] += 5.0  # seed 2 has no inner pixel
+    >>> seed_disparity_shift(labels, disparity, np.ones((20, 20), bool), refined)
+    0.25
+    """
+    from scipy import ndimage
+
+    labels = np.asarray(labels)
+    disparity = np.asarray(disparity, dtype=np.float32)
+    valid = np.asarray(valid, dtype=bool)
+    refined = np.asarray(refined, dtype=np.float32)
+    if not (labels.shape == disparity.shape == valid.shape == refined.shape) or labels.ndim != 2:
+        raise ValueError(f"seed_disparity_shift: labels, disparity, valid and refined must share one (H, W) shape, got "
+                         f"{labels.shape}, {disparity.shape}, {valid.shape}, {refined.shape}")
+    if not labels.size:
+        return 0.0
+    inner = ((labels > 0) & valid & (ndimage.maximum_filter(labels, window) == labels)
+             & (ndimage.minimum_filter(labels, window) == labels))
+    return float(np.median((refined - disparity)[inner])) if inner.any() else 0.0
+
+
+def refine_in_region(left: np.ndarray, right: np.ndarray, region: tuple[int, int, int, int], disparity: np.ndarray,
+                     valid: np.ndarray, *, iterations: int = 2, window: int = 5) -> np.ndarray:
+    """:func:`phenoskel.stereo.refine_disparity` on the pixels of ``region`` (the rest kept).
+
+    The right image is taken as far left of the region as the largest disparity in it reaches.
+    """
+    from phenoskel.stereo import refine_disparity
+
+    r0, r1, c0, c1 = region
+    out = np.asarray(disparity, dtype=np.float32).copy()
+    inside = np.zeros(out.shape, bool)
+    inside[r0:r1, c0:c1] = np.asarray(valid, dtype=bool)[r0:r1, c0:c1]
+    if iterations == 0 or not inside.any():
+        return out
+    start = max(c0 - int(np.ceil(out[inside].max())) - 2, 0)
+    crop = (slice(r0, r1), slice(start, c1))
+    refined = refine_disparity(np.ascontiguousarray(left[crop]), np.ascontiguousarray(right[crop]), out[crop],
+                               inside[crop], iterations=iterations, window=window)
+    out[r0:r1, c0:c1] = refined[:, c0 - start:]
+    return out
 
 
 def disparity_in_region(left: np.ndarray, right: np.ndarray, region: tuple[int, int, int, int], config) -> tuple[np.ndarray, np.ndarray]:
