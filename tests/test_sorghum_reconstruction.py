@@ -589,6 +589,11 @@ def test_result_holds_what_the_metrics_and_counting_need(ablation_results, tiny_
     assert set(truth["pose_offset_camera_mm"]) == {"x", "y", "z"}
     assert set(truth["per_view"]) == set(result.view_names)
     assert truth["seeds_matched_to_truth"] > 0.9 * truth["seeds_kept"]  # truth masks map to themselves
+    stereo = result.result["stereo"]
+    assert set(stereo["per_view"]) == set(result.view_names)
+    shifts = [v["disparity_shift_px"] for v in stereo["per_view"].values()]
+    assert stereo["disparity_shift_px_median"] == pytest.approx(np.median(shifts), abs=1e-4)
+    assert all(abs(s) < 1.0 for s in shifts)  # a refinement step moves a pixel by at most 1 px
     for stage in ("selection", "segmentation", "stereo", "seed_points", "shift_prior", "registration", "fusion", "total"):
         assert stage in result.timings
 

@@ -83,6 +83,12 @@ class StereoConfig:
     views can see. With the default seed filters the median pose error of ten generated
     tuning panicles is 0.53 mm at block 3 against 0.71 mm at block 5
     (``docs/sorghum_counting.md``, ``docs/sorghum_reconstruction.md``).
+
+    What bias is left, about 0.3 mm, goes with one disparity shift per view: two Lucas-Kanade
+    steps on the seeds' inner pixels (``seed_refine_iterations``, ``seed_refine_window``;
+    :func:`phenoskel.sorghum.seed_points.seed_disparity_shift`). On four tuning panicles the
+    median pose error falls from 0.48 to 0.26 mm, the rotation error and the count stay as
+    they were (``benchmarks/bench_sorghum_stereo.py pipeline``).
     """
 
     min_depth: float = 0.2  # nearest surface searched: the ring's 0.34 m less the widest heads (ours)
@@ -799,7 +805,7 @@ def _result_dict(scan, config, source, selection, names_all, views, registration
         "views": {**selection.to_dict(names_all), "views_in_scan": int(scan.metadata.get("views_in_scan", len(names_all)))},
         "seed_points": {"total": totals, "per_view": per_view},
         "stereo": {"disparity_shift_px_median": float(np.median([v.disparity_shift for v in views])),
-                   "disparity_shift_px": {v.name: round(float(v.disparity_shift), 4) for v in views}},
+                   "per_view": {v.name: {"disparity_shift_px": round(float(v.disparity_shift), 4)} for v in views}},
         "warnings": warnings,
     }
     if shifts:
