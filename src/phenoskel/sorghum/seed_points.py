@@ -56,14 +56,16 @@ On the seed pixels away from a rim, in 20 views of ten generated validation pani
 median error is +0.32 mm (0.17 px at 0.3 m). Every view shares it, so the registered cameras
 all sit that much too far back along their axes, which no registration between views can see.
 Lucas-Kanade steps on the images themselves (:func:`phenoskel.stereo.refine_disparity`, each
-pixel of the window warped by its own disparity) take it to +0.07 mm. On a seed's rim, though,
+pixel of the window warped by its own disparity) take it to +0.06 mm. On a seed's rim, though,
 where their window reaches the neighbouring surfaces, they scatter the points, and the radius
 filter then drops twice the seeds. The pipeline therefore keeps SGBM's disparity and moves each
 view's by one :func:`seed_disparity_shift`: the median refinement of the inner pixels of its
 seeds, those whose window lies on one seed (ours). The seed pixels away from a rim are then
-+0.08 mm off, all seed pixels -0.07 mm, and the filters keep the same seeds
-(``benchmarks/bench_sorghum_stereo.py views``). A shift per seed instead tilted the pairwise
-registrations: rotation error 0.75 -> 0.90 mrad on four tuning panicles.
++0.07 mm off, and the filters keep the same seeds (``benchmarks/bench_sorghum_stereo.py
+views``). A shift per seed instead tilted the pairwise registrations: rotation error 0.75 ->
+0.90 mrad on four tuning panicles. The steps do not converge on a smooth seed face: with more
+than two, more pixels stray over 1 px and fall back to SGBM's value, and the shift goes to 0,
+SGBM as it was (``docs/sorghum_reconstruction.md``).
 
 Examples
 --------
