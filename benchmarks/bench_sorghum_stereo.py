@@ -4,7 +4,8 @@
     python benchmarks/bench_sorghum_stereo.py pipeline SCAN [SCAN ...] [--variant NAME ...]
 
 ``views``: on the first ``--views`` frames of every panicle of DATA (a ``phenoskel synth
-panicles`` folder), SGBM with each setting of :data:`SGBM_VARIANTS` on the panicle region, the
+panicles`` folder), SGBM with each setting of :data:`SGBM_VARIANTS` on the panicle region (and
+the view's disparity shift, taken from the true masks, where the setting has it), the
 true seed masks (seeds of >= 30 px), and per threshold of the invalid-pixel share: the share of
 seeds that pass, and the share of seeds that pass with a median depth over 2 mm from the true
 depth; and the depth bias, the median of (stereo depth - true depth) over the seed pixels away
@@ -68,12 +69,13 @@ PIPELINE_VARIANTS = {  # name: overrides of SorghumConfig's stages (stereo, seed
 def views(data: Path, per_panicle: int) -> None:
     from phenoskel.datasets import read_scan
     from phenoskel.datasets.synthetic import read_scan_index
-    from phenoskel.sorghum.pipeline import StereoConfig, _seed_depth_shift, _sgbm
+    from phenoskel.sorghum.pipeline import StereoConfig, _sgbm, _shifted_disparity
     from phenoskel.sorghum.seed_points import disparity_in_region, panicle_region
 
     scans = sorted(p for p in data.glob("panicle_*") if (p / "scan.json").is_file())
     if not scans:
         raise SystemExit(f"{data}: no panicle scans")
+    stereo_fields = {f.name for f in dataclasses.fields(StereoConfig)}
     passed = {name: [] for name in SGBM_VARIANTS}
     interior_error = {name: [] for name in SGBM_VARIANTS}
     seconds = {name: 0.0 for name in SGBM_VARIANTS}
@@ -88,13 +90,11 @@ def views(data: Path, per_panicle: int) -> None:
             true_depth = _median_per_seed(labels, frame.depth, seeds)
             interior = _interior(labels)
             for name, overrides in SGBM_VARIANTS.items():
-                stereo_fields = {f.name for f in dataclasses.fields(StereoConfig)}
                 stereo = StereoConfig(**{k: v for k, v in overrides.items() if k in stereo_fields})
                 config = dataclasses.replace(_sgbm(frame.rig, stereo), **{k: v for k, v in overrides.items() if k not in stereo_fields})
                 start = time.process_time()
                 disparity, valid = disparity_in_region(frame.left, frame.right, region, config)
-                shift = _seed_depth_shift(frame, region, labels, disparity, valid, stereo)  # from the true masks' seeds
-                disparity = np.where(valid, disparity + np.float32(shift), disparity)
+                disparity, _ = _shifted_disparity(frame, region, labels, disparity, valid, stereo)  # from the true masks' seeds
                 seconds[name] += time.process_time() - start
                 depth = np.where(valid, frame.rig.disparity_to_depth(np.where(valid, disparity, 1.0)), np.nan)
                 share = 1.0 - np.bincount(labels[valid], minlength=labels.max() + 1)[seeds] / np.bincount(labels.ravel())[seeds]

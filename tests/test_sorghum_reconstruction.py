@@ -715,7 +715,7 @@ def test_panicle_stereo_settings_reach_sgbm_and_bad_ones_are_refused():
     sgbm = _sgbm(rig, StereoConfig(block_size=7))
     assert (sgbm.block_size, sgbm.speckle_window_size, sgbm.uniqueness_ratio) == (7, 20, 5)
     assert sgbm.min_disparity == int(np.floor(rig.depth_to_disparity(0.5)))  # the search spans 0.2-0.5 m
-    assert sgbm.subpixel_iterations == 0  # SGBM's own fit; the refinement gives one shift per view (_seed_depth_shift)
+    assert sgbm.subpixel_iterations == 0  # SGBM's own fit; the refinement gives one shift per view (_shifted_disparity)
     for bad in ({"block_size": 4}, {"uniqueness_ratio": 101}, {"speckle_window_size": -1},
                 {"seed_refine_iterations": -1}, {"seed_refine_window": 0}):
         with pytest.raises(ValueError, match="StereoConfig"):

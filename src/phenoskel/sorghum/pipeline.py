@@ -289,8 +289,7 @@ def prepare_panicle(scan, config: SorghumConfig | None = None, *, segmenter=None
     for frame, region, (labels, confidence) in zip(frames, regions, instances):
         with timer("stereo"):
             disparity, valid = disparity_in_region(frame.left, frame.right, region, _sgbm(frame.rig, config.stereo))
-            shift = _seed_depth_shift(frame, region, labels, disparity, valid, config.stereo)
-            disparity = np.where(valid, disparity + np.float32(shift), disparity)
+            disparity, shift = _shifted_disparity(frame, region, labels, disparity, valid, config.stereo)
         with timer("seed_points"):
             seeds = seed_points(labels, confidence, disparity, valid, frame.rig, config=config.seed_points)
             cloud = _view_cloud(frame, disparity, valid, config)
@@ -754,15 +753,17 @@ def _sgbm(rig, stereo: StereoConfig) -> SGBMConfig:
                                                      block_size=stereo.block_size)
 
 
-def _seed_depth_shift(frame, region, labels: np.ndarray, disparity: np.ndarray, valid: np.ndarray,
-                      stereo: StereoConfig) -> float:
-    """The view's disparity shift from its seeds' Lucas-Kanade refinement
-    (:func:`phenoskel.sorghum.seed_points.seed_disparity_shift`); 0 when switched off."""
+def _shifted_disparity(frame, region, labels: np.ndarray, disparity: np.ndarray, valid: np.ndarray,
+                       stereo: StereoConfig) -> tuple[np.ndarray, float]:
+    """SGBM's disparity moved by the view's shift from its seeds' Lucas-Kanade refinement
+    (:func:`phenoskel.sorghum.seed_points.seed_disparity_shift`), and the shift; as it is,
+    with 0, when switched off."""
     if stereo.seed_refine_iterations == 0:
-        return 0.0
+        return disparity, 0.0
     refined = refine_in_region(frame.left, frame.right, region, disparity, valid,
                                iterations=stereo.seed_refine_iterations, window=stereo.seed_refine_window)
-    return seed_disparity_shift(labels, disparity, valid, refined, window=stereo.seed_refine_window)
+    shift = seed_disparity_shift(labels, disparity, valid, refined, window=stereo.seed_refine_window)
+    return np.where(valid, disparity + np.float32(shift), disparity), shift
 
 
 def _view_cloud(frame, disparity: np.ndarray, valid: np.ndarray, config: SorghumConfig) -> PointCloud:
