@@ -61,7 +61,7 @@ where their window reaches the neighbouring surfaces, they scatter the points, a
 filter then drops twice the seeds. The pipeline therefore keeps SGBM's disparity and moves each
 view's by one :func:`seed_disparity_shift`: the median refinement of the inner pixels of its
 seeds, those whose window lies on one seed (ours). The seed pixels away from a rim are then
-+0.07 mm off, and the filters keep the same seeds (``benchmarks/bench_sorghum_stereo.py
++0.07 mm off, and the filters keep nearly the same seeds (``benchmarks/bench_sorghum_stereo.py
 views``). A shift per seed instead tilted the pairwise registrations: rotation error 0.75 ->
 0.90 mrad on four tuning panicles. The steps do not converge on a smooth seed face: with more
 than two, more pixels stray over 1 px and fall back to SGBM's value, and the shift goes to 0,
