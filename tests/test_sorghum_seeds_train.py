@@ -87,51 +87,89 @@ def test_tiny_training_lowers_the_loss_and_round_trips_the_checkpoint(data, tmp_
 
 
 def test_mirrored_averaging_is_symmetric_and_recorded_by_training(data, tmp_path):
-    from phenoskel.sorghum.seed_model import checkpoint_flip, load_seed_checkpoint, seed_maps
+    from phenoskel.sorghum.seed_model import checkpoint_mirrors, load_seed_checkpoint, seed_maps
 
     samples = find_seed_images(data)
     result = train_seeds(samples, tmp_path / "run", config=SeedTrainConfig(**TINY, device="cpu"), progress=False)
     model, meta = load_seed_checkpoint(result.checkpoint)
-    assert meta["inference"] == {"flip": True} and checkpoint_flip(meta) is True  # the default training tunes with it
+    assert meta["inference"] == {"mirrors": 4} and checkpoint_mirrors(meta) == 4  # the default training tunes with four
     image = drawn_seeds(9)[0]
     plain_p, plain_d = seed_maps(model, image)
     mirrored_p, mirrored_d = seed_maps(model, image[:, ::-1])
-    p, d = seed_maps(model, image, flip=True)
+    p, d = seed_maps(model, image, mirrors=2)
     assert np.allclose(p, (plain_p + mirrored_p[..., ::-1]) / 2, atol=1e-6) and np.allclose(d, (plain_d + mirrored_d[..., ::-1]) / 2, atol=1e-6)
-    p2, d2 = seed_maps(model, np.ascontiguousarray(image[:, ::-1]), flip=True)  # the mirrored image gives the mirrored maps
-    assert np.allclose(p2[..., ::-1], p, atol=1e-5) and np.allclose(d2[..., ::-1], d, atol=1e-5)
-    assert checkpoint_flip({}) is False
-    for bad in ({"flip": "yes"}, True):
-        with pytest.raises(ValueError, match="'inference' must be an object"):
-            checkpoint_flip({"inference": bad})
+    up_p, up_d = seed_maps(model, image[::-1])
+    both_p, both_d = seed_maps(model, image[::-1, ::-1])
+    p4, d4 = seed_maps(model, image, mirrors=4)
+    assert np.allclose(p4, (2 * p + up_p[..., ::-1, :] + both_p[..., ::-1, ::-1]) / 4, atol=1e-6)
+    assert np.allclose(d4, (2 * d + up_d[..., ::-1, :] + both_d[..., ::-1, ::-1]) / 4, atol=1e-6)
+    for mirrors, flipped in ((2, image[:, ::-1]), (4, image[:, ::-1]), (4, image[::-1])):  # a mirrored image gives the mirrored maps
+        averaged_p, _ = seed_maps(model, image, mirrors=mirrors)
+        other_p, _ = seed_maps(model, np.ascontiguousarray(flipped), mirrors=mirrors)
+        axis = -1 if flipped.strides[1] < 0 else -2
+        assert np.allclose(np.flip(other_p, axis), averaged_p, atol=1e-5)
+    for bad in (3, 0, True):
+        with pytest.raises(ValueError, match="mirrors must be one of"):
+            seed_maps(model, image, mirrors=bad)
+    assert checkpoint_mirrors({}) == 1
+    assert checkpoint_mirrors({"inference": {"flip": True}}) == 2 and checkpoint_mirrors({"inference": {"flip": False}}) == 1  # the older form
+    with pytest.raises(ValueError, match="'inference' must be an object"):
+        checkpoint_mirrors({"inference": True})
+    for bad in ({"flip": "yes"}, {"mirrors": 3}, {"mirrors": True}):
+        with pytest.raises(ValueError, match="'inference.(flip|mirrors)' must be"):
+            checkpoint_mirrors({"inference": bad})
+    assert SeedTrainConfig.from_dict({"tune_flip": True}).tune_mirrors == 2  # a model.json's train_config of the older form
+    with pytest.raises(ValueError, match="tune_mirrors must be 1, 2 or 4"):
+        SeedTrainConfig(tune_mirrors=3)
 
 
-def test_cli_flip_follows_the_checkpoint_unless_told(data, tmp_path):
+def test_fused_network_gives_the_same_maps(data):
+    from phenoskel.segmentation.infer import fuse_for_inference
+    from phenoskel.segmentation.models import build_model
+    from phenoskel.sorghum.seed_model import seed_maps
+
+    torch.manual_seed(0)
+    model = build_model("seed_unet", 4, width=4, depth=2)
+    model.train()(torch.rand(2, 3, 32, 32))  # batch norm statistics that are not the identity
+    model.eval()
+    fused = fuse_for_inference(model)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # the model itself is left as it was
+    image = drawn_seeds(9)[0]
+    for a, b in zip(seed_maps(model, image, mirrors=2), seed_maps(fused, image, mirrors=2)):
+        assert np.allclose(a, b, atol=1e-4)
+    plain = torch.nn.Sequential(torch.nn.Conv2d(3, 2, 1))  # nothing to fuse: an eval copy
+    assert isinstance(fuse_for_inference(plain)[0], torch.nn.Conv2d)
+
+
+def test_cli_mirrors_follow_the_checkpoint_unless_told(data, tmp_path):
     run = tmp_path / "run"
     assert runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(run), *TINY_ARGS]).exit_code == 0
     ckpt = str(run / "model.pt")
-    for extra, expected in (([], True), (["--no-flip"], False)):
+    for extra, expected in (([], 4), (["--mirrors", "1"], 1)):
         out = tmp_path / f"ev{len(extra)}"
         result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", ckpt, "--no-baseline", *extra, "--out", str(out)])
         assert result.exit_code == 0, result.output
-        assert json.loads((out / "scores.json").read_text())["flip"] is expected
+        assert json.loads((out / "scores.json").read_text())["mirrors"] == expected
+    result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", ckpt, "--mirrors", "3", "--out", str(tmp_path / "bad")])
+    _one_line_error(result, "--mirrors must be one of 1, 2, 4")
 
 
 def test_cli_tune_rechooses_the_decoding_and_keeps_the_weights(data, tmp_path):
     run = tmp_path / "run"
     assert runner.invoke(app, ["sorghum", "seeds", "train", str(data), "--out", str(run), *TINY_ARGS, "--images", "2"]).exit_code == 0
     tuned = tmp_path / "tuned"
-    result = runner.invoke(app, ["sorghum", "seeds", "tune", str(data), "--checkpoint", str(run / "model.pt"), "--no-flip", "--images", "1", "--out", str(tuned)])
+    result = runner.invoke(app, ["sorghum", "seeds", "tune", str(data), "--checkpoint", str(run / "model.pt"), "--mirrors", "1", "--images", "1", "--out", str(tuned)])
     assert result.exit_code == 0, result.output
     assert (tuned / "model.pt").read_bytes() == (run / "model.pt").read_bytes()
     meta = json.loads((tuned / "model.json").read_text())
-    assert meta["inference"] == {"flip": False} and len(meta["tuned_on"]) == 1 and meta["tuned_on"][0] not in meta["train_images"]
+    assert meta["inference"] == {"mirrors": 1} and len(meta["tuned_on"]) == 1 and meta["tuned_on"][0] not in meta["train_images"]
     assert set(meta["decode"]) >= {"marker_threshold", "min_area", "calibration"} and "tuned_f1" in meta["metrics"]
     result = runner.invoke(app, ["sorghum", "seeds", "eval", str(data), "--checkpoint", str(tuned / "model.pt"), "--no-baseline", "--out", str(tmp_path / "ev")])
     assert result.exit_code == 0, result.output
     scores = json.loads((tmp_path / "ev" / "scores.json").read_text())
     seen = set(meta["train_images"]) | set(meta["val_images"]) | set(meta["tuned_on"])
-    assert scores["flip"] is False and len(scores["per_image"]) == len(find_seed_images(data)) - len(seen)  # tuned images are not scored
+    assert scores["mirrors"] == 1 and len(scores["per_image"]) == len(find_seed_images(data)) - len(seen)  # tuned images are not scored
     result = runner.invoke(app, ["sorghum", "seeds", "tune", str(data), "--checkpoint", str(run / "model.pt"), "--images", "0", "--out", str(tmp_path / "bad")])
     _one_line_error(result, "--images must be between 1 and")
     assert not (tmp_path / "bad").exists()

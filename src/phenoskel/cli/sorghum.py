@@ -28,7 +28,7 @@ _CONFIG_HELP = ("Pipeline settings, YAML or JSON, nested like SorghumConfig (sta
 _CHECKPOINT_HELP = "Seed model weights (.pt) with its .json beside it; default: the seed model shipped with phenoskel."
 _FORCE_HELP = "Also replace --out when it holds another phenoskel command's result (never a folder phenoskel did not write)."
 _SCALE_HELP = "Enlarge each image by this factor before the network (the seed ids come back at the image's size). Default: the model's training image width over the first image's (the shipped model learnt from 1440x1080 views, so 720x540 views get 2; docs/sorghum_seeds.md)."
-_FLIP_HELP = "Average the network's maps with those of the mirrored image (twice the forward passes). Default: as the checkpoint's decoding was chosen (on for the shipped model; docs/sorghum_seeds.md)."
+_MIRRORS_HELP = "Average the network's maps over 1, 2 (with the left-right mirror image) or 4 mirror images (also up-down and both; that many forward passes). Default: as the checkpoint's decoding was chosen (4 for the shipped model; docs/sorghum_seeds.md)."
 _MODE_HELP = "'whole': one pass over the lit part of the image (default: as accurate, faster on a CPU); 'tiles': 120x90 tiles decoded one by one and merged by IoU / confidence (Sec. 3.3.1)."
 _ABLATION_HELP = (
     "Fig. 3.14 ablation: 'none' (ours), 'no-shift' (no mask-shift refinement of the priors), 'no-final-opt' "
@@ -170,7 +170,7 @@ def tune_command(
     data: Path = typer.Argument(..., help=_DATA_HELP),
     checkpoint: Optional[Path] = typer.Option(None, help=_CHECKPOINT_HELP),
     images: Optional[int] = typer.Option(None, help="Use this many of the labelled images not trained on, spread over species and panicles (default: all)."),
-    flip: bool = typer.Option(True, "--flip/--no-flip", help="Tune on maps averaged with the mirrored image's, and record that the model infers so."),
+    mirrors: int = typer.Option(4, "--mirrors", help="Tune on maps averaged over 1, 2 or 4 mirror images (default 4), and record that the model infers so."),
     out: Path = typer.Option(Path("runs/seeds_tuned"), "--out", "-o", help="Folder for model.pt (the same weights) and model.json (the new decoding)."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
@@ -190,7 +190,7 @@ def tune_command(
             raise ValueError(f"--images must be between 1 and the number of labelled images, got {images}")
         samples = find_seed_images(data)
         with result_folder(out, command="sorghum seeds tune", inputs=inputs, force=force) as folder:
-            _, decode, scores = retune_checkpoint(resolve_checkpoint(checkpoint), samples, folder, images=images, flip=flip)
+            _, decode, scores = retune_checkpoint(resolve_checkpoint(checkpoint), samples, folder, images=images, mirrors=_mirrors(mirrors, {}))
         typer.echo(f"tuned on {scores.images} images of {data}; decoding: foreground {decode.foreground_threshold}, marker {decode.marker_threshold}, "
                    f"absorb {decode.absorb_area}, min area {decode.min_area}; {scores.summary()}")
         typer.echo(f"checkpoint: {out / 'model.pt'} (+ .json)")
@@ -203,7 +203,7 @@ def eval_command(
     method: Method = typer.Option("network", help="'network' (the seed model) or 'baseline' (threshold + distance + watershed)."),
     mode: Mode = typer.Option("whole", help=_MODE_HELP),
     scale: Optional[float] = typer.Option(None, "--scale", help=_SCALE_HELP),
-    flip: Optional[bool] = typer.Option(None, "--flip/--no-flip", help=_FLIP_HELP),
+    mirrors: Optional[int] = typer.Option(None, "--mirrors", help=_MIRRORS_HELP),
     baseline: bool = typer.Option(True, "--baseline/--no-baseline", help="With --method network, also score the classical baseline on the same images (under 'baseline' in scores.json)."),
     include_training: bool = typer.Option(False, "--include-training", help="Also score the images the checkpoint was trained, validated or tuned on (left out by default)."),
     out: Path = typer.Option(Path("runs/seeds_eval"), "--out", "-o", help="Folder for scores.json, reliability.png, counts.png and an overlay of the first image."),
@@ -232,9 +232,9 @@ def eval_command(
                 if not samples:
                     raise ValueError(f"every image of {data} was used to train or tune {_checkpoint(checkpoint)}; pass --include-training to score them anyway")
             scale = _seed_scale(scale, meta, samples[0].image_path)
-            flip = _flip(flip, meta)
-            segmenter = make_segmenter("network", model=model, meta=meta, mode=mode, scale=scale, flip=flip)
-            extra.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale, flip=flip)
+            mirrors = _mirrors(mirrors, meta)
+            segmenter = make_segmenter("network", model=model, meta=meta, mode=mode, scale=scale, mirrors=mirrors)
+            extra.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale, mirrors=mirrors)
         else:
             segmenter = make_segmenter(method)
         result = evaluate_seeds(samples, segmenter, progress=True, desc=f"scoring {method}")
@@ -259,7 +259,7 @@ def predict_command(
     method: Method = typer.Option("network", help="'network' or 'baseline'."),
     mode: Mode = typer.Option("whole", help=_MODE_HELP),
     scale: Optional[float] = typer.Option(None, "--scale", help=_SCALE_HELP),
-    flip: Optional[bool] = typer.Option(None, "--flip/--no-flip", help=_FLIP_HELP),
+    mirrors: Optional[int] = typer.Option(None, "--mirrors", help=_MIRRORS_HELP),
     device: Device = typer.Option("auto", help="'auto' (CUDA when present), 'cpu' or 'cuda'."),
     threads: Optional[int] = typer.Option(None, help="CPU threads for torch (default: torch's choice)."),
     force: bool = typer.Option(False, "--force", help=_FORCE_HELP),
@@ -278,9 +278,9 @@ def predict_command(
         if method == "network":
             model, model_meta = _load_model(checkpoint, device=device)
             scale = _seed_scale(scale, model_meta, images[0][1])
-            flip = _flip(flip, model_meta)
-            segmenter = make_segmenter("network", model=model, meta=model_meta, mode=mode, scale=scale, flip=flip)
-            meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale, flip=flip)
+            mirrors = _mirrors(mirrors, model_meta)
+            segmenter = make_segmenter("network", model=model, meta=model_meta, mode=mode, scale=scale, mirrors=mirrors)
+            meta.update(checkpoint=str(_checkpoint(checkpoint)), mode=mode, scale=scale, mirrors=mirrors)
         else:
             segmenter = make_segmenter(method)
         with result_folder(out, command="sorghum seeds predict", inputs=inputs, force=force) as folder:
@@ -402,10 +402,15 @@ def _load_model(path: Path | None, *, device: str = "cpu"):
     return load_seed_checkpoint(resolve_checkpoint(path), device=device)
 
 
-def _flip(flip: bool | None, meta: dict) -> bool:
-    from phenoskel.sorghum.seed_model import checkpoint_flip
+def _mirrors(mirrors: int | None, meta: dict) -> int:
+    """``--mirrors``, checked, or the checkpoint's own."""
+    from phenoskel.sorghum.seed_model import MIRRORS, checkpoint_mirrors
 
-    return checkpoint_flip(meta) if flip is None else flip
+    if mirrors is None:
+        return checkpoint_mirrors(meta)
+    if mirrors not in MIRRORS:
+        raise ValueError(f"--mirrors must be one of {', '.join(map(str, MIRRORS))}, got {mirrors}")
+    return mirrors
 
 
 def _seed_scale(scale: float | None, meta: dict, first_image) -> float:

@@ -215,3 +215,35 @@ def predict_folder(
                 np.save(tmp, prediction.probabilities.astype(np.float16))
     return written
 
+
+def fuse_for_inference(model: torch.nn.Module) -> torch.nn.Module:
+    """A copy of ``model`` in eval mode with every convolution + batch norm (+ ReLU) of a
+    ``Sequential`` fused into one convolution (``torch.ao.quantization.fuse_modules``).
+
+    The maps agree to about 1e-5; the forward pass of the seed UNet costs about 15 % less CPU
+    (batch norm is a fifth of it unfused; docs/sorghum_seeds.md). For inference only: the
+    copy has no batch-norm layers left to train, and its ``state_dict`` is not a checkpoint's.
+
+    Examples
+    --------
+    >>> from phenoskel.segmentation.models import build_model
+    >>> model = build_model("unet", 6, width=4, depth=2).eval()
+    >>> x = torch.rand(1, 3, 32, 48)
+    >>> bool(torch.allclose(fuse_for_inference(model)(x), model(x), atol=1e-4))
+    True
+    """
+    import copy
+
+    from torch.ao.quantization import fuse_modules
+
+    groups = []
+    for name, module in model.named_modules():
+        if not isinstance(module, torch.nn.Sequential):
+            continue
+        for i in range(len(module) - 1):
+            if isinstance(module[i], torch.nn.Conv2d) and isinstance(module[i + 1], torch.nn.BatchNorm2d):
+                relu = i + 2 < len(module) and isinstance(module[i + 2], torch.nn.ReLU)
+                prefix = f"{name}." if name else ""
+                groups.append([f"{prefix}{j}" for j in range(i, i + 2 + relu)])
+    fused = copy.deepcopy(model).eval()
+    return fuse_modules(fused, groups) if groups else fused

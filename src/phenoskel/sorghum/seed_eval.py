@@ -39,7 +39,7 @@ def make_segmenter(
     lit: LitRegionConfig | None = LitRegionConfig(),
     device: str = "cpu",
     scale: float = 1.0,
-    flip: bool | None = None,
+    mirrors: int | None = None,
 ) -> Segmenter:
     """``image -> SeedInstances`` of the seed network or of the classical baseline.
 
@@ -54,7 +54,7 @@ def make_segmenter(
         with phenoskel (:data:`phenoskel.sorghum.seed_model.DEFAULT_CHECKPOINT`) is loaded.
     meta : dict, optional
         The checkpoint metadata of ``model`` (:func:`phenoskel.sorghum.seed_model.load_seed_checkpoint`):
-        its decoding and ``inference.flip`` become the defaults of ``decode`` and ``flip``.
+        its decoding and ``inference.mirrors`` become the defaults of ``decode`` and ``mirrors``.
     checkpoint : path, optional
         A seed checkpoint (``.pt`` with its ``.json``) to load instead of the shipped one.
     mode : {"whole", "tiles"}
@@ -72,11 +72,12 @@ def make_segmenter(
         taken back at the image's size (ours; 1 = as it is). The shipped model is trained on
         seeds of 10-25 px (1440x1080 views); 720x540 views need 2 (docs/sorghum_seeds.md).
         The baseline ignores it.
-    flip : bool, optional
-        Average the network's maps with those of the mirrored image (ours,
+    mirrors : {1, 2, 4}, optional
+        Average the network's maps over this many mirror images (ours,
         :func:`phenoskel.sorghum.seed_model.seed_maps`). Default: what the checkpoint's decoding
-        was chosen with (``inference.flip`` in its JSON; on for the shipped model), off with a
-        ``model`` passed in without its ``meta``.
+        was chosen with (``inference.mirrors`` in its JSON; 4 for the shipped model), 1 with a
+        ``model`` passed in without its ``meta``. The network runs with its batch norms fused
+        into the convolutions (:func:`phenoskel.segmentation.infer.fuse_for_inference`).
 
     Raises
     ------
@@ -93,7 +94,7 @@ def make_segmenter(
         return lambda image: segment_seeds_classical(image, config=baseline, lit=lit)
     if method != "network":
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    from phenoskel.sorghum.seed_model import checkpoint_decode_config, checkpoint_flip, load_seed_checkpoint, resolve_checkpoint
+    from phenoskel.sorghum.seed_model import MIRRORS, checkpoint_decode_config, checkpoint_mirrors, load_seed_checkpoint, resolve_checkpoint
 
     if model is None:
         if meta is not None:
@@ -103,14 +104,19 @@ def make_segmenter(
         raise ValueError("pass either a model or a checkpoint, not both")
     if meta is not None:
         decode = checkpoint_decode_config(meta) if decode is None else decode
-        flip = checkpoint_flip(meta) if flip is None else flip
+        mirrors = checkpoint_mirrors(meta) if mirrors is None else mirrors
     if not (np.isfinite(scale) and scale > 0):
         raise ValueError(f"scale must be a positive number, got {scale}")
     decode = DecodeConfig() if decode is None else decode
-    flip = bool(flip)
+    mirrors = 1 if mirrors is None else mirrors
+    if isinstance(mirrors, bool) or mirrors not in MIRRORS:
+        raise ValueError(f"mirrors must be one of {MIRRORS}, got {mirrors!r}")
+    from phenoskel.segmentation.infer import fuse_for_inference
+
+    model = fuse_for_inference(model)
     if scale == 1:
-        return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode, lit=lit, flip=flip)
-    return lambda image: _predict_scaled(image, scale, lambda big: predict_seeds(model, big, mode=mode, tiles=tiles, decode=decode, lit=lit, flip=flip))
+        return lambda image: predict_seeds(model, image, mode=mode, tiles=tiles, decode=decode, lit=lit, mirrors=mirrors)
+    return lambda image: _predict_scaled(image, scale, lambda big: predict_seeds(model, big, mode=mode, tiles=tiles, decode=decode, lit=lit, mirrors=mirrors))
 
 
 def _predict_scaled(image: np.ndarray, scale: float, predict: Segmenter) -> SeedInstances:

@@ -40,6 +40,10 @@ def seed_scale_for(meta: dict, image_width: int) -> float:
         return 1.0
     ratio = float(meta["image_width"]) / image_width
     return 1.0 if abs(ratio - 1) <= 0.2 else ratio
+# Test-time mirror averaging (ours): the maps of 1 (the image alone), 2 (with its left-right mirror
+# image) or 4 (with its left-right, up-down and doubly mirrored images) are averaged.
+MIRRORS = (1, 2, 4)
+_MIRROR_FLIPS = ((False, False), (False, True), (True, False), (True, True))  # (up-down, left-right)
 # Precision of the stored weights: float16 halves the file; inference runs in float32 (ours).
 WEIGHT_DTYPE = torch.float16
 
@@ -64,7 +68,7 @@ def resolve_checkpoint(path: str | Path | None = None) -> Path:
 
 
 @torch.no_grad()
-def seed_maps(model: torch.nn.Module, images: np.ndarray, *, flip: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def seed_maps(model: torch.nn.Module, images: np.ndarray, *, mirrors: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Class probabilities and centre distance of a batch of RGB images.
 
     Parameters
@@ -72,10 +76,12 @@ def seed_maps(model: torch.nn.Module, images: np.ndarray, *, flip: bool = False)
     model : torch.nn.Module
         A network with 4 output channels (:class:`~phenoskel.segmentation.models.SeedUNet`).
     images : (B, H, W, 3) or (H, W, 3) uint8 array
-    flip : bool
-        Average the maps with those of the left-right mirrored images, mirrored back (test-time
-        augmentation, ours): twice the forward passes for about +0.01 instance F1 on held-out
-        panicles (docs/sorghum_seeds.md).
+    mirrors : {1, 2, 4}
+        Average the maps of this many mirror images, each mirrored back (test-time
+        augmentation, ours; :data:`MIRRORS`): 2 adds the left-right mirror image, 4 the
+        up-down and the doubly mirrored ones too. A seed has no up or left, so each is as
+        good a view; the average is steadier (docs/sorghum_seeds.md: +0.01-0.02 instance F1
+        on held-out panicles for 4, at four times the forward passes).
 
     Returns
     -------
@@ -88,16 +94,29 @@ def seed_maps(model: torch.nn.Module, images: np.ndarray, *, flip: bool = False)
     --------
     >>> from phenoskel.segmentation.models import build_model
     >>> model = build_model("seed_unet", 4, width=2, depth=2).eval()
-    >>> probabilities, distance = seed_maps(model, np.zeros((2, 16, 24, 3), np.uint8), flip=True)
+    >>> probabilities, distance = seed_maps(model, np.zeros((2, 16, 24, 3), np.uint8), mirrors=4)
     >>> probabilities.shape, distance.shape
     ((2, 3, 16, 24), (2, 16, 24))
     """
-    probabilities, distance = _forward(model, images)
-    if flip:
-        mirrored_p, mirrored_d = _forward(model, np.ascontiguousarray(np.asarray(images)[..., ::-1, :]))
-        probabilities = (probabilities + mirrored_p[..., ::-1]) / 2
-        distance = (distance + mirrored_d[..., ::-1]) / 2
-    return probabilities, distance
+    if isinstance(mirrors, bool) or mirrors not in MIRRORS:
+        raise ValueError(f"mirrors must be one of {MIRRORS}, got {mirrors!r}")
+    images = np.asarray(images)
+    probabilities = distance = 0.0
+    for up_down, left_right in _MIRROR_FLIPS[:mirrors]:
+        p, d = _forward(model, np.ascontiguousarray(_mirror(images, up_down, left_right, rows=-3)))
+        probabilities = probabilities + _mirror(p, up_down, left_right, rows=-2)
+        distance = distance + _mirror(d, up_down, left_right, rows=-2)
+    return probabilities / mirrors, distance / mirrors
+
+
+def _mirror(array: np.ndarray, up_down: bool, left_right: bool, *, rows: int) -> np.ndarray:
+    """``array`` with its image rows (axis ``rows``) and columns (the next axis) reversed as asked."""
+    index = [slice(None)] * array.ndim
+    if up_down:
+        index[rows] = slice(None, None, -1)
+    if left_right:
+        index[rows + 1] = slice(None, None, -1)
+    return array[tuple(index)]
 
 
 def _forward(model: torch.nn.Module, images: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -168,7 +187,7 @@ def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torc
             raise ValueError(f"checkpoint metadata {meta_path} lacks {key!r}")
     try:  # the inference settings fail now, naming the file, not when the first image is segmented
         checkpoint_decode_config(meta)
-        checkpoint_flip(meta)
+        checkpoint_mirrors(meta)
     except ValueError as exc:
         raise ValueError(f"checkpoint metadata {meta_path}: {exc}") from None
     if not isinstance(meta.get("metrics", {}), dict):
@@ -186,14 +205,22 @@ def load_seed_checkpoint(path: str | Path, *, device: str = "cpu") -> tuple[torc
     return model.to(resolve_device(device)).eval(), meta
 
 
-def checkpoint_flip(meta: dict) -> bool:
-    """Whether the checkpoint's decoding was chosen on maps averaged with the mirrored image
-    (``"inference": {"flip": true}`` in its JSON; :func:`seed_maps`)."""
+def checkpoint_mirrors(meta: dict) -> int:
+    """How many mirror images the checkpoint's decoding was chosen on (:func:`seed_maps`):
+    ``"inference": {"mirrors": N}`` in its JSON. The older form ``{"flip": true}`` is 2 and
+    ``{"flip": false}`` is 1; a checkpoint that records neither infers on the image alone (1)."""
     inference = meta.get("inference", {})
-    flip = inference.get("flip", False) if isinstance(inference, dict) else None
+    if not isinstance(inference, dict):
+        raise ValueError(f"'inference' must be an object such as {{\"mirrors\": 4}}, got {inference!r}")
+    if "mirrors" in inference:
+        mirrors = inference["mirrors"]
+        if isinstance(mirrors, bool) or mirrors not in MIRRORS:
+            raise ValueError(f"'inference.mirrors' must be one of {MIRRORS}, got {mirrors!r}")
+        return int(mirrors)
+    flip = inference.get("flip", False)
     if not isinstance(flip, bool):
-        raise ValueError(f"'inference' must be an object whose 'flip' is true or false, got {inference!r}")
-    return flip
+        raise ValueError(f"'inference.flip' must be true or false, got {flip!r}")
+    return 2 if flip else 1
 
 
 def checkpoint_decode_config(meta: dict) -> DecodeConfig:

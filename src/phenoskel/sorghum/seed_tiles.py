@@ -178,7 +178,7 @@ def predict_seeds(
     tiles: TileConfig = TileConfig(),
     decode: DecodeConfig = DecodeConfig(),
     lit: LitRegionConfig | None = LitRegionConfig(),
-    flip: bool = False,
+    mirrors: int = 1,
 ) -> SeedInstances:
     """Seed instances of one RGB image with the seed network.
 
@@ -196,8 +196,8 @@ def predict_seeds(
         Only the lit part of the image is segmented (:mod:`phenoskel.sorghum.seed_roi`): the
         whole-image pass runs on the lit region's bounding box, the tiled pass skips tiles
         without a lit pixel. None segments every pixel.
-    flip : bool
-        Average the network's maps with those of the mirrored image
+    mirrors : {1, 2, 4}
+        Average the network's maps over this many mirror images
         (:func:`phenoskel.sorghum.seed_model.seed_maps`).
 
     Returns
@@ -222,7 +222,7 @@ def predict_seeds(
         box = (slice(0, h), slice(0, w)) if lit is None else lit_box(image, config=lit)
         if box is None:
             return empty_instances((h, w))
-        probabilities, distance = seed_maps(model, image[box][None], flip=flip)
+        probabilities, distance = seed_maps(model, image[box][None], mirrors=mirrors)
         found = decode_seeds(probabilities[0], distance[0], config=decode)
         if found.labels.shape == (h, w):
             return found
@@ -237,7 +237,7 @@ def predict_seeds(
     decoded = []
     for start in range(0, len(origins), tiles.batch_size):
         batch = origins[start : start + tiles.batch_size]
-        probabilities, distance = seed_maps(model, np.stack([image[y : y + th, x : x + tw] for y, x in batch]), flip=flip)
+        probabilities, distance = seed_maps(model, np.stack([image[y : y + th, x : x + tw] for y, x in batch]), mirrors=mirrors)
         for (y, x), p, d in zip(batch, probabilities, distance):
             decoded.append((y, x, decode_seeds(p, d, config=decode)))
     return merge_tile_instances((h, w), decoded, config=tiles, min_area=decode.min_area)

@@ -72,7 +72,7 @@ class SeedTrainConfig:
     val_every: int = 1
     val_mode: str = "whole"  # inference mode of validation ("whole" is faster on a CPU)
     tune_decode: bool = True  # choose the decoding thresholds on the validation images (ours)
-    tune_flip: bool = True  # tune them on maps averaged with the mirrored image, and infer so (ours)
+    tune_mirrors: int = 4  # tune them on maps averaged over this many mirror images (1, 2 or 4), and infer so (ours)
     # fine-tune: start from the weights of this seed model.pt (same model, width and depth)
     # instead of random ones; Sec. 3.3.1 fine-tunes a pretrained network
     init_checkpoint: str | None = None
@@ -81,6 +81,8 @@ class SeedTrainConfig:
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.val_every < 1 or self.images < 1 or self.val_images < 1:
             raise ValueError(f"SeedTrainConfig: epochs, val_every, images and val_images must be >= 1, got {self}")
+        if isinstance(self.tune_mirrors, bool) or self.tune_mirrors not in (1, 2, 4):
+            raise ValueError(f"SeedTrainConfig: tune_mirrors must be 1, 2 or 4, got {self.tune_mirrors!r}")
         if self.crop_size < 16 or self.batch_size < 1 or self.crops_per_epoch < 1:
             raise ValueError(f"SeedTrainConfig: crop_size >= 16, batch_size >= 1 and crops_per_epoch >= 1 needed, got {self}")
         low, high = self.resize_range
@@ -94,6 +96,8 @@ class SeedTrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "SeedTrainConfig":
+        if "tune_flip" in data and "tune_mirrors" not in data:  # the older form: true meant the left-right mirror
+            data = {**{k: v for k, v in data.items() if k != "tune_flip"}, "tune_mirrors": 2 if data["tune_flip"] else 1}
         unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise ValueError(f"unknown seed training options {sorted(unknown)}")
@@ -212,7 +216,7 @@ def train_seeds(
         from phenoskel.sorghum.seed_model import load_seed_checkpoint
 
         best_model, meta = load_seed_checkpoint(out_dir / "model.pt", device=str(device))
-        meta, tuned_scores = _retuned(best_model, meta, val_pairs, base=decode, flip=config.tune_flip, calibration=decode.calibration)
+        meta, tuned_scores = _retuned(best_model, meta, val_pairs, base=decode, mirrors=config.tune_mirrors, calibration=decode.calibration)
         meta["metrics"].update(val_f1_tuned_decode=tuned_scores.instance_f1, val_count_mae_tuned_decode=tuned_scores.count_mae)
         best["f1_tuned_decode"] = tuned_scores.instance_f1
         atomic.write_json(out_dir / "model.json", meta)
@@ -313,7 +317,7 @@ DECODE_GRID: dict[str, tuple] = {
 
 
 def tune_decode(
-    model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict[str, tuple] | None = None, rounds: int = 2, flip: bool = False,
+    model, pairs, *, base: DecodeConfig = DecodeConfig(), grid: dict[str, tuple] | None = None, rounds: int = 2, mirrors: int = 1,
     bar=None,
 ):  # fmt: skip
     """The decoding of ``grid`` (default :data:`DECODE_GRID`) with the best instance F1 on the
@@ -322,8 +326,8 @@ def tune_decode(
     Coordinate search from ``base``: each option in turn takes the grid value that scores best
     with the others held, for ``rounds`` passes over the options (a full product of the default
     grid is 240 decodings per image; the search needs about 35). The network's maps are
-    computed once per image (``flip``: averaged with the mirrored image's,
-    :func:`~phenoskel.sorghum.seed_model.seed_maps`); only the decoding is repeated. Returns ``(DecodeConfig,
+    computed once per image (averaged over ``mirrors`` mirror images,
+    :func:`~phenoskel.sorghum.seed_model.seed_maps`, by the network with its batch norms fused); only the decoding is repeated. Returns ``(DecodeConfig,
     (SeedScores, confidence, is_tp))`` of the winner, with raw (uncalibrated) confidences for
     fitting the calibration. ``bar`` (a :class:`phenoskel.progress.ProgressBar`) advances once
     per image's maps and once per decoding tried, ``len(pairs) + rounds * (values in grid)``.
@@ -348,10 +352,13 @@ def tune_decode(
     if rounds < 1:
         raise ValueError(f"tune_decode: rounds must be >= 1, got {rounds}")
     grid = DECODE_GRID if grid is None else grid
+    from phenoskel.segmentation.infer import fuse_for_inference
+
+    model = fuse_for_inference(model)
     maps = []
     for image, truth in pairs:
         box = lit_box(image) or (slice(0, image.shape[0]), slice(0, image.shape[1]))
-        probabilities, distance = seed_maps(model, image[box][None], flip=flip)
+        probabilities, distance = seed_maps(model, image[box][None], mirrors=mirrors)
         maps.append((probabilities[0], distance[0], truth[box]))
         if bar is not None:
             bar.advance()
@@ -378,17 +385,17 @@ def tune_decode(
 
 
 def retune_checkpoint(
-    checkpoint: str | Path, samples: list[SeedImage], out_dir: str | Path, *, images: int | None = None, flip: bool = True,
+    checkpoint: str | Path, samples: list[SeedImage], out_dir: str | Path, *, images: int | None = None, mirrors: int = 4,
     progress: bool = True,
 ) -> tuple[Path, DecodeConfig, SeedScores]:  # fmt: skip
     """Choose a trained checkpoint's decoding and calibration again, on other labelled images.
 
     The images of ``samples`` the checkpoint was trained on are left out, and of the rest
     ``images`` spread over species and panicles are used (None: all). :func:`tune_decode`
-    starts from the checkpoint's own decoding (maps averaged with the mirrored image's when
-    ``flip``), then the confidence calibration is refitted on the winner. Writes
+    starts from the checkpoint's own decoding (on maps averaged over ``mirrors`` mirror
+    images), then the confidence calibration is refitted on the winner. Writes
     ``out_dir/model.pt`` (the same weights) and ``model.json`` (the new ``decode``,
-    ``inference.flip`` and the names of the images, under ``tuned_on``). More labelled images
+    ``inference.mirrors`` and the names of the images, under ``tuned_on``). More labelled images
     than the training's few validation views give a steadier choice.
 
     Returns the checkpoint written, the decoding and its scores on the images used.
@@ -415,7 +422,7 @@ def retune_checkpoint(
         for sample in samples:
             pairs.append(read_seed_pair(sample))
             bar.advance(note=sample.name)
-        meta, scores = _retuned(model, meta, pairs, base=checkpoint_decode_config(meta), flip=flip, rounds=rounds, bar=bar)
+        meta, scores = _retuned(model, meta, pairs, base=checkpoint_decode_config(meta), mirrors=mirrors, rounds=rounds, bar=bar)
     meta["tuned_on"] = [s.name for s in samples]
     meta["metrics"] = {**meta.get("metrics", {}), "tuned_f1": scores.instance_f1, "tuned_count_mae": scores.count_mae}
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -425,14 +432,14 @@ def retune_checkpoint(
     return out_dir / "model.pt", checkpoint_decode_config(meta), scores
 
 
-def _retuned(model, meta: dict, pairs, *, base: DecodeConfig, flip: bool, calibration=None, rounds: int = 2, bar=None):
+def _retuned(model, meta: dict, pairs, *, base: DecodeConfig, mirrors: int, calibration=None, rounds: int = 2, bar=None):
     """``meta`` with the decoding :func:`tune_decode` chooses on ``pairs`` from ``base``, its
-    calibration (fitted on the winner unless given) and ``inference.flip``; and the winner's scores."""
+    calibration (fitted on the winner unless given) and ``inference.mirrors``; and the winner's scores."""
     tuned, (scores, confidence, is_tp) = tune_decode(
-        model, pairs, base=dataclasses.replace(base, calibration=None), rounds=rounds, flip=flip, bar=bar,
+        model, pairs, base=dataclasses.replace(base, calibration=None), rounds=rounds, mirrors=mirrors, bar=bar,
     )  # fmt: skip
     calibration = fit_calibration(confidence, is_tp) if calibration is None else calibration
-    return {**meta, "decode": asdict(dataclasses.replace(tuned, calibration=calibration)), "inference": {"flip": flip}}, scores
+    return {**meta, "decode": asdict(dataclasses.replace(tuned, calibration=calibration)), "inference": {"mirrors": mirrors}}, scores
 
 
 class SeedCrops:
