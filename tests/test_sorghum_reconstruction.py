@@ -707,6 +707,25 @@ def test_seed_network_sees_seeds_at_its_training_scale(monkeypatch, width, given
         pipeline.SorghumConfig(seed_scale=0.0)
 
 
+@pytest.mark.parametrize("given, expected", [(2, 2), (None, None), (4, 4)])
+def test_seed_mirrors_reach_the_seed_network(monkeypatch, given, expected):
+    """The pipeline averages the seed maps over two mirror images by default (half the time of
+    the shipped model's four); None leaves the choice to the checkpoint (make_segmenter)."""
+    import types
+
+    from phenoskel.sorghum import pipeline, seed_eval
+
+    seen = {}
+    monkeypatch.setattr(seed_eval, "make_segmenter", lambda method, **kw: seen.update(kw) or (lambda image: None))
+    scan = types.SimpleNamespace(name="p", frames=[types.SimpleNamespace(left=np.zeros((1080, 1440, 3), np.uint8))])
+    pipeline._segmenter(scan, pipeline.SorghumConfig(seeds="model", seed_mirrors=given), None)
+    assert seen["mirrors"] == expected
+    assert pipeline.SorghumConfig().seed_mirrors == 2
+    for bad in (3, True, 0):
+        with pytest.raises(ValueError, match="seed_mirrors must be 1, 2, 4 or None"):
+            pipeline.SorghumConfig(seed_mirrors=bad)
+
+
 def test_panicle_stereo_settings_reach_sgbm_and_bad_ones_are_refused():
     from phenoskel.sorghum.pipeline import StereoConfig, _sgbm
 

@@ -132,6 +132,10 @@ class SorghumConfig:
     seeds: str = "auto"  # seed instances: "model", "baseline", "truth"; auto = model when shipped, else baseline
     checkpoint: str | None = None  # seed model weights; None = the shipped one
     seed_scale: float | None = None  # enlarge views by this before the seed network; None = its training width / the views' (ours)
+    # mirror images the seed network's maps are averaged over (1, 2 or 4; None = as the checkpoint
+    # records, 4 for the shipped model). 2 halves the segmentation of a panicle's ~86 views for
+    # 0.004-0.005 less seed F1 per view (ours; docs/sorghum_seeds.md)
+    seed_mirrors: int | None = 2
     ablation: str = "none"  # one of ABLATIONS (Fig. 3.14)
     views: ViewSelectionConfig = field(default_factory=ViewSelectionConfig)
     stereo: StereoConfig = field(default_factory=StereoConfig)
@@ -151,6 +155,8 @@ class SorghumConfig:
             raise ValueError(f"SorghumConfig.ablation must be one of {ABLATIONS}, got {self.ablation!r}")
         if self.seed_scale is not None and not (np.isfinite(self.seed_scale) and 0.25 <= self.seed_scale <= 8):
             raise ValueError(f"SorghumConfig.seed_scale must be between 0.25 and 8 (or None), got {self.seed_scale}")
+        if self.seed_mirrors is not None and (isinstance(self.seed_mirrors, bool) or self.seed_mirrors not in (1, 2, 4)):
+            raise ValueError(f"SorghumConfig.seed_mirrors must be 1, 2, 4 or None, got {self.seed_mirrors!r}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -227,7 +233,7 @@ class PreparedPanicle:
 
 
 # options of SorghumConfig that shape the shared per-view work of :func:`prepare_panicle`
-_PREPARED_FIELDS = ("seeds", "checkpoint", "seed_scale", "views", "stereo", "seed_points")
+_PREPARED_FIELDS = ("seeds", "checkpoint", "seed_scale", "seed_mirrors", "views", "stereo", "seed_points")
 # timings left out of "total": the truth checks (no real scan has them) and the two steps the
 # "registration" stage is split into (already in it)
 _NOT_IN_TOTAL = ("truth_checks", "pairwise_icp", "pose_graph")
@@ -710,7 +716,7 @@ def _segmenter(scan, config: SorghumConfig, segmenter):
     if scale != 1:
         log.info(f"scan {scan.name!r}: views of {width} px wide are enlarged {scale:g}x for the seed network "
                  f"(trained on {meta.get('image_width')} px views)")
-    return make_segmenter("network", model=model, meta=meta, scale=scale), source, float(scale)
+    return make_segmenter("network", model=model, meta=meta, scale=scale, mirrors=config.seed_mirrors), source, float(scale)
 
 
 def _check_seed_source(config: SorghumConfig) -> None:
