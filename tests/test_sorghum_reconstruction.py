@@ -721,7 +721,7 @@ def test_seed_mirrors_reach_the_seed_network(monkeypatch, given, expected):
     pipeline._segmenter(scan, pipeline.SorghumConfig(seeds="model", seed_mirrors=given), None)
     assert seen["mirrors"] == expected
     assert pipeline.SorghumConfig().seed_mirrors == 2
-    for bad in (3, True, 0):
+    for bad in (3, True, 0, 2.0):
         with pytest.raises(ValueError, match="seed_mirrors must be 1, 2, 4 or None"):
             pipeline.SorghumConfig(seed_mirrors=bad)
 

@@ -7,8 +7,8 @@ from phenoskel.sorghum import seed_model
 from phenoskel.sorghum.seed_eval import make_segmenter
 from phenoskel.sorghum.seed_metrics import seed_scores
 
-# Measured on the view below with the shipped checkpoint: network F1 0.951 (whole lit region;
-# 0.938 without the mirrored-image averaging and in 120x90 tiles), baseline F1 0.498; the floors
+# Measured on the view below with the shipped checkpoint: network F1 0.945 (whole lit region;
+# 0.951 in 120x90 tiles, 0.933 with two mirror images), baseline F1 0.498; the floors
 # leave room for other BLAS / CPU builds.
 NETWORK_F1_FLOOR = 0.85
 MARGIN_OVER_BASELINE = 0.25

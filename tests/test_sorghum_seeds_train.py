@@ -108,7 +108,7 @@ def test_mirrored_averaging_is_symmetric_and_recorded_by_training(data, tmp_path
         other_p, _ = seed_maps(model, np.ascontiguousarray(flipped), mirrors=mirrors)
         axis = -1 if flipped.strides[1] < 0 else -2
         assert np.allclose(np.flip(other_p, axis), averaged_p, atol=1e-5)
-    for bad in (3, 0, True):
+    for bad in (3, 0, True, 2.0):
         with pytest.raises(ValueError, match="mirrors must be one of"):
             seed_maps(model, image, mirrors=bad)
     assert checkpoint_mirrors({}) == 1
@@ -119,6 +119,9 @@ def test_mirrored_averaging_is_symmetric_and_recorded_by_training(data, tmp_path
         with pytest.raises(ValueError, match="'inference.(flip|mirrors)' must be"):
             checkpoint_mirrors({"inference": bad})
     assert SeedTrainConfig.from_dict({"tune_flip": True}).tune_mirrors == 2  # a model.json's train_config of the older form
+    assert SeedTrainConfig.from_dict({"tune_flip": True, "tune_mirrors": 4}).tune_mirrors == 4
+    with pytest.raises(ValueError, match="tune_flip must be true or false"):
+        SeedTrainConfig.from_dict({"tune_flip": "no"})
     with pytest.raises(ValueError, match="tune_mirrors must be 1, 2 or 4"):
         SeedTrainConfig(tune_mirrors=3)
 

@@ -188,9 +188,10 @@ def tune_command(
         _set_threads(threads)
         if images is not None and images < 1:
             raise ValueError(f"--images must be between 1 and the number of labelled images, got {images}")
+        mirrors = _mirrors(mirrors, {})
         samples = find_seed_images(data)
         with result_folder(out, command="sorghum seeds tune", inputs=inputs, force=force) as folder:
-            _, decode, scores = retune_checkpoint(resolve_checkpoint(checkpoint), samples, folder, images=images, mirrors=_mirrors(mirrors, {}))
+            _, decode, scores = retune_checkpoint(resolve_checkpoint(checkpoint), samples, folder, images=images, mirrors=mirrors)
         typer.echo(f"tuned on {scores.images} images of {data}; decoding: foreground {decode.foreground_threshold}, marker {decode.marker_threshold}, "
                    f"absorb {decode.absorb_area}, min area {decode.min_area}; {scores.summary()}")
         typer.echo(f"checkpoint: {out / 'model.pt'} (+ .json)")
@@ -404,11 +405,11 @@ def _load_model(path: Path | None, *, device: str = "cpu"):
 
 def _mirrors(mirrors: int | None, meta: dict) -> int:
     """``--mirrors``, checked, or the checkpoint's own."""
-    from phenoskel.sorghum.seed_model import MIRRORS, checkpoint_mirrors
+    from phenoskel.sorghum.seed_model import MIRRORS, checkpoint_mirrors, is_mirror_count
 
     if mirrors is None:
         return checkpoint_mirrors(meta)
-    if mirrors not in MIRRORS:
+    if not is_mirror_count(mirrors):
         raise ValueError(f"--mirrors must be one of {', '.join(map(str, MIRRORS))}, got {mirrors}")
     return mirrors
 

@@ -220,8 +220,8 @@ def fuse_for_inference(model: torch.nn.Module) -> torch.nn.Module:
     """A copy of ``model`` in eval mode with every convolution + batch norm (+ ReLU) of a
     ``Sequential`` fused into one convolution (``torch.ao.quantization.fuse_modules``).
 
-    The maps agree to about 1e-5; the forward pass of the seed UNet costs about 15 % less CPU
-    (batch norm is a fifth of it unfused; docs/sorghum_seeds.md). For inference only: the
+    The maps agree to within 1e-4; the forward pass of the seed UNet costs about 15 % less CPU
+    (unfused, batch norm takes a fifth of it; docs/sorghum_seeds.md). For inference only: the
     copy has no batch-norm layers left to train, and its ``state_dict`` is not a checkpoint's.
 
     Examples
@@ -246,4 +246,4 @@ def fuse_for_inference(model: torch.nn.Module) -> torch.nn.Module:
                 prefix = f"{name}." if name else ""
                 groups.append([f"{prefix}{j}" for j in range(i, i + 2 + relu)])
     fused = copy.deepcopy(model).eval()
-    return fuse_modules(fused, groups) if groups else fused
+    return fuse_modules(fused, groups, inplace=True) if groups else fused

@@ -132,9 +132,9 @@ class SorghumConfig:
     seeds: str = "auto"  # seed instances: "model", "baseline", "truth"; auto = model when shipped, else baseline
     checkpoint: str | None = None  # seed model weights; None = the shipped one
     seed_scale: float | None = None  # enlarge views by this before the seed network; None = its training width / the views' (ours)
-    # mirror images the seed network's maps are averaged over (1, 2 or 4; None = as the checkpoint
-    # records, 4 for the shipped model). 2 halves the segmentation of a panicle's ~86 views for
-    # 0.004-0.005 less seed F1 per view (ours; docs/sorghum_seeds.md)
+    # mirror images the seed network's maps are averaged over, for any checkpoint (1, 2 or 4;
+    # None = as the checkpoint records, 4 for the shipped model). 2 halves the forward passes over
+    # a panicle's ~86 views for 0.004-0.005 less seed F1 per view (ours; docs/sorghum_seeds.md)
     seed_mirrors: int | None = 2
     ablation: str = "none"  # one of ABLATIONS (Fig. 3.14)
     views: ViewSelectionConfig = field(default_factory=ViewSelectionConfig)
@@ -155,7 +155,9 @@ class SorghumConfig:
             raise ValueError(f"SorghumConfig.ablation must be one of {ABLATIONS}, got {self.ablation!r}")
         if self.seed_scale is not None and not (np.isfinite(self.seed_scale) and 0.25 <= self.seed_scale <= 8):
             raise ValueError(f"SorghumConfig.seed_scale must be between 0.25 and 8 (or None), got {self.seed_scale}")
-        if self.seed_mirrors is not None and (isinstance(self.seed_mirrors, bool) or self.seed_mirrors not in (1, 2, 4)):
+        from phenoskel.sorghum.seed_model import is_mirror_count
+
+        if self.seed_mirrors is not None and not is_mirror_count(self.seed_mirrors):
             raise ValueError(f"SorghumConfig.seed_mirrors must be 1, 2, 4 or None, got {self.seed_mirrors!r}")
 
     def to_dict(self) -> dict:

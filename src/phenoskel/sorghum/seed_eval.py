@@ -94,7 +94,7 @@ def make_segmenter(
         return lambda image: segment_seeds_classical(image, config=baseline, lit=lit)
     if method != "network":
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    from phenoskel.sorghum.seed_model import MIRRORS, checkpoint_decode_config, checkpoint_mirrors, load_seed_checkpoint, resolve_checkpoint
+    from phenoskel.sorghum.seed_model import MIRRORS, checkpoint_decode_config, checkpoint_mirrors, is_mirror_count, load_seed_checkpoint, resolve_checkpoint
 
     if model is None:
         if meta is not None:
@@ -109,7 +109,7 @@ def make_segmenter(
         raise ValueError(f"scale must be a positive number, got {scale}")
     decode = DecodeConfig() if decode is None else decode
     mirrors = 1 if mirrors is None else mirrors
-    if isinstance(mirrors, bool) or mirrors not in MIRRORS:
+    if not is_mirror_count(mirrors):
         raise ValueError(f"mirrors must be one of {MIRRORS}, got {mirrors!r}")
     from phenoskel.segmentation.infer import fuse_for_inference
 

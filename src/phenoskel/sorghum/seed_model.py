@@ -44,6 +44,12 @@ def seed_scale_for(meta: dict, image_width: int) -> float:
 # image) or 4 (with its left-right, up-down and doubly mirrored images) are averaged.
 MIRRORS = (1, 2, 4)
 _MIRROR_FLIPS = ((False, False), (False, True), (True, False), (True, True))  # (up-down, left-right)
+
+
+def is_mirror_count(value) -> bool:
+    """Whether ``value`` is one of :data:`MIRRORS` (an int, not a bool or a float)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value in MIRRORS
+
 # Precision of the stored weights: float16 halves the file; inference runs in float32 (ours).
 WEIGHT_DTYPE = torch.float16
 
@@ -80,8 +86,8 @@ def seed_maps(model: torch.nn.Module, images: np.ndarray, *, mirrors: int = 1) -
         Average the maps of this many mirror images, each mirrored back (test-time
         augmentation, ours; :data:`MIRRORS`): 2 adds the left-right mirror image, 4 the
         up-down and the doubly mirrored ones too. A seed has no up or left, so each is as
-        good a view; the average is steadier (docs/sorghum_seeds.md: +0.01-0.02 instance F1
-        on held-out panicles for 4, at four times the forward passes).
+        good a view; the average is steadier (docs/sorghum_seeds.md: 4 against 2 gives
+        +0.003-0.005 instance F1 on held-out panicles, at twice the forward passes).
 
     Returns
     -------
@@ -98,7 +104,7 @@ def seed_maps(model: torch.nn.Module, images: np.ndarray, *, mirrors: int = 1) -
     >>> probabilities.shape, distance.shape
     ((2, 3, 16, 24), (2, 16, 24))
     """
-    if isinstance(mirrors, bool) or mirrors not in MIRRORS:
+    if not is_mirror_count(mirrors):
         raise ValueError(f"mirrors must be one of {MIRRORS}, got {mirrors!r}")
     images = np.asarray(images)
     probabilities = distance = 0.0
@@ -135,8 +141,8 @@ def save_seed_checkpoint(
 ) -> Path:  # fmt: skip
     """Write ``path`` (a plain ``state_dict``, float16) and ``path.with_suffix('.json')`` atomically.
 
-    The weights are stored in float16 (:data:`WEIGHT_DTYPE`): half the size, so a width-16
-    network stays under 1 MB; the validation scores of the shipped model do not change
+    The weights are stored in float16 (:data:`WEIGHT_DTYPE`): half the size (2.2 MB for the
+    shipped width-24 network); the validation scores of the shipped model do not change
     (docs/sorghum_seeds.md). Loading casts them back to float32.
     """
     from phenoskel.segmentation.train import write_checkpoint_files
@@ -214,7 +220,7 @@ def checkpoint_mirrors(meta: dict) -> int:
         raise ValueError(f"'inference' must be an object such as {{\"mirrors\": 4}}, got {inference!r}")
     if "mirrors" in inference:
         mirrors = inference["mirrors"]
-        if isinstance(mirrors, bool) or mirrors not in MIRRORS:
+        if not is_mirror_count(mirrors):
             raise ValueError(f"'inference.mirrors' must be one of {MIRRORS}, got {mirrors!r}")
         return int(mirrors)
     flip = inference.get("flip", False)

@@ -81,7 +81,9 @@ class SeedTrainConfig:
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.val_every < 1 or self.images < 1 or self.val_images < 1:
             raise ValueError(f"SeedTrainConfig: epochs, val_every, images and val_images must be >= 1, got {self}")
-        if isinstance(self.tune_mirrors, bool) or self.tune_mirrors not in (1, 2, 4):
+        from phenoskel.sorghum.seed_model import is_mirror_count
+
+        if not is_mirror_count(self.tune_mirrors):
             raise ValueError(f"SeedTrainConfig: tune_mirrors must be 1, 2 or 4, got {self.tune_mirrors!r}")
         if self.crop_size < 16 or self.batch_size < 1 or self.crops_per_epoch < 1:
             raise ValueError(f"SeedTrainConfig: crop_size >= 16, batch_size >= 1 and crops_per_epoch >= 1 needed, got {self}")
@@ -96,8 +98,12 @@ class SeedTrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> "SeedTrainConfig":
-        if "tune_flip" in data and "tune_mirrors" not in data:  # the older form: true meant the left-right mirror
-            data = {**{k: v for k, v in data.items() if k != "tune_flip"}, "tune_mirrors": 2 if data["tune_flip"] else 1}
+        if "tune_flip" in data:  # the older form: true meant the left-right mirror image
+            flip = data["tune_flip"]
+            if not isinstance(flip, bool):
+                raise ValueError(f"seed training option tune_flip must be true or false, got {flip!r}")
+            data = {k: v for k, v in data.items() if k != "tune_flip"}
+            data.setdefault("tune_mirrors", 2 if flip else 1)
         unknown = set(data) - {f.name for f in dataclasses.fields(cls)}
         if unknown:
             raise ValueError(f"unknown seed training options {sorted(unknown)}")
